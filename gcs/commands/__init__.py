@@ -1,0 +1,1 @@
+"""Sub-commands of the ``gcs`` CLI; each module has ``register(subparsers)``."""
