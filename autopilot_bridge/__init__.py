@@ -1,12 +1,47 @@
-"""Async MAVLink link to ArduPilot vehicles: discovery, commands, missions, telemetry."""
+"""Async MAVLink link to ArduPilot vehicles: discovery, commands, missions, telemetry.
 
+>>> from autopilot_bridge import connect, MissionItem                     # doctest: +SKIP
+>>> async with await connect("tcp:127.0.0.1:5760") as link:              # doctest: +SKIP
+...     v = await link.wait_vehicle(timeout=15)
+...     await v.upload_mission(items)        # verified by download
+"""
+
+from autopilot_bridge.errors import (
+    BridgeError,
+    CommandError,
+    CommandTimeout,
+    LinkClosed,
+    LinkError,
+    LinkTimeout,
+    MissionTransferError,
+    MissionTransferTimeout,
+    MissionVerifyError,
+    ModeError,
+    ParamError,
+    ProtocolError,
+)
+from autopilot_bridge.faults import FaultParams, FaultyTransport
+from autopilot_bridge.link import MavLink, connect
+from autopilot_bridge.mission_transfer import TransferParams, UploadReport
+from autopilot_bridge.telemetry import VehicleState
 from autopilot_bridge.types import (
     GLOBAL_FRAMES,
     MavCmd,
     MavFrame,
+    MavResult,
     MissionItem,
+    MissionResult,
     MissionType,
     items_equal,
 )
+from autopilot_bridge.url import Endpoint, parse_url
+from autopilot_bridge.vehicle import Vehicle
 
-__all__ = ["GLOBAL_FRAMES", "MavCmd", "MavFrame", "MissionItem", "MissionType", "items_equal"]
+__all__ = [
+    "GLOBAL_FRAMES", "MavCmd", "MavFrame", "MavResult", "MissionItem", "MissionResult",
+    "MissionType", "items_equal", "connect", "MavLink", "Vehicle", "VehicleState",
+    "TransferParams", "UploadReport", "FaultParams", "FaultyTransport", "Endpoint", "parse_url",
+    "BridgeError", "LinkError", "LinkClosed", "LinkTimeout", "ProtocolError", "CommandError",
+    "CommandTimeout", "ParamError", "ModeError", "MissionTransferError",
+    "MissionTransferTimeout", "MissionVerifyError",
+]

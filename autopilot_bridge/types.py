@@ -19,6 +19,8 @@ __all__ = [
     "MissionItem",
     "GLOBAL_FRAMES",
     "items_equal",
+    "MissionResult",
+    "MavResult",
 ]
 
 
@@ -87,6 +89,42 @@ class MissionType(enum.IntEnum):
     FENCE = 1
     RALLY = 2
     ALL = 255
+
+
+class MissionResult(enum.IntEnum):
+    """MAV_MISSION_RESULT (common.xml): the ``type`` of a MISSION_ACK."""
+
+    ACCEPTED = 0
+    ERROR = 1
+    UNSUPPORTED_FRAME = 2
+    UNSUPPORTED = 3
+    NO_SPACE = 4
+    INVALID = 5
+    INVALID_PARAM1 = 6
+    INVALID_PARAM2 = 7
+    INVALID_PARAM3 = 8
+    INVALID_PARAM4 = 9
+    INVALID_PARAM5_X = 10
+    INVALID_PARAM6_Y = 11
+    INVALID_PARAM7 = 12
+    INVALID_SEQUENCE = 13
+    DENIED = 14
+    OPERATION_CANCELLED = 15
+
+
+class MavResult(enum.IntEnum):
+    """MAV_RESULT (common.xml): the ``result`` of a COMMAND_ACK."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+    CANCELLED = 6
+    COMMAND_LONG_ONLY = 7
+    COMMAND_INT_ONLY = 8
+    COMMAND_UNSUPPORTED_MAV_FRAME = 9
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -1,0 +1,132 @@
+"""Sans-I/O MAVLink2 codec (pymavlink's generated ``ardupilotmega`` dialect, no files).
+
+The only module that imports ``pymavlink.dialects``; the daemon never uses ``mavutil``.
+It also owns the wire conversions of mission items (``int32 degE7`` for global frames).
+
+>>> tx, rx = MavCodec(255, 190), MavCodec(1, 1)
+>>> [m.get_type() for m in rx.feed(tx.encode(message("MISSION_COUNT", target_system=1,
+...     target_component=1, count=3)))]
+['MISSION_COUNT']
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as _mav
+
+from autopilot_bridge.types import MissionItem, MissionType
+
+__all__ = [
+    "MavCodec",
+    "Message",
+    "message",
+    "msg_id",
+    "item_to_msg",
+    "msg_to_item",
+    "MAV_TYPE_GCS",
+    "MAV_AUTOPILOT_INVALID",
+]
+
+logger = logging.getLogger(__name__)
+
+#: A decoded MAVLink message (pymavlink's generated message class).
+Message = _mav.MAVLink_message
+
+MAV_TYPE_GCS = _mav.MAV_TYPE_GCS
+MAV_AUTOPILOT_INVALID = _mav.MAV_AUTOPILOT_INVALID
+
+
+def _message_class(name: str) -> type:
+    cls = getattr(_mav, f"MAVLink_{name.lower()}_message", None)
+    if cls is None:
+        raise ValueError(f"unknown MAVLink message {name!r}")
+    return cls
+
+
+def message(name: str, **fields: Any) -> Message:
+    """Build a message by name, e.g. ``message("MISSION_COUNT", count=3, ...)``.
+
+    Fields not given are 0 (extension fields get their defaults).
+    """
+    cls = _message_class(name)
+    values = {f: fields.pop(f, 0) for f in cls.fieldnames}
+    if fields:
+        raise ValueError(f"{name}: unknown fields {sorted(fields)}")
+    return cls(**values)
+
+
+def msg_id(name: str) -> int:
+    """Return the numeric id of a message name (``"CAMERA_FEEDBACK"`` -> 180)."""
+    return int(_message_class(name).id)
+
+
+class MavCodec:
+    """Encode and decode MAVLink2 frames without doing any I/O.
+
+    Parameters
+    ----------
+    sysid, compid : int
+        Our system and component id, written into every frame we encode.
+    """
+
+    def __init__(self, sysid: int = 255, compid: int = 190):
+        self._mav = _mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._mav.robust_parsing = True
+        self.sysid = sysid
+        self.compid = compid
+        self.bad_frames = 0
+
+    def feed(self, data: bytes) -> list[Message]:
+        """Parse bytes (any chunking) and return the complete, CRC-valid messages."""
+        try:
+            out = self._mav.parse_buffer(data) or []
+        except _mav.MAVError as exc:  # pragma: no cover - robust_parsing avoids most
+            logger.debug("codec: parse error %s", exc)
+            self.bad_frames += 1
+            return []
+        good = []
+        for m in out:
+            if isinstance(m, _mav.MAVLink_bad_data) or m.get_type() in ("BAD_DATA", "UNKNOWN"):
+                self.bad_frames += 1
+                continue
+            good.append(m)
+        return good
+
+    def encode(self, msg: Message) -> bytes:
+        """Pack a message into a MAVLink2 frame with our ids and the next sequence number."""
+        return bytes(msg.pack(self._mav, force_mavlink1=False))
+
+
+def item_to_msg(item: MissionItem, target_system: int, target_component: int) -> Message:
+    """Convert a :class:`MissionItem` into a MISSION_ITEM_INT message (degE7 for global frames)."""
+    if item.is_global:
+        x, y = int(round(item.x * 1e7)), int(round(item.y * 1e7))
+    else:
+        x, y = int(round(item.x)), int(round(item.y))
+    return _mav.MAVLink_mission_item_int_message(
+        target_system, target_component, item.seq, item.frame, item.command, item.current,
+        item.autocontinue, item.param1, item.param2, item.param3, item.param4, x, y, item.z,
+        item.mission_type,
+    )
+
+
+def msg_to_item(msg: Message) -> MissionItem:
+    """Convert MISSION_ITEM_INT (or legacy float MISSION_ITEM) into a :class:`MissionItem`."""
+    mission_type = int(getattr(msg, "mission_type", MissionType.MISSION))
+    item = MissionItem(
+        seq=int(msg.seq), command=int(msg.command), frame=int(msg.frame),
+        current=int(msg.current), autocontinue=int(msg.autocontinue),
+        param1=float(msg.param1), param2=float(msg.param2), param3=float(msg.param3),
+        param4=float(msg.param4), x=float(msg.x), y=float(msg.y), z=float(msg.z),
+        mission_type=mission_type,
+    )
+    if msg.get_type() == "MISSION_ITEM_INT":
+        scale = 1e-7 if item.is_global else 1.0
+        return MissionItem(**{**_fields(item), "x": msg.x * scale, "y": msg.y * scale})
+    return item
+
+
+def _fields(item: MissionItem) -> dict[str, Any]:
+    return {f: getattr(item, f) for f in MissionItem.__dataclass_fields__}

@@ -1,0 +1,362 @@
+"""MavLink: one reader task per link, GCS heartbeat, vehicle discovery, link health, routing.
+
+>>> async def main():                                     # doctest: +SKIP
+...     async with await connect("tcp:127.0.0.1:5760") as link:
+...         v = await link.wait_vehicle(timeout=15)
+...         print(v.kind, v.state.mode)
+
+Received messages are routed to bounded subscriber queues (a slow consumer loses its oldest
+messages, never blocks the reader) and to per-vehicle telemetry. Nobody "receives until
+match": request/reply code subscribes first, sends, then waits on its queue.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import logging
+from collections.abc import AsyncIterator, Iterable
+from typing import TYPE_CHECKING
+
+from autopilot_bridge.clock import SYSTEM_CLOCK, Clock
+from autopilot_bridge.codec import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_TYPE_GCS,
+    MavCodec,
+    Message,
+    message,
+)
+from autopilot_bridge.errors import LinkClosed, LinkTimeout
+from autopilot_bridge.faults import FaultParams, FaultyTransport
+from autopilot_bridge.transport import Transport, open_transport
+
+if TYPE_CHECKING:  # pragma: no cover
+    from autopilot_bridge.vehicle import Vehicle
+
+__all__ = ["MavLink", "Subscription", "SourceStats", "connect"]
+
+logger = logging.getLogger(__name__)
+
+_CLOSED = object()
+
+
+class SourceStats:
+    """Packet loss of one (sysid, compid) estimated from MAVLink sequence gaps.
+
+    Keeps the last ``window`` expected packets (received or lost).
+    """
+
+    def __init__(self, window: int = 500):
+        self.last_seq: int | None = None
+        self.recent: collections.deque[bool] = collections.deque(maxlen=window)
+        self.received = 0
+        self.lost = 0
+
+    def update(self, seq: int) -> None:
+        """Record a packet with sequence number ``seq`` (0-255)."""
+        if self.last_seq is not None:
+            gap = (seq - self.last_seq - 1) % 256
+            if gap >= 128:              # duplicate or reordered: not a loss
+                return
+            self.lost += gap
+            self.recent.extend([False] * gap)
+        self.last_seq = seq
+        self.received += 1
+        self.recent.append(True)
+
+    @property
+    def loss_pct(self) -> float:
+        """Lost share of the recent packets, in percent."""
+        if not self.recent:
+            return 0.0
+        return 100.0 * self.recent.count(False) / len(self.recent)
+
+
+class Subscription:
+    """A bounded queue of messages matching types/sysid; use as an async iterator.
+
+    ``get(timeout)`` returns a message or ``None`` on timeout; raises :class:`LinkClosed`
+    once the link closes.
+    """
+
+    def __init__(self, link: "MavLink", types: frozenset[str] | None, sysid: int | None,
+                 maxsize: int):
+        self.link, self.types, self.sysid = link, types, sysid
+        self.queue: asyncio.Queue[object] = asyncio.Queue(maxsize)
+        self.dropped = 0
+
+    def matches(self, msg: Message) -> bool:
+        """Whether this subscription wants ``msg``."""
+        if self.types is not None and msg.get_type() not in self.types:
+            return False
+        return self.sysid is None or msg.get_srcSystem() == self.sysid
+
+    def put(self, item: object) -> None:
+        """Queue ``item``, dropping the oldest when full."""
+        while True:
+            try:
+                self.queue.put_nowait(item)
+                return
+            except asyncio.QueueFull:
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    self.queue.get_nowait()
+                    self.dropped += 1
+
+    def _check(self, item: object) -> Message:
+        if item is _CLOSED:
+            self.put(_CLOSED)
+            raise LinkClosed("link closed")
+        return item  # type: ignore[return-value]
+
+    async def get(self, timeout: float | None = None) -> Message | None:
+        """Next message, or ``None`` after ``timeout`` seconds."""
+        if self.link.closed and self.queue.empty():
+            raise LinkClosed("link closed")
+        try:
+            async with asyncio.timeout(timeout):
+                item = await self.queue.get()
+        except TimeoutError:
+            return None
+        return self._check(item)
+
+    def get_nowait(self) -> Message | None:
+        """Next queued message or ``None``."""
+        try:
+            item = self.queue.get_nowait()
+        except asyncio.QueueEmpty:
+            return None
+        return self._check(item)
+
+    def close(self) -> None:
+        """Stop receiving."""
+        self.link._unsubscribe(self)
+
+    async def __aenter__(self) -> "Subscription":
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+    def __aiter__(self) -> AsyncIterator[Message]:
+        return self._iter()
+
+    async def _iter(self) -> AsyncIterator[Message]:
+        try:
+            while True:
+                msg = await self.get()
+                if msg is not None:
+                    yield msg
+        finally:
+            self.close()
+
+
+class MavLink:
+    """A MAVLink connection to one or more vehicles.
+
+    Parameters
+    ----------
+    transport : Transport
+        An open transport.
+    sysid, compid : int
+        Our ids (GCS default 255/190, MAV_COMP_ID_MISSIONPLANNER).
+    heartbeat_interval_s : float or None
+        GCS HEARTBEAT period; ``None`` sends none.
+    clock : Clock
+        Time source.
+    name : str
+        For log messages (usually the connection string).
+    """
+
+    def __init__(self, transport: Transport, *, sysid: int = 255, compid: int = 190,
+                 heartbeat_interval_s: float | None = 1.0, clock: Clock = SYSTEM_CLOCK,
+                 name: str = "link"):
+        self.transport = transport
+        self.codec = MavCodec(sysid, compid)
+        self.sysid, self.compid = sysid, compid
+        self.heartbeat_interval_s = heartbeat_interval_s
+        self.clock = clock
+        self.name = name
+        self.vehicles: dict[int, Vehicle] = {}
+        self.sources: dict[tuple[int, int], SourceStats] = {}
+        self._subs: list[Subscription] = []
+        self._tasks: list[asyncio.Task[None]] = []
+        self._vehicle_event = asyncio.Event()
+        self.closed = False
+        self.sent = 0
+        self.received = 0
+
+    # -- lifecycle ------------------------------------------------------------------------
+    async def start(self) -> "MavLink":
+        """Start the reader (and heartbeat) tasks."""
+        self._tasks.append(asyncio.create_task(self._reader(), name=f"{self.name}.reader"))
+        if self.heartbeat_interval_s:
+            self._tasks.append(asyncio.create_task(self._heartbeat(),
+                                                   name=f"{self.name}.heartbeat"))
+        return self
+
+    async def aclose(self) -> None:
+        """Stop the tasks, close the transport, wake every waiter with LinkClosed."""
+        if self.closed:
+            return
+        self.closed = True
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        with contextlib.suppress(Exception):
+            await self.transport.aclose()
+        for s in list(self._subs):
+            s.put(_CLOSED)
+        self._vehicle_event.set()
+
+    async def __aenter__(self) -> "MavLink":
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    # -- tasks ----------------------------------------------------------------------------
+    async def _reader(self) -> None:
+        try:
+            while True:
+                data = await self.transport.recv()
+                for msg in self.codec.feed(data):
+                    try:
+                        self._dispatch(msg)
+                    except Exception:  # noqa: BLE001 - one bad message must not kill the link
+                        logger.exception("%s: error handling %s", self.name, msg.get_type())
+        except LinkClosed:
+            logger.info("%s: transport closed", self.name)
+        finally:
+            if not self.closed:
+                self.closed = True
+                for s in list(self._subs):
+                    s.put(_CLOSED)
+                self._vehicle_event.set()
+
+    async def _heartbeat(self) -> None:
+        hb = message("HEARTBEAT", type=MAV_TYPE_GCS, autopilot=MAV_AUTOPILOT_INVALID,
+                     base_mode=0, custom_mode=0, system_status=4, mavlink_version=3)
+        while True:
+            with contextlib.suppress(LinkClosed):
+                await self.send(hb)
+            await self.clock.sleep(self.heartbeat_interval_s or 1.0)
+
+    # -- routing --------------------------------------------------------------------------
+    def _dispatch(self, msg: Message) -> None:
+        self.received += 1
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        stats = self.sources.get(src)
+        if stats is None:
+            stats = self.sources[src] = SourceStats()
+        stats.update(msg.get_seq())
+        if msg.get_type() == "HEARTBEAT":
+            self._on_heartbeat(msg)
+        v = self.vehicles.get(src[0])
+        if v is not None:
+            v._on_message(msg)
+        for s in self._subs:
+            if s.matches(msg):
+                s.put(msg)
+
+    def _on_heartbeat(self, msg: Message) -> None:
+        if msg.type == MAV_TYPE_GCS or msg.autopilot == MAV_AUTOPILOT_INVALID:
+            return
+        sysid = msg.get_srcSystem()
+        if sysid not in self.vehicles:
+            from autopilot_bridge.vehicle import Vehicle
+            self.vehicles[sysid] = Vehicle(self, sysid, msg.get_srcComponent(), msg.type)
+            logger.info("%s: vehicle sysid %d (MAV_TYPE %d) found", self.name, sysid, msg.type)
+            self._vehicle_event.set()
+
+    def subscribe(self, types: Iterable[str] | str | None = None, *, sysid: int | None = None,
+                  maxsize: int = 256) -> Subscription:
+        """Subscribe to messages by type name(s) and/or source sysid."""
+        if isinstance(types, str):
+            types = [types]
+        sub = Subscription(self, frozenset(types) if types is not None else None, sysid, maxsize)
+        if self.closed:
+            sub.put(_CLOSED)
+        self._subs.append(sub)
+        return sub
+
+    def _unsubscribe(self, sub: Subscription) -> None:
+        with contextlib.suppress(ValueError):
+            self._subs.remove(sub)
+
+    async def send(self, msg: Message) -> None:
+        """Encode and send one message."""
+        if self.closed:
+            raise LinkClosed(f"{self.name} is closed")
+        await self.transport.send(self.codec.encode(msg))
+        self.sent += 1
+
+    # -- vehicles -------------------------------------------------------------------------
+    async def wait_vehicle(self, sysid: int | None = None, *, timeout: float = 15.0) -> "Vehicle":
+        """Return the first vehicle (or the one with ``sysid``) that sends a HEARTBEAT.
+
+        Raises
+        ------
+        LinkTimeout
+            No such vehicle within ``timeout`` seconds.
+        """
+        async def _wait() -> "Vehicle":
+            while True:
+                if sysid is None and self.vehicles:
+                    return next(iter(self.vehicles.values()))
+                if sysid is not None and sysid in self.vehicles:
+                    return self.vehicles[sysid]
+                if self.closed:
+                    raise LinkClosed(f"{self.name} closed while waiting for a vehicle")
+                self._vehicle_event.clear()
+                await self._vehicle_event.wait()
+        try:
+            async with asyncio.timeout(timeout):
+                return await _wait()
+        except TimeoutError:
+            who = "a vehicle" if sysid is None else f"vehicle sysid {sysid}"
+            raise LinkTimeout(f"{self.name}: no HEARTBEAT from {who} in {timeout:.1f} s") from None
+
+    def loss_pct(self, sysid: int | None = None) -> float:
+        """Estimated inbound loss (%) over all sources, or those of ``sysid``."""
+        stats = [s for (sy, _), s in self.sources.items() if sysid is None or sy == sysid]
+        total = sum(len(s.recent) for s in stats)
+        lost = sum(s.recent.count(False) for s in stats)
+        return 100.0 * lost / total if total else 0.0
+
+
+async def connect(url: str, *, sysid: int = 255, compid: int = 190,
+                  heartbeat_interval_s: float | None = 1.0, connect_timeout_s: float = 5.0,
+                  faults: FaultParams | None = None, fault_rng: int | None = None,
+                  clock: Clock = SYSTEM_CLOCK) -> MavLink:
+    """Open a link from a connection string and start its tasks.
+
+    Parameters
+    ----------
+    url : str
+        ``tcp:HOST:PORT``, ``udpin:HOST:PORT``, ``udp:HOST:PORT``, ``udpout:HOST:PORT`` or
+        ``serial:DEVICE:BAUD``.
+    sysid, compid : int
+        Our MAVLink ids.
+    heartbeat_interval_s : float or None
+        GCS HEARTBEAT period (``None``: send none).
+    connect_timeout_s : float
+        TCP: how long to retry a refused connection.
+    faults : FaultParams or None
+        Wrap the transport in a :class:`~autopilot_bridge.faults.FaultyTransport` (tests).
+    fault_rng : int or None
+        Seed for the fault model.
+
+    Returns
+    -------
+    MavLink
+        Started; use ``async with`` to close it.
+    """
+    transport: Transport = await open_transport(url, connect_timeout_s=connect_timeout_s)
+    if faults is not None:
+        transport = FaultyTransport(transport, faults, rng=fault_rng)
+    link = MavLink(transport, sysid=sysid, compid=compid,
+                   heartbeat_interval_s=heartbeat_interval_s, clock=clock, name=url)
+    return await link.start()

@@ -1,0 +1,123 @@
+"""Telemetry snapshot of a vehicle, updated from its messages (pure, no I/O)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from autopilot_bridge.codec import Message
+from autopilot_bridge.modes import mode_name
+
+__all__ = ["VehicleState", "TelemetryTracker", "kind_of_mav_type"]
+
+_COPTER_TYPES = {2, 3, 4, 13, 14, 15, 29, 35}
+_ROVER_TYPES = {10, 11}
+_PLANE_TYPES = {1, 16, 19, 20, 21, 22, 23, 24, 25}
+
+
+def kind_of_mav_type(mav_type: int) -> str:
+    """Map HEARTBEAT.type to ``"copter"``, ``"rover"``, ``"plane"`` or ``"other"``.
+
+    >>> kind_of_mav_type(2), kind_of_mav_type(10), kind_of_mav_type(1), kind_of_mav_type(6)
+    ('copter', 'rover', 'plane', 'other')
+    """
+    if mav_type in _COPTER_TYPES:
+        return "copter"
+    if mav_type in _ROVER_TYPES:
+        return "rover"
+    if mav_type in _PLANE_TYPES:
+        return "plane"
+    return "other"
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class VehicleState:
+    """A snapshot of what the vehicle last reported (NaN / None = not reported yet)."""
+
+    sysid: int
+    kind: str
+    mode: str = "UNKNOWN"
+    custom_mode: int = -1
+    armed: bool = False
+    system_status: int = 0
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_msl_m: float = math.nan
+    alt_rel_m: float = math.nan
+    heading_deg: float = math.nan
+    roll_deg: float = math.nan
+    pitch_deg: float = math.nan
+    yaw_deg: float = math.nan
+    groundspeed_m_s: float = math.nan
+    gps_fix_type: int = 0
+    satellites: int = 0
+    battery_pct: float = math.nan
+    mission_seq: int = -1
+    mission_total: int = -1
+    last_heartbeat_age_s: float = math.inf
+    link_loss_pct: float = 0.0
+
+    def as_dict(self) -> dict:
+        """Plain dict (NaN/inf become ``None``) for JSON output."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = None if isinstance(v, float) and not math.isfinite(v) else v
+        return out
+
+
+class TelemetryTracker:
+    """Folds messages into the fields of a :class:`VehicleState`."""
+
+    def __init__(self, sysid: int, mav_type: int):
+        self.fields: dict = {"sysid": sysid, "kind": kind_of_mav_type(mav_type)}
+        self.last_heartbeat_t: float | None = None
+
+    def update(self, msg: Message, now: float) -> None:
+        """Apply one message received at ``now``."""
+        handler = getattr(self, "_" + msg.get_type().lower(), None)
+        if handler is not None:
+            handler(msg, now)
+
+    def snapshot(self, now: float, loss_pct: float) -> VehicleState:
+        """Freeze the current fields."""
+        age = math.inf if self.last_heartbeat_t is None else now - self.last_heartbeat_t
+        return VehicleState(**self.fields, last_heartbeat_age_s=age, link_loss_pct=loss_pct)
+
+    def _heartbeat(self, m: Message, now: float) -> None:
+        if m.get_srcComponent() != 1 and "custom_mode" in self.fields:
+            return                                  # a camera/gimbal component of this sysid
+        self.last_heartbeat_t = now
+        kind = kind_of_mav_type(m.type)
+        self.fields.update(kind=kind, custom_mode=int(m.custom_mode),
+                           mode=mode_name(kind, int(m.custom_mode)),
+                           armed=bool(m.base_mode & 128), system_status=int(m.system_status))
+
+    def _global_position_int(self, m: Message, now: float) -> None:
+        self.fields.update(lat_deg=m.lat * 1e-7, lon_deg=m.lon * 1e-7, alt_msl_m=m.alt / 1000.0,
+                           alt_rel_m=m.relative_alt / 1000.0,
+                           heading_deg=math.nan if m.hdg == 65535 else m.hdg / 100.0)
+
+    def _attitude(self, m: Message, now: float) -> None:
+        self.fields.update(roll_deg=math.degrees(m.roll), pitch_deg=math.degrees(m.pitch),
+                           yaw_deg=math.degrees(m.yaw) % 360.0)
+
+    def _vfr_hud(self, m: Message, now: float) -> None:
+        self.fields["groundspeed_m_s"] = float(m.groundspeed)
+
+    def _gps_raw_int(self, m: Message, now: float) -> None:
+        self.fields.update(gps_fix_type=int(m.fix_type), satellites=int(m.satellites_visible))
+
+    def _sys_status(self, m: Message, now: float) -> None:
+        if m.battery_remaining >= 0:
+            self.fields["battery_pct"] = float(m.battery_remaining)
+
+    def _battery_status(self, m: Message, now: float) -> None:
+        if m.battery_remaining >= 0:
+            self.fields["battery_pct"] = float(m.battery_remaining)
+
+    def _mission_current(self, m: Message, now: float) -> None:
+        self.fields["mission_seq"] = int(m.seq)
+        total = int(getattr(m, "total", 0))
+        if total and total != 65535:
+            self.fields["mission_total"] = total

@@ -1,0 +1,295 @@
+"""Vehicle facade: what the rest of the GCS uses to talk to one autopilot.
+
+>>> v = await link.wait_vehicle(timeout=15)             # doctest: +SKIP
+>>> await v.set_mode("GUIDED"); await v.arm()          # doctest: +SKIP
+>>> await v.upload_mission(items)                      # doctest: +SKIP  (verified by download)
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator, Sequence
+from typing import TYPE_CHECKING
+
+from autopilot_bridge import mission_transfer as mt
+from autopilot_bridge.codec import Message, message, msg_id
+from autopilot_bridge.command import send_command
+from autopilot_bridge.errors import (
+    CommandError,
+    CommandTimeout,
+    MissionTransferError,
+    MissionTransferTimeout,
+    ModeError,
+)
+from autopilot_bridge.modes import mode_number
+from autopilot_bridge.params import read_param, write_param
+from autopilot_bridge.telemetry import TelemetryTracker, VehicleState, kind_of_mav_type
+from autopilot_bridge.types import MavCmd, MavFrame, MavResult, MissionItem, MissionType
+
+if TYPE_CHECKING:  # pragma: no cover
+    from autopilot_bridge.link import MavLink
+
+__all__ = ["Vehicle", "FORCE_ARM_MAGIC", "FORCE_DISARM_MAGIC", "POSITION_ONLY_MASK",
+           "STREAM_OF_MESSAGE"]
+
+logger = logging.getLogger(__name__)
+
+#: ArduPilot's magic param2 values (``GCS.h``): 2989 force-arms, 21196 force-disarms.
+FORCE_ARM_MAGIC = 2989.0
+FORCE_DISARM_MAGIC = 21196.0
+#: SET_POSITION_TARGET_GLOBAL_INT type_mask: position only (ignore vel, acc, yaw, yaw rate).
+POSITION_ONLY_MASK = 0x0FF8
+
+#: Legacy REQUEST_DATA_STREAM stream carrying each message (ArduCopter GCS_Mavlink.cpp).
+STREAM_OF_MESSAGE = {
+    "SYS_STATUS": 2, "GPS_RAW_INT": 2, "MISSION_CURRENT": 2, "NAV_CONTROLLER_OUTPUT": 2,
+    "POSITION_TARGET_GLOBAL_INT": 2, "GLOBAL_POSITION_INT": 6, "LOCAL_POSITION_NED": 6,
+    "ATTITUDE": 10, "VFR_HUD": 11, "RAW_IMU": 1, "RC_CHANNELS": 3, "BATTERY_STATUS": 2,
+}
+
+#: Messages :meth:`Vehicle.request_telemetry` asks for.
+TELEMETRY_MESSAGES = ("GLOBAL_POSITION_INT", "ATTITUDE", "GPS_RAW_INT", "SYS_STATUS",
+                      "VFR_HUD", "MISSION_CURRENT")
+
+
+class Vehicle:
+    """One autopilot on a link, found by its HEARTBEAT.
+
+    Attributes
+    ----------
+    sysid, compid : int
+        The autopilot's ids.
+    kind : str
+        ``"copter"``, ``"rover"``, ``"plane"`` or ``"other"`` (from HEARTBEAT.type).
+    transfer_params : mission_transfer.TransferParams
+        Timers used for mission transfers.
+    """
+
+    def __init__(self, link: "MavLink", sysid: int, compid: int, mav_type: int):
+        self.link, self.sysid, self.compid = link, sysid, compid
+        self.mav_type = mav_type
+        self.kind = kind_of_mav_type(mav_type)
+        self._tm = TelemetryTracker(sysid, mav_type)
+        self._hb_event = asyncio.Event()
+        self.transfer_params = mt.TransferParams()
+
+    def __repr__(self) -> str:
+        return f"<Vehicle sysid={self.sysid} {self.kind} on {self.link.name}>"
+
+    def _on_message(self, msg: Message) -> None:
+        self._tm.update(msg, self.link.clock.monotonic())
+        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.compid:
+            self.kind = self._tm.fields["kind"]
+            self._hb_event.set()
+
+    @property
+    def state(self) -> VehicleState:
+        """Snapshot of the latest telemetry, heartbeat age and inbound loss."""
+        return self._tm.snapshot(self.link.clock.monotonic(), self.link.loss_pct(self.sysid))
+
+    # -- streams --------------------------------------------------------------------------
+    async def messages(self, *types: str, maxsize: int = 256) -> AsyncIterator[Message]:
+        """Yield this vehicle's messages of the given types (all if none), as they arrive."""
+        async with self.link.subscribe(types or None, sysid=self.sysid, maxsize=maxsize) as sub:
+            async for msg in sub:
+                yield msg
+
+    async def wait_message(self, mtype: str, *, timeout: float = 5.0,
+                           predicate=None) -> Message | None:
+        """Return the next ``mtype`` message matching ``predicate``, or ``None`` on timeout."""
+        loop = asyncio.get_running_loop()
+        end = loop.time() + timeout
+        async with self.link.subscribe(mtype, sysid=self.sysid) as sub:
+            while (left := end - loop.time()) > 0:
+                msg = await sub.get(timeout=left)
+                if msg is not None and (predicate is None or predicate(msg)):
+                    return msg
+        return None
+
+    # -- commands -------------------------------------------------------------------------
+    async def command_long(self, command: int, p1: float = 0, p2: float = 0, p3: float = 0,
+                           p4: float = 0, p5: float = 0, p6: float = 0, p7: float = 0, *,
+                           retries: int = 3, timeout_s: float = 1.0) -> Message:
+        """Send COMMAND_LONG and return its ACCEPTED COMMAND_ACK (raises CommandError)."""
+        return await send_command(self.link, self.sysid, command, (p1, p2, p3, p4, p5, p6, p7),
+                                  target_component=self.compid, retries=retries,
+                                  timeout_s=timeout_s)
+
+    async def command_int(self, command: int, frame: int, p1: float = 0, p2: float = 0,
+                          p3: float = 0, p4: float = 0, x: float = 0, y: float = 0,
+                          z: float = 0, *, retries: int = 3, timeout_s: float = 1.0) -> Message:
+        """Send COMMAND_INT (x/y in degrees for global frames) and return the ACK."""
+        return await send_command(self.link, self.sysid, command, (p1, p2, p3, p4, x, y, z),
+                                  target_component=self.compid, use_int=True, frame=frame,
+                                  retries=retries, timeout_s=timeout_s)
+
+    async def _wait_heartbeat(self, pred, timeout: float) -> bool:
+        loop = asyncio.get_running_loop()
+        end = loop.time() + timeout
+        while not pred(self._tm.fields):
+            if (left := end - loop.time()) <= 0:
+                return False
+            self._hb_event.clear()
+            try:
+                async with asyncio.timeout(left):
+                    await self._hb_event.wait()
+            except TimeoutError:
+                return pred(self._tm.fields)
+        return True
+
+    async def set_mode(self, name: str, *, timeout: float = 5.0) -> None:
+        """Switch mode by name (ArduCopter/Rover tables), confirmed by HEARTBEAT.custom_mode.
+
+        Uses COMMAND_LONG DO_SET_MODE, falling back to SET_MODE when unsupported.
+
+        Raises
+        ------
+        ModeError
+            Unknown name, or the HEARTBEAT never showed the mode.
+        CommandError
+            The vehicle refused the mode (MAV_RESULT_FAILED).
+        """
+        try:
+            number = mode_number(self.kind, name)
+        except ValueError as exc:
+            raise ModeError(name, str(exc)) from None
+        try:
+            await self.command_long(MavCmd.DO_SET_MODE, 1, number)
+        except CommandError as exc:
+            if not isinstance(exc, CommandTimeout) and exc.result != MavResult.UNSUPPORTED:
+                raise
+            await self.link.send(message("SET_MODE", target_system=self.sysid, base_mode=1,
+                                         custom_mode=number))
+        if not await self._wait_heartbeat(lambda f: f.get("custom_mode") == number, timeout):
+            raise ModeError(name, f"HEARTBEAT did not show custom_mode {number} in {timeout} s")
+
+    async def arm(self, *, force: bool = False, timeout: float = 5.0) -> None:
+        """Arm (``force`` sends ArduPilot's 2989 to skip pre-arm checks); confirmed by HEARTBEAT."""
+        await self.command_long(MavCmd.COMPONENT_ARM_DISARM, 1,
+                                FORCE_ARM_MAGIC if force else 0)
+        if not await self._wait_heartbeat(lambda f: f.get("armed") is True, timeout):
+            raise CommandError(MavCmd.COMPONENT_ARM_DISARM, None, "HEARTBEAT never showed armed")
+
+    async def disarm(self, *, force: bool = False, timeout: float = 5.0) -> None:
+        """Disarm (``force`` sends 21196); confirmed by HEARTBEAT."""
+        await self.command_long(MavCmd.COMPONENT_ARM_DISARM, 0,
+                                FORCE_DISARM_MAGIC if force else 0)
+        if not await self._wait_heartbeat(lambda f: f.get("armed") is False, timeout):
+            raise CommandError(MavCmd.COMPONENT_ARM_DISARM, None, "HEARTBEAT still shows armed")
+
+    async def takeoff(self, alt_m: float) -> None:
+        """Copter: MAV_CMD_NAV_TAKEOFF to ``alt_m`` above home (GUIDED and armed first)."""
+        await self.command_long(MavCmd.NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
+
+    async def goto(self, lat_deg: float, lon_deg: float, alt_m: float = 0.0, *,
+                   frame: int = MavFrame.GLOBAL_RELATIVE_ALT_INT) -> None:
+        """GUIDED go-to with a position-only SET_POSITION_TARGET_GLOBAL_INT (no ACK exists).
+
+        ArduPilot ignores it unless the vehicle is in GUIDED.
+        """
+        if self._tm.fields.get("mode") != "GUIDED":
+            logger.warning("goto: %r is in %s, not GUIDED; ArduPilot will ignore it", self,
+                           self._tm.fields.get("mode"))
+        await self.link.send(message(
+            "SET_POSITION_TARGET_GLOBAL_INT", time_boot_ms=0, target_system=self.sysid,
+            target_component=self.compid, coordinate_frame=int(frame),
+            type_mask=POSITION_ONLY_MASK, lat_int=int(round(lat_deg * 1e7)),
+            lon_int=int(round(lon_deg * 1e7)), alt=float(alt_m)))
+
+    # -- message rates --------------------------------------------------------------------
+    async def set_message_rate(self, name: str, rate_hz: float) -> str:
+        """Ask for ``name`` at ``rate_hz`` (0 stops it).
+
+        Uses MAV_CMD_SET_MESSAGE_INTERVAL, falling back to REQUEST_DATA_STREAM; returns
+        ``"interval"`` or ``"stream"`` saying which worked.
+        """
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        try:
+            await self.command_long(MavCmd.SET_MESSAGE_INTERVAL, msg_id(name), interval_us,
+                                    retries=1, timeout_s=0.7)
+            return "interval"
+        except (CommandError, CommandTimeout) as exc:
+            logger.info("SET_MESSAGE_INTERVAL %s: %s; using REQUEST_DATA_STREAM", name, exc)
+        await self.link.send(message(
+            "REQUEST_DATA_STREAM", target_system=self.sysid, target_component=self.compid,
+            req_stream_id=STREAM_OF_MESSAGE.get(name, 0), req_message_rate=int(round(rate_hz)),
+            start_stop=1 if rate_hz > 0 else 0))
+        return "stream"
+
+    async def request_telemetry(self, rate_hz: float = 4.0) -> None:
+        """Ask for the messages behind :attr:`state` at ``rate_hz``."""
+        for name in TELEMETRY_MESSAGES:
+            await self.set_message_rate(name, rate_hz)
+
+    # -- parameters -----------------------------------------------------------------------
+    async def get_param(self, name: str, *, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """Read a parameter (PARAM_REQUEST_READ -> PARAM_VALUE)."""
+        value, _ = await read_param(self.link, self.sysid, name, target_component=self.compid,
+                                    timeout_s=timeout_s, retries=retries)
+        return value
+
+    async def set_param(self, name: str, value: float, *, timeout_s: float = 1.0,
+                        retries: int = 3) -> float:
+        """Write a parameter, confirmed by PARAM_VALUE; return the confirmed value.
+
+        The type is read from the vehicle first so integer parameters keep their type.
+        """
+        _, ptype = await read_param(self.link, self.sysid, name, target_component=self.compid,
+                                    timeout_s=timeout_s, retries=retries)
+        return await write_param(self.link, self.sysid, name, value, param_type=ptype,
+                                 target_component=self.compid, timeout_s=timeout_s,
+                                 retries=retries)
+
+    # -- missions -------------------------------------------------------------------------
+    async def upload_mission(self, items: Sequence[MissionItem], *,
+                             mission_type: int = MissionType.MISSION,
+                             verify: bool = True) -> mt.UploadReport:
+        """Upload items (seq 0 = home placeholder for MISSION) and verify by download."""
+        return await mt.upload(self.link, self.sysid, items, target_component=self.compid,
+                               mission_type=mission_type, params=self.transfer_params,
+                               verify=verify)
+
+    async def download_mission(self, *, mission_type: int = MissionType.MISSION
+                               ) -> list[MissionItem]:
+        """Download the items (seq 0 is home for MISSION)."""
+        return await mt.download(self.link, self.sysid, target_component=self.compid,
+                                 mission_type=mission_type, params=self.transfer_params)
+
+    async def clear_mission(self, *, mission_type: int = MissionType.MISSION) -> None:
+        """MISSION_CLEAR_ALL, confirmed by MISSION_ACK."""
+        await mt.clear(self.link, self.sysid, target_component=self.compid,
+                       mission_type=mission_type, params=self.transfer_params)
+
+    async def set_current(self, seq: int, *, timeout: float = 3.0) -> None:
+        """Make ``seq`` the current mission item.
+
+        MAV_CMD_DO_SET_MISSION_CURRENT; if unsupported or unanswered, MISSION_SET_CURRENT
+        confirmed by a MISSION_CURRENT echo with that seq.
+        """
+        try:
+            await self.command_long(MavCmd.DO_SET_MISSION_CURRENT, seq, 0, retries=2,
+                                    timeout_s=0.7)
+            return
+        except CommandTimeout:
+            pass
+        except CommandError as exc:
+            if exc.result != MavResult.UNSUPPORTED:
+                raise MissionTransferError(None, "set_current", seq, str(exc)) from exc
+        await self._set_current_legacy(seq, timeout)
+
+    async def _set_current_legacy(self, seq: int, timeout: float) -> None:
+        loop = asyncio.get_running_loop()
+        end = loop.time() + timeout
+        msg = message("MISSION_SET_CURRENT", target_system=self.sysid,
+                      target_component=self.compid, seq=seq)
+        async with self.link.subscribe("MISSION_CURRENT", sysid=self.sysid) as sub:
+            while (left := end - loop.time()) > 0:
+                await self.link.send(msg)
+                until = loop.time() + min(0.5, left)
+                while (w := until - loop.time()) > 0:
+                    got = await sub.get(timeout=w)
+                    if got is not None and int(got.seq) == seq:
+                        return
+        raise MissionTransferTimeout(None, "set_current", seq,
+                                     f"no MISSION_CURRENT with seq {seq} in {timeout} s")
