@@ -1,0 +1,123 @@
+"""File outputs of the road map (the I/O edge of :class:`gcs.roads.roadmap.RoadMapper`)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import pathlib
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from gcs.geo.georef import GeoReference
+from gcs.roads import vectorize
+
+if TYPE_CHECKING:
+    from gcs.roads.roadmap import RoadMapper
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["write_road_outputs", "write_geotiff", "overlay"]
+
+#: Centrelines and polygons are traced on a raster at most this many pixels on its longer side.
+VECTOR_MAX_PX = 2000
+
+
+def _gdal_transform(georef: GeoReference, w: int, h: int) -> tuple[float, ...]:
+    if georef.is_affine:
+        return georef.affine_gdal()
+    # least-squares affine over a grid of the raster (homography georeference)
+    xs, ys = np.meshgrid(np.linspace(0, max(w - 1, 1), 9), np.linspace(0, max(h - 1, 1), 9))
+    e, n = georef.pixel_to_crs(xs.ravel(), ys.ravel())
+    a = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)], -1)
+    ce, *_ = np.linalg.lstsq(a, e, rcond=None)
+    cn, *_ = np.linalg.lstsq(a, n, rcond=None)
+    logger.warning("roads.tif: homography georeference approximated by an affine transform")
+    x0 = ce[2] - 0.5 * ce[0] - 0.5 * ce[1]
+    y0 = cn[2] - 0.5 * cn[0] - 0.5 * cn[1]
+    return (float(x0), float(ce[0]), float(ce[1]), float(y0), float(cn[0]), float(cn[1]))
+
+
+def write_geotiff(path: pathlib.Path, raster: npt.NDArray[np.uint8], georef: GeoReference) -> None:
+    """Single-band uint8 GeoTIFF (0 = no road, 255 = road) in ``EPSG:georef.epsg``."""
+    import rasterio
+    from rasterio.transform import Affine
+
+    h, w = raster.shape
+    transform = Affine.from_gdal(*_gdal_transform(georef, w, h))
+    with rasterio.open(
+        path, "w", driver="GTiff", width=w, height=h, count=1, dtype="uint8",
+        crs=f"EPSG:{georef.epsg}", transform=transform, compress="deflate", nodata=None,
+    ) as dst:
+        dst.write(raster, 1)
+
+
+def overlay(mosaic_bgr: npt.ArrayLike | None, road: npt.NDArray[np.bool_], seen: npt.NDArray[np.bool_]) -> npt.NDArray[np.uint8]:
+    """Roads in green (observed non-road darkened slightly) over the mosaic."""
+    h, w = road.shape
+    if mosaic_bgr is None:
+        base = np.full((h, w, 3), 96, np.uint8)
+    else:
+        m = np.asarray(mosaic_bgr)
+        base = m[..., :3].astype(np.uint8) if m.ndim == 3 else np.repeat(m[..., None], 3, 2).astype(np.uint8)
+        if base.shape[:2] != (h, w):
+            raise ValueError(f"mosaic shape {base.shape[:2]} does not match canvas {(h, w)}")
+    out = base.copy()
+    colour = np.array([40, 220, 40], np.float32)
+    out[road] = (0.45 * base[road].astype(np.float32) + 0.55 * colour).astype(np.uint8)
+    return out
+
+
+def write_road_outputs(
+    mapper: "RoadMapper",
+    out_dir: str | pathlib.Path,
+    canvas: Any,
+    georef: GeoReference,
+    mosaic_bgr: npt.ArrayLike | None,
+    *,
+    prior_geojson: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """See :meth:`gcs.roads.roadmap.RoadMapper.write_outputs`."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    road = mapper.raster(canvas)
+    seen = mapper.seen(canvas) > 0
+    h, w = road.shape
+    road_u8 = road.astype(np.uint8) * 255
+    files = {}
+    files["roads.png"] = out / "roads.png"
+    if not cv2.imwrite(str(files["roads.png"]), road_u8):
+        raise OSError(f"{files['roads.png']}: cannot write")
+    files["roads.tif"] = out / "roads.tif"
+    write_geotiff(files["roads.tif"], road_u8, georef)
+    files["roads_overlay.png"] = out / "roads_overlay.png"
+    if not cv2.imwrite(str(files["roads_overlay.png"]), overlay(mosaic_bgr, road, seen)):
+        raise OSError(f"{files['roads_overlay.png']}: cannot write")
+
+    # vectors on a bounded raster, mapped back to full-resolution pixels
+    f = min(1.0, VECTOR_MAX_PX / max(h, w, 1))
+    small = road if f == 1.0 else cv2.resize(road.astype(np.uint8), (max(1, round(w * f)), max(1, round(h * f))),
+                                             interpolation=cv2.INTER_NEAREST).astype(bool)
+    lines = [ln / f for ln in vectorize.trace_polylines(vectorize.skeletonize(small), min_len_px=5.0)]
+    polys = [[r / f for r in rings] for rings in vectorize.mask_polygons(small, min_area_px=20.0)]
+    gsd = georef.gsd_m if georef.width else float(np.hypot(*georef.matrix[:2, 0]))
+    stats: dict[str, Any] = {
+        "frames": len(mapper.frames),
+        "frames_ok": sum(1 for fr in mapper.frames if fr.result.ok),
+        "road_px": int(road.sum()),
+        "road_area_m2": round(float(road.sum()) * gsd * gsd, 1),
+        "seen_area_m2": round(float(seen.sum()) * gsd * gsd, 1),
+        "centreline_km": round(sum(vectorize.polyline_length_m(ln, georef) for ln in lines) / 1000.0, 4),
+        "n_centrelines": len(lines),
+        "n_polygons": len(polys),
+    }
+    if prior_geojson is not None:
+        prior = vectorize.prior_lines_px(prior_geojson, georef)
+        stats.update(vectorize.prior_coverage(prior, road, seen, georef).to_dict())
+    fc = vectorize.roads_geojson(lines, polys, georef, properties=stats)
+    files["roads.geojson"] = out / "roads.geojson"
+    files["roads.geojson"].write_text(json.dumps(fc))
+    stats["files"] = {k: str(v) for k, v in files.items()}
+    return stats

@@ -1,0 +1,177 @@
+#!/usr/bin/env python3
+"""Train the default road classifier (``gcs/roads/model_v1.npz``) on PART of the shared masks.
+
+Only the ETH CIL *training* ids of :func:`gcs.roads.datasets.eth_cil_split` are read
+(every third tile is held out for validation and never seen here); the DeepGlobe
+pairs are not used at all. Optionally crops of synthetic worlds (``--world DIR``,
+``ortho.png`` + ``roads_truth.png``) are added; report synthetic accuracy only on a
+world with a different seed.
+
+Usage::
+
+    python tools/train_roads.py --eth ../shared/data/roads_eth_cil --out gcs/roads/model_v1.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import pathlib
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from gcs.roads.classifier import FEATURE_NAMES, FeatureParams, RoadModel, compute_features, work_scale  # noqa: E402
+from gcs.roads.datasets import LabelledImage, eth_cil_ids, eth_cil_split, load_eth_cil  # noqa: E402
+from gcs.roads.detect import DetectParams, detect_roads  # noqa: E402
+from gcs.roads.metrics import Scores, score_masks, seed_from_mask  # noqa: E402
+
+
+#: Assumed ETH CIL ground sample distance (roads ~30 px wide, streets ~9 m).
+ETH_GSD_M = 0.3
+
+
+def world_crops(world_dir: pathlib.Path, n: int, size: tuple[int, int], rng: np.random.Generator) -> list[LabelledImage]:
+    """Random ``size`` (w, h) crops of a world's ortho with its road truth (crops holding road)."""
+    ortho = cv2.imread(str(world_dir / "ortho.png"), cv2.IMREAD_COLOR)
+    truth = cv2.imread(str(world_dir / "roads_truth.png"), cv2.IMREAD_GRAYSCALE)
+    if ortho is None or truth is None:
+        raise SystemExit(f"{world_dir}: needs ortho.png and roads_truth.png")
+    w, h = size
+    out: list[LabelledImage] = []
+    tries = 0
+    while len(out) < n and tries < 50 * n:
+        tries += 1
+        x = int(rng.integers(0, ortho.shape[1] - w))
+        y = int(rng.integers(0, ortho.shape[0] - h))
+        m = truth[y : y + h, x : x + w] >= 128
+        if m.mean() < 0.02:
+            continue
+        out.append(LabelledImage(f"{world_dir.name}_{x}_{y}", ortho[y : y + h, x : x + w].copy(), m))
+    return out
+
+
+def samples(
+    data: list[LabelledImage], fp: FeatureParams, per_image: int, rng: np.random.Generator,
+    gsds: tuple[float, ...] = (ETH_GSD_M,),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feature rows and labels: each image with its max-distance seed, random road seeds, and no seed,
+    at each of the assumed ground sample distances ``gsds`` (scale augmentation)."""
+    xs, ys = [], []
+    for d, gsd in ((d, g) for d in data for g in gsds):
+        seed = seed_from_mask(d.mask)
+        eroded = cv2.erode(d.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        pts = np.argwhere(eroded if eroded.any() else d.mask)
+        rand_seeds = [(int(p[1]), int(p[0])) for p in pts[rng.choice(len(pts), size=min(3, len(pts)), replace=False)]]
+        for seeds in ([seed] if seed else [], rand_seeds, []):
+            f = compute_features(d.image_bgr, seeds, fp, gsd_m=gsd)
+            hs, ws = f.shape[:2]
+            lab = cv2.resize(d.mask.astype(np.float32), (ws, hs), interpolation=cv2.INTER_AREA) >= 0.5
+            idx = rng.choice(hs * ws, size=min(per_image, hs * ws), replace=False)
+            xs.append(f.reshape(-1, f.shape[-1])[idx])
+            ys.append(lab.ravel()[idx])
+    return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
+
+
+def train_mlp(
+    x: np.ndarray, y: np.ndarray, hidden: int, epochs: int, rng: np.random.Generator, lr: float = 3e-3
+) -> dict[str, np.ndarray]:
+    """Adam on binary cross-entropy; returns the weights (standardisation included)."""
+    mean = x.mean(0).astype(np.float32)
+    std = (x.std(0) + 1e-3).astype(np.float32)
+    xn = ((x - mean) / std).astype(np.float32)
+    n, f = xn.shape
+    params = {
+        "w1": (rng.standard_normal((f, hidden)) * np.sqrt(2.0 / f)).astype(np.float32),
+        "b1": np.zeros(hidden, np.float32),
+        "w2": (rng.standard_normal(hidden) * np.sqrt(1.0 / hidden)).astype(np.float32),
+        "b2": np.zeros((), np.float32),
+    }
+    m = {k: np.zeros_like(v) for k, v in params.items()}
+    v = {k: np.zeros_like(v) for k, v in params.items()}
+    b1_, b2_, eps, t, batch = 0.9, 0.999, 1e-8, 0, 2048
+    for ep in range(epochs):
+        order = rng.permutation(n)
+        loss_sum = 0.0
+        for s in range(0, n, batch):
+            bi = order[s : s + batch]
+            xb, yb = xn[bi], y[bi]
+            hpre = xb @ params["w1"] + params["b1"]
+            h = np.maximum(hpre, 0)
+            z = h @ params["w2"] + params["b2"]
+            p = 1.0 / (1.0 + np.exp(-z))
+            loss_sum += float(-(yb * np.log(p + 1e-7) + (1 - yb) * np.log(1 - p + 1e-7)).sum())
+            dz = (p - yb) / len(bi)
+            grads = {"w2": h.T @ dz, "b2": np.asarray(dz.sum(), np.float32)}
+            dh = np.outer(dz, params["w2"]) * (hpre > 0)
+            grads["w1"] = xb.T @ dh
+            grads["b1"] = dh.sum(0)
+            t += 1
+            for k in params:
+                m[k] = b1_ * m[k] + (1 - b1_) * grads[k]
+                v[k] = b2_ * v[k] + (1 - b2_) * grads[k] ** 2
+                mh = m[k] / (1 - b1_**t)
+                vh = v[k] / (1 - b2_**t)
+                params[k] = (params[k] - lr * mh / (np.sqrt(vh) + eps)).astype(np.float32)
+        print(f"epoch {ep + 1}/{epochs}: loss {loss_sum / n:.4f}", file=sys.stderr)
+    return {"mean": mean, "std": std, **params}
+
+
+def tune_threshold(model: RoadModel, data: list[LabelledImage]) -> tuple[float, float]:
+    """The probability cut with the best mean IoU of the full detector on the TRAINING images."""
+    best = (0.5, -1.0)
+    for thr in np.arange(0.05, 0.55, 0.05):
+        params = DetectParams(mode="default", threshold=float(thr), gsd_m=ETH_GSD_M)
+        sc = [score_masks(detect_roads(d.image_bgr, [seed_from_mask(d.mask)], params=params, model=model).mask, d.mask)
+              for d in data]
+        miou = Scores.mean(sc).iou
+        print(f"threshold {thr:.2f}: train mean IoU {miou:.3f}", file=sys.stderr)
+        if miou > best[1]:
+            best = (float(thr), miou)
+    return best
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--eth", type=pathlib.Path, required=True, help="roads_eth_cil folder (training ids only are read)")
+    ap.add_argument("--world", type=pathlib.Path, action="append", default=[], help="synthetic world folder(s) to add crops of")
+    ap.add_argument("--world-crops", type=int, default=16, help="crops per world (640x480)")
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("gcs/roads/model_v1.npz"))
+    ap.add_argument("--hidden", type=int, default=24)
+    ap.add_argument("--epochs", type=int, default=8)
+    ap.add_argument("--per-image", type=int, default=6000, help="pixels sampled per image and seed variant")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--gsd-aug", type=float, nargs="*", default=[ETH_GSD_M, 0.16],
+                    help="assumed ETH ground sample distances to extract features at (scale augmentation)")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    rng = np.random.default_rng(args.seed)
+    t0 = time.perf_counter()
+    train_ids, hold_ids = eth_cil_split(eth_cil_ids(args.eth))
+    print(f"training on {len(train_ids)} ETH CIL tiles; {len(hold_ids)} held out: {' '.join(hold_ids)}", file=sys.stderr)
+    data = load_eth_cil(args.eth, train_ids)
+    for wd in args.world:
+        data += world_crops(wd, args.world_crops, (640, 480), rng)
+    fp = FeatureParams()
+    x, y = samples(data, fp, args.per_image, rng, tuple(args.gsd_aug))
+    print(f"{len(y)} samples, road share {y.mean():.3f}", file=sys.stderr)
+    w = train_mlp(x, y, args.hidden, args.epochs, rng)
+    model = RoadModel(mean=w["mean"], std=w["std"], w1=w["w1"], b1=w["b1"], w2=w["w2"], b2=float(w["b2"]),
+                      threshold=0.5, feature_names=FEATURE_NAMES, version="v1", feature_params=fp)
+    thr, miou = tune_threshold(model, data)
+    model = dataclasses.replace(model, threshold=thr)
+    model.save(args.out)
+    print(f"wrote {args.out} ({args.out.stat().st_size} B): threshold {thr:.2f}, train mean IoU {miou:.3f}, "
+          f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
