@@ -1,0 +1,25 @@
+"""HTTP status API of the GCS daemon (FastAPI over :class:`gcs.store.StateStore`)."""
+
+from gcs.api.app import (
+    ERROR_TABLE,
+    ApiError,
+    GcsServices,
+    InvalidRequest,
+    NotFound,
+    NotReady,
+    Unavailable,
+    create_app,
+)
+from gcs.api.server import ApiServer
+
+__all__ = [
+    "create_app",
+    "ApiServer",
+    "ApiError",
+    "NotFound",
+    "NotReady",
+    "InvalidRequest",
+    "Unavailable",
+    "ERROR_TABLE",
+    "GcsServices",
+]

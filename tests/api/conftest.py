@@ -1,0 +1,45 @@
+"""A real uvicorn server on a free loopback port, serving the API over a fresh store."""
+
+from __future__ import annotations
+
+import httpx
+import pytest
+
+from gcs.api import ApiServer, create_app
+from gcs.store import StateStore
+
+
+class Api:
+    """A running API: ``store``, ``url`` and an httpx ``client`` bound to it."""
+
+    def __init__(self, store: StateStore, server: ApiServer, client: httpx.Client):
+        self.store = store
+        self.server = server
+        self.client = client
+        self.url = server.url
+
+
+@pytest.fixture
+def make_api():
+    """Factory: ``make_api(services=None, store=None) -> Api``; everything is stopped afterwards."""
+    stack = []
+
+    def make(*, services=None, store: StateStore | None = None) -> Api:
+        store = store or StateStore()
+        server = ApiServer(create_app(store, services), port=0)
+        ctx = server.running_in_thread()
+        ctx.__enter__()
+        client = httpx.Client(base_url=server.url, timeout=5.0)
+        stack.append((ctx, client))
+        return Api(store, server, client)
+
+    yield make
+    for ctx, client in reversed(stack):
+        client.close()
+        ctx.__exit__(None, None, None)
+
+
+@pytest.fixture
+def api(make_api) -> Api:
+    """An API over an empty store, without daemon services."""
+    return make_api()
