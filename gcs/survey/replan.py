@@ -1,0 +1,130 @@
+"""Replanning during the mission (thesis §4.1.3): a new survey from the rover's position.
+
+When the mapped roads do not (yet) join the rover to its goal, the daemon asks
+for a new flight: the traveling wave is re-run from the rover's current
+position, roads known to be blocked are taken out of the prior network (so the
+shortest path, and with it the corridor, goes round them, and the aircraft does
+not re-photograph them), and road points inside the already mapped area are
+left out.
+
+Examples
+--------
+>>> import json, shapely
+>>> from gcs.survey.roadnet import parse_geojson_roads
+>>> from gcs.survey.camera import SITL_CAMERA, survey_geometry
+>>> roads = {"type": "LineString", "coordinates": [[10.0, 48.0], [10.01, 48.0]]}
+>>> net = parse_geojson_roads(json.dumps(roads))
+>>> geo = survey_geometry(SITL_CAMERA, alt_m=60.0)
+>>> mapped = shapely.box(9.99, 47.99, 10.005, 48.01)      # west half already mapped
+>>> plan = replan_survey(net, current_lonlat=(10.004, 48.0), goal_lonlat=(10.01, 48.0),
+...                      geometry=geo, mapped_lonlat=mapped)
+>>> bool(all(lon > 10.005 for lon, _ in plan.waypoints_lonlat()))
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from gcs.survey.camera import CameraGeometry
+from gcs.survey.corridor import build_corridor
+from gcs.survey.planner import SurveyParams, SurveyPlan, plan_from_corridor
+from gcs.survey.roadnet import RoadNetwork
+
+__all__ = ["ReplanParams", "replan_survey", "blocked_edge_mask", "project_geometry"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplanParams:
+    """Replanning knobs.
+
+    Parameters
+    ----------
+    blocked_radius_m : float
+        Road edges within this distance of a blocked point/polygon are removed.
+    """
+
+    blocked_radius_m: float = 15.0
+
+
+def project_geometry(network: RoadNetwork, geom_lonlat: object) -> object:
+    """Project a shapely geometry from (lon, lat) degrees to the network's metres."""
+    import shapely
+
+    return shapely.transform(geom_lonlat, lambda ll: network.to_xy(ll[:, 0], ll[:, 1]))
+
+
+def blocked_edge_mask(network: RoadNetwork, blocked_xy: object, radius_m: float) -> npt.NDArray[np.bool_]:
+    """Edges that pass within ``radius_m`` of the blocked geometry (metres)."""
+    import shapely
+
+    if blocked_xy is None or shapely.is_empty(blocked_xy) or network.n_edges == 0:
+        return np.zeros(network.n_edges, bool)
+    a, b = network.xy_m[network.edges[:, 0]], network.xy_m[network.edges[:, 1]]
+    lines = shapely.linestrings(np.stack((a, b), axis=1))
+    return np.asarray(shapely.dwithin(lines, blocked_xy, radius_m), bool)
+
+
+def replan_survey(
+    network: RoadNetwork,
+    *,
+    current_lonlat: tuple[float, float],
+    goal_lonlat: tuple[float, float],
+    geometry: CameraGeometry,
+    mapped_lonlat: object | None = None,
+    blocked_lonlat: Sequence[object] = (),
+    params: SurveyParams = SurveyParams(),
+    replan: ReplanParams = ReplanParams(),
+) -> SurveyPlan:
+    """Plan a new survey from the rover's current position.
+
+    Parameters
+    ----------
+    network : RoadNetwork
+        The prior road network.
+    current_lonlat, goal_lonlat : (lon, lat)
+        The rover's position now and its goal.
+    geometry : CameraGeometry
+    mapped_lonlat : shapely geometry (lon, lat), optional
+        Area already imaged and mapped (e.g. the union of image footprints): its road points are left out.
+    blocked_lonlat : sequence of shapely geometries (lon, lat)
+        Blocked spots (points or polygons): nearby roads are removed from the network.
+    params : SurveyParams
+        ``corridor.require_path`` is ignored: when blockages cut start from goal the
+        plan keeps the corridor box only (``plan.corridor.connected`` is False).
+
+    Returns
+    -------
+    SurveyPlan
+        With ``excluded_points`` (mapped points left out) and ``blocked_edges`` set.
+    """
+    import shapely
+
+    net = network
+    blocked_n = 0
+    if blocked_lonlat:
+        blocked_xy = project_geometry(network, shapely.union_all(list(blocked_lonlat)))
+        mask = blocked_edge_mask(network, blocked_xy, replan.blocked_radius_m)
+        blocked_n = int(mask.sum())
+        net = network.without_edges(mask)
+    start = network.to_xy(*current_lonlat)
+    goal = network.to_xy(*goal_lonlat)
+    cparams = dataclasses.replace(params.corridor, require_path=False)
+    corridor = build_corridor(net, start, goal, params=cparams)
+    excluded = 0
+    if mapped_lonlat is not None:
+        mapped_xy = project_geometry(network, mapped_lonlat)
+        pts = corridor.points_xy_m
+        inside = np.asarray(shapely.contains_xy(mapped_xy, pts[:, 0], pts[:, 1]), bool) if pts.size else np.zeros(0, bool)
+        excluded = int(inside.sum())
+        corridor = dataclasses.replace(corridor, points_xy_m=pts[~inside], on_path=corridor.on_path[~inside])
+    logger.info("replan: %d blocked edges removed, %d mapped points left out, connected=%s",
+                blocked_n, excluded, corridor.connected)
+    return plan_from_corridor(corridor, geometry, params=params, excluded_points=excluded, blocked_edges=blocked_n)
