@@ -1,0 +1,424 @@
+"""The thesis' modified RRT (§4.2.1), and a version of it that is reliable on large maps.
+
+Thesis algorithm (:func:`plan_thesis_rrt`): sample a random *road* pixel; connect it to its
+nearest tree node if that node is within a distance cap and the connecting segment crosses
+no non-road pixel; stop when a node is within a threshold of the goal and the segment to the
+goal is on road; smooth the path.
+
+Reliable version (:func:`plan_rrt`), same ingredients, organised so that no sample is wasted:
+
+* **Dynamic-domain sampling, sampled directly.** The thesis rejects samples farther than the
+  cap from the tree; on a 2000² map almost all uniform road samples are rejected. The
+  accepted samples are uniform over road pixels within the cap of the tree, and that is what
+  is drawn: the raster is cut into buckets of ``cap / 3``; each tree keeps its *frontier*
+  (road buckets next to a bucket it occupies, but not occupied yet); a sample is a uniform
+  road pixel of a uniformly chosen frontier bucket. Every sample is within the cap of the
+  tree and explores new ground, so the tree spreads over the road network like a wavefront.
+* **Spatial index.** Nodes are hashed in the same buckets; the nearest nodes of a sample
+  are looked up in the 5x5 buckets around it (the cap), not in the whole tree.
+* **Vectorised segment checks** (:mod:`gcs.routing.collision`): the few nearest candidates
+  are checked in one call and the nearest one with an on-road segment is the parent, so a
+  road on the other side of a kerb does not block growth.
+* **Goal bias**: with probability ``goal_bias`` the frontier bucket closest to the other
+  tree's root (or the goal) is expanded instead of a random one.
+* **Parent choice by cost** (RRT*'s choose-parent, without rewiring): among the candidates
+  with an on-road segment the one giving the least cost-to-root is the parent, so tree costs
+  track road distances.
+* **Connect-style bidirectional growth**: a tree grows from the start and one from the goal,
+  alternately; after each new node the other tree's nearby nodes are tried; once a segment
+  joins them, growth goes on for ``extra_growth`` more and the cheapest junction wins (``bidirectional=False`` gives the thesis' stop-within-a-
+  threshold-of-the-goal rule).
+* A bucket whose samples keep failing (``max_bucket_failures``) leaves the frontier until a
+  neighbouring bucket is newly reached. When both frontiers are empty the component is
+  exhausted and the result is ``unreachable`` (the route front-end checks connectivity first).
+
+References: S. M. LaValle, "Rapidly-exploring random trees", TR 98-11, 1998; J. J. Kuffner and
+S. M. LaValle, "RRT-Connect", ICRA 2000, doi:10.1109/ROBOT.2000.844730; A. Yershova et al.,
+"Dynamic-domain RRTs", ICRA 2005, doi:10.1109/ROBOT.2005.1570709.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from gcs.routing.collision import OffsetTable, offset_table, segment_free
+from gcs.routing.result import PlanResult, PlanStatus, path_length_px
+from gcs.routing.smooth import SmoothParams, shortcut
+
+__all__ = ["RrtParams", "ThesisRrtParams", "plan_rrt", "plan_thesis_rrt"]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RrtParams:
+    """Knobs of :func:`plan_rrt`.
+
+    Attributes
+    ----------
+    step_px : float
+        Distance cap between a node and its parent (the thesis' node-distance criterion).
+    goal_bias : float
+        Probability of expanding the frontier bucket nearest the target instead of a random one.
+    goal_tol_px : float
+        Single-tree mode: stop when a node is this close to the goal and sees it.
+    bidirectional : bool
+        Grow from both ends (RRT-Connect style) instead of a single tree.
+    neighbours : int
+        Nearest candidates tried (one vectorised segment check) for each sample.
+    max_bucket_failures : int
+        Failed samples after which a frontier bucket is dropped (until a neighbour is reached).
+    max_iters : int
+        Sample budget.
+    extra_growth : float
+        After the trees first meet, keep growing for this fraction of the iterations spent so
+        far and return the cheapest junction found (route choice, not just the first one).
+    smooth : SmoothParams or None
+        Shortcut smoothing of the raw tree path (``None``: return the raw path).
+    """
+
+    step_px: float = 30.0
+    goal_bias: float = 0.2
+    goal_tol_px: float = 30.0
+    bidirectional: bool = True
+    neighbours: int = 6
+    max_bucket_failures: int = 4
+    max_iters: int = 200_000
+    extra_growth: float = 0.3
+    smooth: SmoothParams | None = SmoothParams()
+
+    def __post_init__(self) -> None:
+        if not self.step_px >= 3:
+            raise ValueError(f"step_px must be >= 3, got {self.step_px}")
+        if not 0.0 <= self.goal_bias <= 1.0:
+            raise ValueError(f"goal_bias must be in [0, 1], got {self.goal_bias}")
+        if self.neighbours < 1 or self.max_iters < 1 or self.max_bucket_failures < 1:
+            raise ValueError("neighbours, max_iters and max_bucket_failures must be >= 1")
+
+
+class _Buckets:
+    """Road pixels grouped by square bucket, for uniform sampling inside a bucket."""
+
+    def __init__(self, mask: npt.NDArray[np.bool_], size_px: int) -> None:
+        self.size = size_px
+        h, w = mask.shape
+        self.nbx = (w + size_px - 1) // size_px
+        self.nby = (h + size_px - 1) // size_px
+        ys, xs = np.nonzero(mask)
+        bid = (ys // size_px) * self.nbx + xs // size_px
+        order = np.argsort(bid, kind="stable")
+        self.xs = xs[order].astype(np.int64)
+        self.ys = ys[order].astype(np.int64)
+        sb = bid[order]
+        nb = self.nbx * self.nby
+        self.start = np.searchsorted(sb, np.arange(nb), side="left")
+        self.count = np.searchsorted(sb, np.arange(nb), side="right") - self.start
+        self.start_l = self.start.tolist()
+        self.count_l = self.count.tolist()
+        self._near: dict[tuple[int, int], list[int]] = {}
+
+    def of(self, x: float, y: float) -> int:
+        return int(y) // self.size * self.nbx + int(x) // self.size
+
+    def neighbours(self, b: int, r: int = 1) -> list[int]:
+        key = (b, r)
+        got = self._near.get(key)
+        if got is not None:
+            return got
+        by, bx = divmod(b, self.nbx)
+        out: list[int] = []
+        self._near[key] = out
+        for yy in range(max(0, by - r), min(self.nby, by + r + 1)):
+            row = yy * self.nbx
+            for xx in range(max(0, bx - r), min(self.nbx, bx + r + 1)):
+                out.append(row + xx)
+        return out
+
+    def centre(self, b: int) -> tuple[float, float]:
+        by, bx = divmod(b, self.nbx)
+        return (bx + 0.5) * self.size, (by + 0.5) * self.size
+
+
+class _Tree:
+    """One RRT: nodes, parent links, node buckets and its sampling frontier."""
+
+    def __init__(self, buckets: _Buckets, root: tuple[int, int], target: tuple[float, float],
+                 max_fail: int) -> None:
+        self.bk = buckets
+        self.xs: list[int] = []
+        self.ys: list[int] = []
+        self.parent: list[int] = []
+        self.cost: list[float] = []
+        self.nodes_in: dict[int, list[int]] = {}
+        self.frontier: list[int] = []
+        self.pos: dict[int, int] = {}
+        self.fails: dict[int, int] = {}
+        self.max_fail = max_fail
+        self.target = target
+        self.heap: list[tuple[float, int]] = []
+        self.add(int(root[0]), int(root[1]), -1)
+
+    def _push_frontier(self, b: int) -> None:
+        if b in self.pos or b in self.nodes_in or self.bk.count_l[b] == 0:
+            return
+        self.pos[b] = len(self.frontier)
+        self.frontier.append(b)
+        self.fails[b] = 0
+        cx, cy = self.bk.centre(b)
+        heapq.heappush(self.heap, (math.hypot(cx - self.target[0], cy - self.target[1]), b))
+
+    def _drop_frontier(self, b: int) -> None:
+        i = self.pos.pop(b, None)
+        if i is None:
+            return
+        last = self.frontier.pop()
+        if last != b:
+            self.frontier[i] = last
+            self.pos[last] = i
+
+    def add(self, x: int, y: int, parent: int) -> int:
+        k = len(self.xs)
+        self.xs.append(x)
+        self.ys.append(y)
+        self.parent.append(parent)
+        self.cost.append(0.0 if parent < 0 else
+                         self.cost[parent] + math.hypot(x - self.xs[parent], y - self.ys[parent]))
+        b = self.bk.of(x, y)
+        lst = self.nodes_in.get(b)
+        if lst is None:
+            self.nodes_in[b] = [k]
+            self._drop_frontier(b)
+            for nb in self.bk.neighbours(b):
+                self._push_frontier(nb)
+        else:
+            lst.append(k)
+        return k
+
+    def fail(self, b: int) -> None:
+        if b in self.pos:
+            self.fails[b] += 1
+            if self.fails[b] >= self.max_fail:
+                self._drop_frontier(b)
+
+    def nearest_to_target(self) -> int | None:
+        while self.heap:
+            _, b = self.heap[0]
+            if b in self.pos:
+                return b
+            heapq.heappop(self.heap)
+        return None
+
+    def near(self, x: float, y: float, radius_b: int = 2) -> list[int]:
+        out: list[int] = []
+        for b in self.bk.neighbours(self.bk.of(x, y), radius_b):
+            lst = self.nodes_in.get(b)
+            if lst:
+                out.extend(lst)
+        return out
+
+    def branch(self, k: int) -> list[tuple[float, float]]:
+        out = []
+        while k >= 0:
+            out.append((self.xs[k], self.ys[k]))
+            k = self.parent[k]
+        return out  # node .. root
+
+
+def _best_free(mask: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
+               n: int, cap: float) -> tuple[int, float]:
+    """Among the ``n`` nearest nodes within ``cap`` whose segment to (x, y) is on road, the
+    one with the least cost-to-root through it; returns ``(node, cost)`` or ``(-1, inf)``."""
+    cand = tree.near(x, y)
+    if not cand:
+        return -1, math.inf
+    cxy = np.array([(tree.xs[c], tree.ys[c]) for c in cand], np.intp)
+    d = np.hypot(cxy[:, 0] - x, cxy[:, 1] - y)
+    order = np.argsort(d)[:n]
+    order = order[d[order] <= cap]
+    if len(order) == 0:
+        return -1, math.inf
+    free = table.free(mask, cxy[order], np.broadcast_to(np.array([x, y], np.intp), (len(order), 2)))
+    order = order[free]
+    if len(order) == 0:
+        return -1, math.inf
+    costs = np.fromiter((tree.cost[cand[o]] for o in order), float, len(order)) + d[order]
+    best = int(np.argmin(costs))
+    return int(cand[order[best]]), float(costs[best])
+
+
+class _Sampler:
+    """Pre-drawn uniform numbers from the injected generator (fast scalar access)."""
+
+    def __init__(self, rng: np.random.Generator, chunk: int = 8192) -> None:
+        self.rng, self.chunk = rng, chunk
+        self.buf: list[float] = []
+
+    def u(self) -> float:
+        if not self.buf:
+            self.buf = self.rng.random(self.chunk).tolist()
+        return self.buf.pop()
+
+
+def _grow(mask, table: OffsetTable, tree: _Tree, bk: _Buckets, smp: _Sampler, p: RrtParams) -> int:
+    """One sample for ``tree``; returns the new node index, -1 on failure, -2 when exhausted."""
+    if not tree.frontier:
+        return -2
+    b = tree.nearest_to_target() if smp.u() < p.goal_bias else None
+    if b is None:
+        b = tree.frontier[int(smp.u() * len(tree.frontier))]
+    i = bk.start_l[b] + int(smp.u() * bk.count_l[b])
+    x, y = int(bk.xs[i]), int(bk.ys[i])
+    par, _ = _best_free(mask, table, tree, x, y, p.neighbours, p.step_px)
+    if par < 0:
+        tree.fail(b)
+        return -1
+    return tree.add(x, y, par)
+
+
+def _finish(mask, raw: list[tuple[float, float]], goal, p: RrtParams, stats: dict) -> PlanResult:
+    raw_arr = np.asarray(raw, float)
+    stats["raw_length_px"] = path_length_px(raw_arr)
+    stats["raw_vertices"] = len(raw_arr)
+    path = shortcut(mask, raw_arr, params=p.smooth) if p.smooth is not None else raw_arr
+    return PlanResult.from_path(PlanStatus.EXACT, path, goal=goal, planner="rrt", stats=stats)
+
+
+def plan_rrt(
+    mask: npt.NDArray[np.bool_],
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    params: RrtParams = RrtParams(),
+    rng: np.random.Generator | int | None = None,
+) -> PlanResult:
+    """Plan a road path from ``start`` to ``goal`` (road pixels ``(x, y)``) with the RRT.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+        Drivable pixels.
+    start, goal : (int, int)
+        Pixel coordinates; must be road pixels.
+    params : RrtParams
+    rng : numpy Generator or seed
+        The only source of randomness.
+
+    Returns
+    -------
+    PlanResult
+        ``exact`` with the smoothed path, or ``unreachable`` (``stats['reason']``).
+    """
+    rng = np.random.default_rng(rng)
+    h, w = mask.shape
+    sx, sy, gx, gy = int(start[0]), int(start[1]), int(goal[0]), int(goal[1])
+    for what, (x, y) in (("start", (sx, sy)), ("goal", (gx, gy))):
+        if not (0 <= x < w and 0 <= y < h) or not mask[y, x]:
+            return PlanResult.unreachable(goal=(gx, gy), planner="rrt", reason=f"{what} not on road")
+    if segment_free(mask, (sx, sy), (gx, gy)):
+        return _finish(mask, [(sx, sy), (gx, gy)], (gx, gy), params, {"iterations": 0, "nodes": 2})
+    bk = _Buckets(mask, max(1, int(params.step_px // 3)))
+    smp = _Sampler(rng)
+    table = offset_table(int(math.ceil(params.step_px)))
+    ta = _Tree(bk, (sx, sy), (gx, gy), params.max_bucket_failures)
+    tb = _Tree(bk, (gx, gy), (sx, sy), params.max_bucket_failures) if params.bidirectional else None
+    trees = [ta] if tb is None else [ta, tb]
+    exhausted = [False] * len(trees)
+    best: tuple[float, int, int, int] | None = None  # (cost, tree index, node, other node)
+    stop_at = params.max_iters
+    it = 0
+    while it < stop_at:
+        it += 1
+        ti = it % len(trees)
+        if exhausted[ti]:
+            ti = 1 - ti
+        tree = trees[ti]
+        k = _grow(mask, table, tree, bk, smp, params)
+        if k == -2:
+            exhausted[ti] = True
+            if all(exhausted):
+                break
+            continue
+        if k < 0:
+            continue
+        x, y = tree.xs[k], tree.ys[k]
+        if tb is None:
+            if math.hypot(x - gx, y - gy) <= params.goal_tol_px and segment_free(mask, (x, y), (gx, gy)):
+                stats = {"iterations": it, "nodes": len(ta.xs)}
+                return _finish(mask, tree.branch(k)[::-1] + [(gx, gy)], (gx, gy), params, stats)
+            continue
+        other = trees[1 - ti]
+        j, c = _best_free(mask, table, other, x, y, params.neighbours, params.step_px)
+        if j >= 0 and (best is None or c + tree.cost[k] < best[0]):
+            if best is None:
+                stop_at = min(params.max_iters, int(it * (1.0 + params.extra_growth)) + 1)
+            best = (c + tree.cost[k], ti, k, j)
+    if best is not None:
+        _, ti, k, j = best
+        tree, other = trees[ti], trees[1 - ti]
+        a, b = (tree.branch(k), other.branch(j)) if ti == 0 else (other.branch(j), tree.branch(k))
+        stats = {"iterations": it, "nodes": sum(len(t.xs) for t in trees), "tree_cost_px": best[0]}
+        return _finish(mask, a[::-1] + b, (gx, gy), params, stats)
+    reason = "road component exhausted" if all(exhausted) else "iteration budget spent"
+    return PlanResult.unreachable(goal=(gx, gy), planner="rrt", reason=reason,
+                                  nodes=sum(len(t.xs) for t in trees))
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ThesisRrtParams:
+    """Knobs of :func:`plan_thesis_rrt` (the thesis' algorithm, vectorised with numpy).
+
+    ``step_px`` is the distance cap; samples farther than it from their nearest node are
+    skipped; ``goal_tol_px`` is the stop threshold.
+    """
+
+    step_px: float = 40.0
+    goal_tol_px: float = 40.0
+    max_iters: int = 20_000
+    smooth: SmoothParams | None = SmoothParams()
+
+
+def plan_thesis_rrt(
+    mask: npt.NDArray[np.bool_],
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    params: ThesisRrtParams = ThesisRrtParams(),
+    rng: np.random.Generator | int | None = None,
+) -> PlanResult:
+    """The thesis' RRT as described in §4.2.1 (baseline for ``bench/route.py``).
+
+    Uniform samples over road pixels; brute-force nearest node (numpy); distance cap;
+    segment-on-road check; stop within ``goal_tol_px`` of the goal; shortcut smoothing.
+    """
+    rng = np.random.default_rng(rng)
+    sx, sy, gx, gy = int(start[0]), int(start[1]), int(goal[0]), int(goal[1])
+    if not (mask[sy, sx] and mask[gy, gx]):
+        return PlanResult.unreachable(goal=(gx, gy), planner="thesis-rrt", reason="start or goal not on road")
+    ys, xs = np.nonzero(mask)
+    n_max = params.max_iters + 1
+    nx = np.empty(n_max)
+    ny = np.empty(n_max)
+    par = np.empty(n_max, np.int64)
+    nx[0], ny[0], par[0], n = sx, sy, -1, 1
+    pick = rng.integers(len(xs), size=params.max_iters)
+    for it in range(params.max_iters):
+        x, y = float(xs[pick[it]]), float(ys[pick[it]])
+        d2 = (nx[:n] - x) ** 2 + (ny[:n] - y) ** 2
+        j = int(np.argmin(d2))
+        if d2[j] > params.step_px**2 or not segment_free(mask, (nx[j], ny[j]), (x, y)):
+            continue
+        nx[n], ny[n], par[n] = x, y, j
+        n += 1
+        if math.hypot(x - gx, y - gy) <= params.goal_tol_px and segment_free(mask, (x, y), (gx, gy)):
+            chain, k = [], n - 1
+            while k >= 0:
+                chain.append((nx[k], ny[k]))
+                k = int(par[k])
+            raw = np.asarray(chain[::-1] + [(gx, gy)], float)
+            stats = {"iterations": it + 1, "nodes": n, "raw_length_px": path_length_px(raw)}
+            path = shortcut(mask, raw, params=params.smooth) if params.smooth is not None else raw
+            return PlanResult.from_path(PlanStatus.EXACT, path, goal=(gx, gy), planner="thesis-rrt", stats=stats)
+    return PlanResult.unreachable(goal=(gx, gy), planner="thesis-rrt", reason="iteration budget spent", nodes=n)
