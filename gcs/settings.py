@@ -1,0 +1,253 @@
+"""Daemon settings: one frozen dataclass, loadable from JSON with errors that name the field.
+
+Example ``gcs.json``::
+
+    {"copter_url": "tcp:127.0.0.1:5760", "rover_url": "tcp:127.0.0.1:5770",
+     "images_dir": "run/images", "out_dir": "run/out", "prior_roads": "world/prior_roads.geojson",
+     "rover_goal_lonlat": [149.170, -35.360], "survey_alt_m": 60, "api_port": 8080}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ["Settings", "SettingsError", "load_settings"]
+
+
+class SettingsError(ValueError):
+    """A setting is missing or invalid.
+
+    Parameters
+    ----------
+    field : str
+        The setting's name.
+    message : str
+        What is wrong.
+    source : str
+        The file (or "<settings>").
+    """
+
+    def __init__(self, field: str, message: str, source: str = "<settings>"):
+        self.field = field
+        self.message = message
+        self.source = source
+        super().__init__(f"{source}: setting {field!r}: {message}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """Everything the daemon needs (paths, links, survey and pipeline knobs).
+
+    Attributes
+    ----------
+    copter_url, rover_url : str or None
+        Connection strings (``tcp:HOST:PORT``, ``udpin:HOST:PORT`` ...); None = no such vehicle.
+    out_dir : pathlib.Path
+        Where mosaic/roads/route outputs and exported missions are written.
+    images_dir : pathlib.Path or None
+        Folder watched for new geotagged JPEGs.
+    prior_roads : pathlib.Path or None
+        Prior road network (GeoJSON / OSM) the survey is planned over.
+    rover_goal_lonlat : (lon, lat) or None
+        Where the rover must go.
+    rover_start_lonlat : (lon, lat) or None
+        Rover start if it has no position yet (else its reported position is used).
+    survey_alt_m, survey_speed_m_s : float
+        Survey flight height above home and ground speed.
+    camera : str
+        Survey camera name (``gcs.survey.camera.camera_by_name``; "sitl" = the simulator's).
+    overlap, sidelap : float
+        Front / side image overlap as fractions (0.6 = 60 %).
+    max_side_px : int or None
+        Downscale incoming images to this longer side before mosaicking.
+    fly_survey, drive_rover : bool
+        Upload *and start* the missions (False: upload only, the operator starts them).
+    api_host, api_port : str, int
+        Status API (port 0 = any free port).
+    poll_interval_s : float
+        Images folder polling period.
+    telemetry_interval_s : float
+        How often vehicle status is published.
+    outputs_every_frames : int
+        Rewrite mosaic/roads outputs (and replan the route) after this many new frames.
+    replan_min_interval_s : float
+        Minimum time between two route replans.
+    connect_timeout_s, retry_delay_s : float
+        Vehicle link: wait for the first HEARTBEAT; delay before reconnecting.
+    seed : int
+        Randomness of the planners (``np.random.default_rng(seed)``).
+    """
+
+    out_dir: pathlib.Path = pathlib.Path("gcs_out")
+    copter_url: str | None = "tcp:127.0.0.1:5760"
+    rover_url: str | None = "tcp:127.0.0.1:5770"
+    gcs_sysid: int = 255
+    gcs_compid: int = 190
+    images_dir: pathlib.Path | None = None
+    prior_roads: pathlib.Path | None = None
+    rover_goal_lonlat: tuple[float, float] | None = None
+    rover_start_lonlat: tuple[float, float] | None = None
+    survey_alt_m: float = 60.0
+    survey_speed_m_s: float = 8.0
+    camera: str = "sitl"
+    overlap: float = 0.6
+    sidelap: float = 0.3
+    max_side_px: int | None = None
+    fly_survey: bool = True
+    drive_rover: bool = True
+    api_host: str = "127.0.0.1"
+    api_port: int = 8080
+    poll_interval_s: float = 0.5
+    telemetry_interval_s: float = 0.5
+    outputs_every_frames: int = 5
+    replan_min_interval_s: float = 5.0
+    connect_timeout_s: float = 15.0
+    retry_delay_s: float = 2.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            object.__setattr__(self, f.name, _coerce(f.name, value, _hints()[f.name]))
+        self._validate()
+
+    def _validate(self) -> None:
+        for name in ("overlap", "sidelap"):
+            if not 0 <= getattr(self, name) < 1:
+                raise SettingsError(name, f"must be a fraction in [0, 1), got {getattr(self, name)}")
+        if self.max_side_px is not None and self.max_side_px < 16:
+            raise SettingsError("max_side_px", f"must be >= 16 or null, got {self.max_side_px}")
+        positive = ("survey_alt_m", "survey_speed_m_s", "poll_interval_s",
+                    "telemetry_interval_s", "connect_timeout_s")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise SettingsError(name, f"must be > 0, got {getattr(self, name)}")
+        for name in ("replan_min_interval_s", "retry_delay_s"):
+            if getattr(self, name) < 0:
+                raise SettingsError(name, f"must be >= 0, got {getattr(self, name)}")
+        if self.outputs_every_frames < 1:
+            raise SettingsError("outputs_every_frames", f"must be >= 1, got {self.outputs_every_frames}")
+        if not 0 <= self.api_port <= 65535:
+            raise SettingsError("api_port", f"must be 0..65535, got {self.api_port}")
+        for name in ("gcs_sysid", "gcs_compid"):
+            if not 1 <= getattr(self, name) <= 255:
+                raise SettingsError(name, f"must be 1..255, got {getattr(self, name)}")
+        for name in ("rover_goal_lonlat", "rover_start_lonlat"):
+            ll = getattr(self, name)
+            if ll is not None and not (-180 <= ll[0] <= 180 and -90 <= ll[1] <= 90):
+                raise SettingsError(name, f"expected (lon, lat) in degrees, got {ll}")
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "<settings>",
+                     base_dir: pathlib.Path | None = None) -> "Settings":
+        """Build from a dict (e.g. parsed JSON); relative paths are taken from ``base_dir``.
+
+        Raises
+        ------
+        SettingsError
+            Unknown key or invalid value (names the key and the source).
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise SettingsError(unknown[0], f"unknown setting (known: {', '.join(sorted(names))})", source)
+        values = dict(data)
+        if base_dir is not None:
+            for key in ("out_dir", "images_dir", "prior_roads"):
+                if isinstance(values.get(key), str) and not os.path.isabs(values[key]):
+                    values[key] = str(base_dir / values[key])
+        try:
+            return cls(**values)
+        except SettingsError as exc:
+            raise SettingsError(exc.field, exc.message, source) from None
+
+    def replace(self, **changes: Any) -> "Settings":
+        """A copy with some settings changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (paths as strings, tuples as lists)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = str(v) if isinstance(v, pathlib.Path) else list(v) if isinstance(v, tuple) else v
+        return out
+
+
+_HINTS: dict[str, Any] | None = None
+
+
+def _hints() -> dict[str, Any]:
+    global _HINTS
+    if _HINTS is None:
+        _HINTS = typing.get_type_hints(Settings)
+    return _HINTS
+
+
+def _coerce(name: str, value: Any, hint: Any) -> Any:
+    args = typing.get_args(hint)
+    optional = type(None) in args
+    if value is None:
+        if optional:
+            return None
+        raise SettingsError(name, "must not be null")
+    base = hint
+    if optional or isinstance(hint, types.UnionType):
+        base = next(a for a in args if a is not type(None))
+    if base is pathlib.Path:
+        if not isinstance(value, (str, os.PathLike)) or not str(value):
+            raise SettingsError(name, f"expected a path, got {value!r}")
+        return pathlib.Path(value)
+    if base is bool:
+        if not isinstance(value, bool):
+            raise SettingsError(name, f"expected true/false, got {value!r}")
+        return value
+    if base is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SettingsError(name, f"expected an integer, got {value!r}")
+        return value
+    if base is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise SettingsError(name, f"expected a finite number, got {value!r}")
+        return float(value)
+    if base is str:
+        if not isinstance(value, str) or not value:
+            raise SettingsError(name, f"expected a non-empty string, got {value!r}")
+        return value
+    if typing.get_origin(base) is tuple:
+        if (not isinstance(value, (list, tuple)) or len(value) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            raise SettingsError(name, f"expected [lon, lat], got {value!r}")
+        return (float(value[0]), float(value[1]))
+    return value
+
+
+def load_settings(path: str | os.PathLike[str], **overrides: Any) -> Settings:
+    """Read settings from a JSON file (relative paths are relative to the file).
+
+    Raises
+    ------
+    SettingsError
+        Unreadable file, invalid JSON (with line), unknown key or invalid value.
+    """
+    p = pathlib.Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SettingsError("file", f"cannot read: {exc.strerror or exc}", str(p)) from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SettingsError("json", f"invalid JSON at line {exc.lineno}: {exc.msg}", str(p)) from None
+    if not isinstance(data, dict):
+        raise SettingsError("json", "expected a JSON object", str(p))
+    data.update(overrides)
+    return Settings.from_mapping(data, source=str(p), base_dir=p.parent)
