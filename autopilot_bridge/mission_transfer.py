@@ -69,13 +69,16 @@ class TransferParams:
         Resend MISSION_COUNT / MISSION_REQUEST_LIST / MISSION_CLEAR_ALL this often until the
         vehicle answers.
     window : int
-        Upload: items sent ahead of the awaited one. Download: requests outstanding.
+        Upload: items sent ahead of the awaited one (go-back-N window).
+    download_window : int
+        Download: MISSION_REQUEST_INTs outstanding at once (selective repeat).
     min_retry_s, max_retry_s : float
         Bounds of the RTT-adaptive resend timer.
     initial_rtt_s : float
         RTT assumed before the first measurement.
     dup_suppress_s : float
-        A request for an item sent less than this long ago is not answered again.
+        A request for an item sent less than this long (or 1.5 smoothed RTTs) ago is not
+        answered again: that copy is still in flight.
     stall_timeout_s : float
         Give up after this long without progress (ArduPilot itself cancels after 8 s).
     max_restarts : int
@@ -85,7 +88,8 @@ class TransferParams:
     """
 
     handshake_retry_s: float = 0.12
-    window: int = 8
+    window: int = 12
+    download_window: int = 32
     min_retry_s: float = 0.04
     max_retry_s: float = 0.4
     initial_rtt_s: float = 0.05
@@ -274,7 +278,8 @@ class UploadMachine(_Machine):
             self.awaited = seq
             self._last_progress = now
         out: list[Message] = []
-        if now - self._last_sent.get(seq, -1e9) >= self.p.dup_suppress_s:
+        suppress = min(self.rtt.rto, max(self.p.dup_suppress_s, 1.5 * self.rtt.srtt))
+        if now - self._last_sent.get(seq, -1e9) >= suppress:
             out.append(self._item(seq, now))
         hi = min(self.n - 1, seq + self.p.window)
         out.extend(self._item(s, now) for s in range(max(self.sent_hi + 1, seq + 1), hi + 1))
@@ -381,7 +386,7 @@ class DownloadMachine(_Machine):
     def _fill(self, now: float) -> list[Message]:
         assert self.n is not None
         out = []
-        while len(self._asked) < self.p.window and self._next < self.n:
+        while len(self._asked) < self.p.download_window and self._next < self.n:
             if self._next not in self._got:
                 out.append(self._request(self._next, now))
             self._next += 1
@@ -457,8 +462,10 @@ class DownloadMachine(_Machine):
             self.deadline = min(self.deadline, self._last_progress + self.p.stall_timeout_s)
             return out
         rto = self.rtt.rto
-        out = [self._request(s, now) for s, t in sorted(self._asked.items()) if now - t >= rto]
+        out = [self._request(s, now) for s, t in sorted(self._asked.items())
+               if t + rto <= now + 1e-6]
         self._arm(now)
+        self.deadline = max(self.deadline, now + 1e-3)
         return out
 
 
