@@ -243,6 +243,8 @@ class PeerVehicle:
         if self.gen.random() < self.loss:
             return []
         t = m.get_type()
+        if getattr(m, "target_system", 0) not in (0, self.sysid):
+            return []                                # routed to another vehicle
         self.received_types.append(t)
         now = self._loop_time()
         if t == "HEARTBEAT":
