@@ -1,0 +1,166 @@
+"""The daemon's imagery, survey and route stages with the project's real modules, and its API."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+
+import httpx
+import numpy as np
+import pytest
+from pymavlink import mavwp
+
+from autopilot_bridge.missionfile import load_mission
+from gcs.daemon import Daemon, DefaultStages, RoadSnapshot, RoutePlan, route_geojson, route_mission_items
+from gcs.geo.crs import LocalFrame
+from gcs.geo.georef import GeoReference
+from gcs.settings import Settings
+from tests.conftest import shared_path
+
+ORIGIN_LONLAT = (149.165, -35.363)
+
+
+def _grid_snapshot(size_px: int = 200, gsd_m: float = 1.0) -> tuple[RoadSnapshot, LocalFrame]:
+    """A 3x3 street grid (roads 6 px wide every 80 px) georeferenced around ORIGIN_LONLAT."""
+    road = np.zeros((size_px, size_px), bool)
+    for c in (20, 100, 180):
+        road[:, c - 3:c + 3] = True
+        road[c - 3:c + 3, :] = True
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    e0, n0 = frame.to_xy(*ORIGIN_LONLAT)
+    g = GeoReference.from_origin(epsg=frame.epsg, east_m=float(e0), north_m=float(n0), gsd_m=gsd_m,
+                                 width=size_px, height=size_px)
+    return RoadSnapshot(road, g, frames=3), frame
+
+
+def _lonlat(g: GeoReference, col: float, row: float) -> tuple[float, float]:
+    lon, lat = g.pixel_to_lonlat(col, row)
+    return float(lon), float(lat)
+
+
+def test_route_on_a_road_snapshot_stays_on_road_and_reaches_the_goal():
+    snap, _ = _grid_snapshot()
+    stages = DefaultStages(Settings())
+    start, goal = _lonlat(snap.georef, 20, 190), _lonlat(snap.georef, 180, 20)  # opposite corners
+    plan = stages.plan_route(snap, start, goal)
+    assert plan.ok and plan.status == "exact"
+    cols, rows = snap.georef.lonlat_to_pixel(*np.array(plan.waypoints_lonlat).T)
+    assert math.hypot(cols[0] - 20, rows[0] - 190) < 2 and math.hypot(cols[-1] - 180, rows[-1] - 20) < 2
+    dense = np.linspace(0, 1, 50)
+    for (c0, r0), (c1, r1) in zip(zip(cols[:-1], rows[:-1]), zip(cols[1:], rows[1:])):
+        cs, rs = c0 + (c1 - c0) * dense, r0 + (r1 - r0) * dense
+        assert snap.road[np.round(rs).astype(int), np.round(cs).astype(int)].all()
+    # along the centrelines it is 160 + 170 = 330 m; corners may be cut inside the 6 m wide roads
+    assert 300 <= plan.length_m <= 335
+    poly_px = float(np.hypot(np.diff(cols), np.diff(rows)).sum())  # gsd 1 m/px
+    assert plan.length_m == pytest.approx(poly_px, rel=0.02)
+
+    blocked = snap.road.copy()
+    blocked[:, 60:140] = False  # cut every east-west street in the middle
+    cut = RoadSnapshot(blocked, snap.georef, frames=4)
+    res = stages.plan_route(cut, start, goal)
+    assert res.status == "unreachable" and not res.ok and "connected" in res.reason
+    far = stages.plan_route(snap, start, _lonlat(snap.georef, 900, 900))
+    assert far.status == "unreachable" and "outside the mapped area" in far.reason
+
+
+def test_route_mission_and_geojson(tmp_path):
+    wps = ((149.1650, -35.3630), (149.1660, -35.3630), (149.1660, -35.3620))
+    items = route_mission_items(wps, home_alt_msl_m=584.0, speed_m_s=3.0)
+    assert [(i.seq, i.command, i.frame) for i in items] == [(0, 16, 0), (1, 178, 2), (2, 16, 3), (3, 16, 3)]
+    assert (items[0].x, items[0].y, items[0].z) == (-35.3630, 149.1650, 584.0)
+    assert (items[3].x, items[3].y, items[3].z) == (-35.3620, 149.1660, 0.0)
+    geo = route_geojson(RoutePlan("exact", wps, 200.0), goal_lonlat=wps[-1])
+    assert geo["features"][0]["geometry"]["coordinates"] == [list(p) for p in wps]
+    assert geo["features"][1]["geometry"] == {"type": "Point", "coordinates": list(wps[-1])}
+
+
+def _prior_roads(path, frame: LocalFrame):
+    """A 3x3 grid of 400 m streets in the local UTM frame, as lon/lat GeoJSON."""
+    e0, n0 = frame.to_xy(*ORIGIN_LONLAT)
+    feats = []
+    for k in (0, 200, 400):
+        for a, b in (((k, 0), (k, 400)), ((0, k), (400, k))):
+            lon, lat = frame.to_lonlat(np.array([e0 + a[0], e0 + b[0]]), np.array([n0 + a[1], n0 + b[1]]))
+            feats.append({"type": "Feature", "properties": {"width_m": 6},
+                          "geometry": {"type": "LineString", "coordinates": [[float(x), float(y)] for x, y in zip(lon, lat)]}})
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    to_ll = lambda x, y: tuple(float(v) for v in frame.to_lonlat(e0 + x, n0 + y))  # noqa: E731
+    return to_ll
+
+
+def test_survey_stage_plans_an_exportable_mission(tmp_path):
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    stages = DefaultStages(Settings(prior_roads=tmp_path / "prior.geojson", survey_alt_m=60.0))
+    job = stages.plan_survey(to_ll(0, 0), to_ll(400, 400), home_lonlat=to_ll(0, 0), home_alt_msl_m=584.0)
+    cmds = [int(i.command) for i in job.items]
+    assert cmds[:4] == [16, 22, 178, 206] and cmds[-2:] == [206, 20]
+    assert job.items[0].z == 584.0 and job.items[3].param1 > 0
+    wps = [i for i in job.items[4:-2]]
+    assert len(wps) >= 2 and all(i.command == 16 and i.frame == 3 and i.z == 60.0 for i in wps)
+    for i in wps:  # every survey waypoint lies within the 400 m grid (plus a footprint margin)
+        x, y = frame.to_xy(i.y, i.x)
+        e0, n0 = frame.to_xy(*ORIGIN_LONLAT)
+        assert -100 <= x - e0 <= 500 and -100 <= y - n0 <= 500
+    assert job.survey["alt_m"] == 60.0 and len(job.survey["polygon_lonlat"]) >= 3
+
+
+async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
+    from tests.imagery import synth
+
+    tiles = shared_path("roads_eth_cil", "images")
+    ortho = synth.make_ortho(tiles)
+    shots = synth.render_sequence(ortho, tmp_path / "images", synth.lawnmower(ortho, n_lines=1, per_line=6),
+                                  rng=np.random.default_rng(0))
+    (tmp_path / "images" / "IMG_00098.jpg").write_bytes(shots[0].path.read_bytes()[:4000])  # truncated
+    (tmp_path / "images" / "IMG_00099.jpg").write_bytes(b"not a jpeg at all")
+    settings = Settings(out_dir=tmp_path / "out", images_dir=tmp_path / "images", copter_url=None, rover_url=None,
+                        api_port=0, outputs_every_frames=6, poll_interval_s=0.1)
+    daemon = Daemon(settings)
+    task = asyncio.create_task(daemon.run())
+    try:
+        await daemon.wait_started()
+        state = await daemon.store.wait_for(
+            lambda s: s.pipeline.images_ingested == 6 and s.pipeline.images_rejected_total == 2
+            and "roads.geojson" in s.artifacts, timeout=60)
+        async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
+            body = (await client.get("/status")).json()
+            p = body["pipeline"]
+            assert (p["images_ingested"], p["images_rejected"]) == (6, 2)
+            assert p["frames_registered"] + p["frames_geotag"] == 6 and p["frames_registered"] >= 4
+            assert sum(p["images_rejected_by_reason"].values()) == 2
+            assert any("truncated" in r for r in p["images_rejected_by_reason"])
+            assert p["road_km"] == state.pipeline.road_km
+            r = await client.get("/mosaic.png")
+            assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
+            assert r.content == (settings.out_dir / "mosaic.png").read_bytes()
+            r = await client.get("/roads.geojson")
+            assert r.status_code == 200 and r.json()["type"] == "FeatureCollection"
+            r = await client.get("/mission/survey.plan")
+            assert r.status_code == 409  # no survey without a goal and a copter
+    finally:
+        daemon.stop()
+        await asyncio.wait_for(task, 15)
+    assert daemon.store.closed and daemon.store.snapshot.notes[-1] == "daemon stopped"
+
+
+def test_exports_written_by_the_daemon_load_in_pymavlink(tmp_path):
+    """The daemon's mission export path (save_mission .waypoints + .plan) on a route mission."""
+    snap, _ = _grid_snapshot()
+    stages = DefaultStages(Settings())
+    plan = stages.plan_route(snap, _lonlat(snap.georef, 20, 20), _lonlat(snap.georef, 180, 180))
+    items = route_mission_items(plan.waypoints_lonlat, home_alt_msl_m=10.0)
+    daemon = Daemon(Settings(out_dir=tmp_path, copter_url=None, rover_url=None), serve_api=False)
+    from autopilot_bridge.missionfile import MissionFile
+
+    daemon._export_mission("rover_route", MissionFile.from_items(items), None, 10)
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(tmp_path / "rover_route.waypoints")) == len(items)
+    for it in items[1:]:
+        w = loader.wp(it.seq)
+        assert (w.command, w.frame) == (it.command, it.frame)
+        assert abs(w.x - it.x) < 1e-8 and abs(w.y - it.y) < 1e-8
+    plan_mf = load_mission(tmp_path / "rover_route.plan")
+    assert plan_mf.vehicle_type == 10 and len(plan_mf.items) == len(items)
