@@ -239,8 +239,8 @@ class SurveyPlan:
         return out
 
 
-def _feature(kind: str, coords: Any, **props: Any) -> dict[str, Any]:
-    return {"type": "Feature", "geometry": {"type": kind, "coordinates": coords}, "properties": props}
+def _feature(geom_type: str, coords: Any, **props: Any) -> dict[str, Any]:
+    return {"type": "Feature", "geometry": {"type": geom_type, "coordinates": coords}, "properties": props}
 
 
 def plan_survey(

@@ -1,0 +1,28 @@
+"""Survey planning over a prior road network (thesis §4.1): camera model, corridor, traveling-wave TSP, missions.
+
+Public API::
+
+    from gcs.survey import (load_road_network, survey_geometry, camera_by_name,
+                            plan_survey, SurveyParams, replan_survey)
+    net = load_road_network("roads.osm.pbf")
+    geo = survey_geometry(camera_by_name("sitl"), alt_m=60, overlap=0.5, sidelap=0.3, speed_m_s=8)
+    plan = plan_survey(net, net.to_xy(lon0, lat0), net.to_xy(lon1, lat1), geo, params=SurveyParams())
+    items = plan.mission_items()          # autopilot_bridge.types.MissionItem list, seq 0 = home
+"""
+
+from gcs.survey.camera import CAMERAS, Camera, CameraGeometry, camera_by_name, custom_camera, survey_geometry
+from gcs.survey.corridor import Corridor, CorridorParams, build_corridor, prune_covered
+from gcs.survey.mission import build_mission
+from gcs.survey.planner import SurveyParams, SurveyPlan, plan_from_corridor, plan_survey
+from gcs.survey.replan import ReplanParams, replan_survey
+from gcs.survey.roadnet import RoadNetwork, RoadNetworkError, RoadParams, load_road_network
+from gcs.survey.tsp import TspParams, closed_tour, open_tour
+from gcs.survey.wave import plan_lawnmower, plan_wave
+
+__all__ = [
+    "CAMERAS", "Camera", "CameraGeometry", "camera_by_name", "custom_camera", "survey_geometry",
+    "Corridor", "CorridorParams", "build_corridor", "prune_covered", "build_mission",
+    "SurveyParams", "SurveyPlan", "plan_from_corridor", "plan_survey", "ReplanParams", "replan_survey",
+    "RoadNetwork", "RoadNetworkError", "RoadParams", "load_road_network",
+    "TspParams", "closed_tour", "open_tour", "plan_lawnmower", "plan_wave",
+]

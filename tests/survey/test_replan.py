@@ -1,0 +1,73 @@
+"""Replanning from the rover's position: blocked roads go out of the network, mapped areas out of the survey."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import shapely
+
+from gcs.survey.camera import SITL_CAMERA, survey_geometry
+from gcs.survey.corridor import CorridorParams, segment_distance
+from gcs.survey.planner import SurveyParams, plan_survey
+from gcs.survey.replan import replan_survey
+from gcs.survey.roadnet import parse_geojson_roads
+
+# a ladder: two parallel east-west roads 0.004 deg (~445 m) apart joined by three rungs
+LON0, LAT0 = 10.0, 48.0
+ROADS = [
+    [[LON0, LAT0], [LON0 + 0.012, LAT0]],
+    [[LON0, LAT0 + 0.004], [LON0 + 0.012, LAT0 + 0.004]],
+    [[LON0, LAT0], [LON0, LAT0 + 0.004]],
+    [[LON0 + 0.006, LAT0], [LON0 + 0.006, LAT0 + 0.004]],
+    [[LON0 + 0.012, LAT0], [LON0 + 0.012, LAT0 + 0.004]],
+]
+GEO = survey_geometry(SITL_CAMERA, alt_m=60.0)
+PARAMS = SurveyParams(corridor=CorridorParams(corridor_m=60.0), global_tour=False)
+
+
+@pytest.fixture(scope="module")
+def ladder():
+    fc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"id": i}, "geometry": {"type": "LineString", "coordinates": c}}
+        for i, c in enumerate(ROADS)]}
+    return parse_geojson_roads(json.dumps(fc))
+
+
+def test_blocked_road_moves_the_path_round_it(ladder):
+    start, goal = (LON0, LAT0), (LON0 + 0.012, LAT0)
+    base = plan_survey(ladder, ladder.to_xy(*start), ladder.to_xy(*goal), GEO, params=PARAMS)
+    assert base.corridor.path_length_m == pytest.approx(0.012 * 111320 * np.cos(np.radians(48)), rel=0.01)
+    block = shapely.Point(LON0 + 0.009, LAT0)
+    plan = replan_survey(ladder, current_lonlat=start, goal_lonlat=goal, geometry=GEO, blocked_lonlat=[block],
+                         params=PARAMS)
+    assert plan.blocked_edges >= 1 and plan.corridor.connected
+    assert plan.corridor.path_length_m > base.corridor.path_length_m + 800  # up the rung and along the top road
+    bxy = ladder.to_xy(*block.coords[0])
+    path = plan.corridor.path_xy_m
+    assert min(segment_distance(bxy, a, b)[0] for a, b in zip(path[:-1], path[1:])) > 15.0
+    # the detour's far road is now in the survey
+    top = ladder.to_xy(LON0 + 0.009, LAT0 + 0.004)
+    assert np.hypot(*(plan.waypoints_xy_m - top).T).min() < GEO.cover_radius_m + 10.0
+
+
+def test_cut_network_keeps_the_box_and_says_not_connected(ladder):
+    blocks = [shapely.Point(LON0 + 0.006, LAT0 + 0.002), shapely.Point(LON0 + 0.009, LAT0),
+              shapely.Point(LON0 + 0.009, LAT0 + 0.004)]
+    plan = replan_survey(ladder, current_lonlat=(LON0 + 0.001, LAT0), goal_lonlat=(LON0 + 0.012, LAT0), geometry=GEO,
+                         blocked_lonlat=blocks, params=PARAMS)
+    assert not plan.corridor.connected and plan.summary()["connected"] is False
+    assert plan.waypoints_xy_m.shape[0] > 0
+
+
+def test_mapped_area_is_left_out_and_the_wave_starts_at_the_rover(ladder):
+    mapped = shapely.box(LON0 - 0.001, LAT0 - 0.001, LON0 + 0.0055, LAT0 + 0.001)
+    rover = (LON0 + 0.005, LAT0)
+    plan = replan_survey(ladder, current_lonlat=rover, goal_lonlat=(LON0 + 0.012, LAT0), geometry=GEO,
+                         mapped_lonlat=mapped, params=PARAMS)
+    assert plan.excluded_points > 0
+    ll = np.asarray(plan.waypoints_lonlat())
+    assert not np.any(shapely.contains_xy(mapped, ll[:, 0], ll[:, 1]))
+    np.testing.assert_allclose(plan.start_xy_m, ladder.to_xy(*rover), atol=0.5)
+    assert np.all(np.diff(plan.band_of) >= 0)
