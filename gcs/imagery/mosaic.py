@@ -71,7 +71,7 @@ class MosaicParams:
     max_shift_m: float = 30.0
     max_scale_dev: float = 0.25
     max_rot_dev_deg: float = 20.0
-    max_shape_dev: float = 0.04
+    max_shape_dev: float = 0.06
     bias_alpha: float = 0.3
     default_agl_m: float = 60.0
     feather_px: int = 24
@@ -115,6 +115,7 @@ class FrameResult:
     predicted_centre_px: tuple[float, float]
     neighbours: tuple[str, ...]
     attitude_known: bool
+    yaw_source: str = "exif"
 
     @property
     def H_raw_to_global(self) -> Mat:  # noqa: N802
@@ -145,10 +146,11 @@ class _Prediction:
     en_m: tuple[float, float]
     yaw_deg: float
     attitude_known: bool
+    yaw_source: str = "exif"
 
 
 class _RegFailed(Exception):
-    pass
+    """Registration failed: args are (reason, inliers, matches, neighbour names[, measured yaw deg])."""
 
 
 def _rms_corner_shift(a: Mat, b: Mat, w: int, h: int) -> float:
@@ -200,6 +202,7 @@ class Mosaicker:
         self._bias_px = np.zeros(2)
         self._ground_msl_m: float | None = None
         self._last_yaw_deg = 0.0
+        self._prefer_image_yaw = False
 
     # -- public -----------------------------------------------------------------------
     @property
@@ -259,12 +262,13 @@ class Mosaicker:
         if frame.image_bgr.ndim != 3 or frame.image_bgr.shape[0] < 16 or frame.image_bgr.shape[1] < 16:
             raise ValueError(f"{frame.name}: image must be HxWx3 and at least 16x16, got {frame.image_bgr.shape}")
         self._init_grid(frame)
-        pred = self._predict(frame)
+        hyps = self._hypotheses(frame)
+        pred = hyps[0]
         gray = cv2.cvtColor(frame.image_bgr, cv2.COLOR_BGR2GRAY)
         feats = detect(gray, self.params.features)
         nadir_pts = apply_h(pred.H_nadir, feats.pts_px) if len(feats) else np.zeros((0, 2))
         h, w = frame.image_bgr.shape[:2]
-        result = self._place(frame, pred, feats, nadir_pts, (w, h))
+        result, pred = self._place(frame, hyps, feats, nadir_pts, (w, h))
         self._store(frame, pred, result, feats, nadir_pts, (w, h))
         if self.window is not None:
             self.window.add(frame.image_bgr, result.H_raw_to_global)
@@ -295,11 +299,12 @@ class Mosaicker:
             return self.frames[-1].tag.alt_rel_m or self.params.default_agl_m
         return self.params.default_agl_m
 
-    def _predict(self, frame: Frame) -> _Prediction:
+    def _predict(self, frame: Frame, yaw_deg: float | None = None) -> _Prediction:
         assert self.local is not None
         t = frame.tag
         att = t.camera_attitude_deg
         roll, pitch, yaw = att if att is not None else (0.0, 0.0, self._last_yaw_deg)
+        yaw = yaw if yaw_deg is None else yaw_deg
         e, n = self.local.to_xy(t.lon_deg, t.lat_deg)
         k = frame.camera.K
         h_nadir = nadir_homography(k, roll, pitch)
@@ -308,7 +313,8 @@ class Mosaicker:
             origin_en_m=self.origin_en_m, res_m_px=self.res_m_px,
         )
         shift = np.array([[1.0, 0.0, self._bias_px[0]], [0.0, 1.0, self._bias_px[1]], [0.0, 0.0, 1.0]])
-        return _Prediction(h_nadir, shift @ h_raw, h_raw, (float(e), float(n)), yaw, att is not None)
+        return _Prediction(h_nadir, shift @ h_raw, h_raw, (float(e), float(n)), yaw, att is not None,
+                           "exif" if att is not None and yaw_deg is None else "previous frame")
 
     # -- registration -----------------------------------------------------------------
     def _neighbours(self, bbox: tuple[float, float, float, float]) -> list[PlacedFrame]:
@@ -321,7 +327,8 @@ class Mosaicker:
         order = [i for i in np.argsort(-area, kind="stable") if area[i] > 0 and len(self.frames[i].pos) > 0]
         return [self.frames[i] for i in order[: self.params.max_neighbours]]
 
-    def _coarse(self, nb: PlacedFrame, q_pred: Mat, desc: npt.NDArray[np.uint8], bbox: tuple[float, ...], gate_px: float) -> tuple[Mat, Mat]:
+    def _coarse(self, nb: PlacedFrame, q_pred: Mat, desc: npt.NDArray[np.uint8], bbox: tuple[float, ...], gate_px: float,
+                n_query: int | None) -> tuple[Mat, Mat]:
         """Ratio-test matches of the strongest features against one neighbour, gated by the prediction."""
         x0, y0, x1, y1 = bbox[0] - gate_px, bbox[1] - gate_px, bbox[2] + gate_px, bbox[3] + gate_px
         inside = (nb.pos[:, 0] > x0) & (nb.pos[:, 0] < x1) & (nb.pos[:, 1] > y0) & (nb.pos[:, 1] < y1)
@@ -329,7 +336,7 @@ class Mosaicker:
         bx0, by0, bx1, by1 = nb.bbox
         q_in = np.flatnonzero((q_pred[:, 0] > bx0 - gate_px) & (q_pred[:, 0] < bx1 + gate_px)
                               & (q_pred[:, 1] > by0 - gate_px) & (q_pred[:, 1] < by1 + gate_px))
-        q_in = q_in[: self.params.coarse_features]
+        q_in = q_in[:n_query]
         qi, ti = match_ratio(desc[q_in], nb.desc[ti_all], ratio=self.params.coarse_ratio)
         qi, ti = q_in[qi], ti_all[ti]
         ok = np.linalg.norm(q_pred[qi] - nb.pos[ti], axis=1) < gate_px
@@ -369,12 +376,15 @@ class Mosaicker:
             raise _RegFailed(f"only {len(feats)} features detected (blank, blurred or water?)", 0, 0, names)
         q_pred = apply_h(pred.H_pred, nadir_pts)
         h_c, inl, qi = None, np.zeros(0, bool), np.zeros(0, np.intp)
-        for nb in nbrs[:2]:  # the best-overlapping neighbour; the next if that fails
-            qi, dst = self._coarse(nb, q_pred, feats.desc, bbox, gate_px)
+        need = max(8, p.min_inliers // 2)
+        # the strongest features against the best-overlapping neighbour; then all of them; then the next neighbour
+        tries = [(nb, n) for nb in nbrs[:2] for n in (p.coarse_features, None)]
+        for nb, n_query in tries:
+            qi, dst = self._coarse(nb, q_pred, feats.desc, bbox, gate_px, n_query)
             h_c, inl = self._fit(nadir_pts[qi], dst, p.coarse_thresh_px)
-            if h_c is not None and inl.sum() >= max(6, p.min_inliers // 2):
+            if h_c is not None and inl.sum() >= need:
                 break
-        if h_c is None or inl.sum() < max(6, p.min_inliers // 2):
+        if h_c is None or inl.sum() < need:
             raise _RegFailed(f"coarse match: {int(inl.sum())} inliers of {len(qi)} ratio-test matches", int(inl.sum()), len(qi), names)
         qg, dg = self._guided(nbrs, apply_h(h_c, nadir_pts), feats.desc)
         h_f, inl_f = self._fit(nadir_pts[qg], dg, p.fine_thresh_px)
@@ -398,40 +408,68 @@ class Mosaicker:
             problems.append(f"shift {shift_m:.1f} m from the geotag > {p.max_shift_m} m")
         if abs(math.log(s_reg / s_pred)) > math.log1p(p.max_scale_dev):
             problems.append(f"scale {s_reg / s_pred:.2f}x the altitude's")
+        rot_only = not problems
         if pred.attitude_known and abs(dr) > p.max_rot_dev_deg:
             problems.append(f"rotation {dr:.1f} deg off the yaw")
+        else:
+            rot_only = False
         dev = _shape_dev(H, w, h)
         if dev > p.max_shape_dev:
             problems.append(f"shape {dev:.3f} off a similarity (skew/perspective)")
         if problems:
-            raise _RegFailed("homography rejected: " + "; ".join(problems), n_in, n_m, names)
+            raise _RegFailed("homography rejected: " + "; ".join(problems), n_in, n_m, names,
+                             (r_reg + 360.0) % 360.0 if rot_only and len(problems) == 1 else None)
 
-    def _place(self, frame: Frame, pred: _Prediction, feats: Features, nadir_pts: Mat, size: tuple[int, int]) -> FrameResult:
-        w, h = size
+    def _hypotheses(self, frame: Frame) -> list[_Prediction]:
+        """The tag's yaw, and the previous frame's image yaw when it differs (untrustworthy yaw tags)."""
+        first = self._predict(frame)
+        if not self.frames or not first.attitude_known:
+            return [first]
+        if abs((self._last_yaw_deg - first.yaw_deg + 180.0) % 360.0 - 180.0) < 10.0:
+            return [first]
+        alt = self._predict(frame, self._last_yaw_deg)
+        return [alt, first] if self._prefer_image_yaw else [first, alt]
+
+    def _place(self, frame: Frame, hyps: list[_Prediction], feats: Features, nadir_pts: Mat,
+               size: tuple[int, int]) -> tuple[FrameResult, _Prediction]:
         cam = frame.camera
         centre = (cam.cx_px, cam.cy_px)
-        c_pred = tuple(float(v) for v in apply_h(pred.H_pred, [centre])[0])
+        pred = hyps[0]
         if not self.frames:
             hm, status, n_in, n_m, err, names = pred.H_pred, "geotag", 0, 0, None, ()
         else:
-            try:
-                hm, n_in, n_m, names = self._register(pred, feats, nadir_pts, size)
-                status, err = "registered", None
-            except _RegFailed as exc:
-                err, n_in, n_m, names = exc.args
+            errors: list[tuple[object, ...]] = []
+            for hyp in hyps:
+                try:
+                    hm, n_in, n_m, names = self._register(hyp, feats, nadir_pts, size)
+                    status, err, pred = "registered", None, hyp
+                    break
+                except _RegFailed as exc:
+                    errors.append(exc.args)
+                    measured = exc.args[4] if len(exc.args) > 4 else None
+                    if measured is not None and len(hyps) < 4:  # consistent matches, only the yaw tag disagrees
+                        hyps.append(dataclasses.replace(self._predict(frame, measured), yaw_source="image (yaw tag off)"))
+            else:
+                err, n_in, n_m, names = errors[0]
+                if len(errors) > 1:
+                    err = "; ".join(f"{e[0]} (yaw from {h.yaw_source})" for e, h in zip(errors, hyps))
                 hm, status = pred.H_pred, "geotag"
                 logger.info("mosaic: %s placed from its geotag: %s", frame.name, err)
         c = tuple(float(v) for v in apply_h(hm, [centre])[0])
-        return FrameResult(frame.name, status, hm, pred.H_nadir, int(n_in), int(n_m), err, c, c_pred,  # type: ignore[arg-type]
-                           names, pred.attitude_known)
+        c_pred = tuple(float(v) for v in apply_h(pred.H_pred, [centre])[0])
+        res = FrameResult(frame.name, status, hm, pred.H_nadir, int(n_in), int(n_m), err, c, c_pred,  # type: ignore[arg-type]
+                          names, pred.attitude_known, pred.yaw_source)
+        return res, pred
 
     # -- bookkeeping ------------------------------------------------------------------
     def _store(self, frame: Frame, pred: _Prediction, res: FrameResult, feats: Features, nadir_pts: Mat, size: tuple[int, int]) -> None:
         pos = apply_h(res.H_img_to_global, nadir_pts) if len(feats) else np.zeros((0, 2))
+        # the nadir image's +x axis points along global angle `rot`, which equals the camera yaw
         _, rot = _local_similarity(res.H_img_to_global, size[0] / 2.0, size[1] / 2.0)
-        # image +x maps to global direction rot; heading (image up) is rot - 90 from east ... in NED yaw terms:
-        yaw = (rot + 360.0) % 360.0
-        self._last_yaw_deg = yaw if not pred.attitude_known else pred.yaw_deg
+        if res.status == "registered" or not self.frames:
+            self._last_yaw_deg = (rot + 360.0) % 360.0
+        if res.status == "registered":
+            self._prefer_image_yaw = res.yaw_source != "exif"
         if res.status == "registered":
             c_raw = apply_h(pred.H_pred_raw, [[frame.camera.cx_px, frame.camera.cy_px]])[0]
             a = self.params.bias_alpha

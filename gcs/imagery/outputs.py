@@ -1,0 +1,132 @@
+"""Write a pipeline's products: ``mosaic.png``, ``mosaic.tif``, ``frames.json``, ``georef.json``.
+
+``frames.json`` is ``{"frames": [...], "rejected": [{"file", "field", "reason"}], "summary": {...}}``;
+each frame entry carries ``file``, ``status`` (registered | geotag),
+``H_image_to_mosaic`` (the file's pixels -> ``mosaic.png`` pixels), the
+estimated and EXIF centre lat/lon, ``inliers`` and ``error``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import pathlib
+from collections.abc import Callable
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from gcs.geo.georef import GeoReference
+from gcs.imagery.pipeline import MosaicPipeline
+
+__all__ = ["write_geotiff", "write_mosaic_outputs"]
+
+logger = logging.getLogger(__name__)
+
+
+def write_geotiff(path: pathlib.Path, image_bgr: npt.NDArray[np.uint8], georef: GeoReference) -> None:
+    """Write an RGB GeoTIFF (alpha = painted pixels) with the georeference's affine transform."""
+    import rasterio
+    from rasterio.transform import Affine
+
+    if not georef.is_affine:
+        raise ValueError("write_geotiff: the georeference is a homography; GeoTIFF needs an affine model")
+    gt = georef.affine_gdal()
+    transform = Affine(gt[1], gt[2], gt[0], gt[4], gt[5], gt[3])
+    rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
+    alpha = np.where(image_bgr.any(axis=2), 255, 0).astype(np.uint8)
+    h, w = rgb.shape[:2]
+    with rasterio.open(path, "w", driver="GTiff", width=w, height=h, count=4, dtype="uint8",
+                       crs=f"EPSG:{georef.epsg}", transform=transform, compress="deflate", photometric="RGB") as ds:
+        for b in range(3):
+            ds.write(rgb[:, :, b], b + 1)
+        ds.write(alpha, 4)
+        ds.colorinterp = [rasterio.enums.ColorInterp.red, rasterio.enums.ColorInterp.green,
+                          rasterio.enums.ColorInterp.blue, rasterio.enums.ColorInterp.alpha]
+
+
+def write_mosaic_outputs(
+    out_dir: pathlib.Path,
+    pipe: MosaicPipeline,
+    load: Callable[[str], npt.NDArray[np.uint8]],
+    *,
+    scale: float = 1.0,
+    roads_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Render the full map and write every output; return the summary dict.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if missing.
+    pipe : MosaicPipeline
+        After all frames went through :meth:`MosaicPipeline.process`.
+    load : callable
+        ``load(file) -> BGR image`` for the re-render.
+    scale : float
+        Mosaic pixels per global-grid pixel.
+    roads_kwargs : dict, optional
+        Extra keyword arguments of the road mapper's ``write_outputs``.
+
+    Raises
+    ------
+    ValueError
+        No frame was placed.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if not pipe.placed:
+        raise ValueError("no frame could be placed (see the rejected list)")
+    fit = pipe.fit_georef(scale=scale)
+    mosaic = pipe.render(load, scale=scale)
+    cv2.imwrite(str(out_dir / "mosaic.png"), mosaic)
+    write_geotiff(out_dir / "mosaic.tif", mosaic, fit.georef)
+    (out_dir / "georef.json").write_text(fit.georef.dumps())
+    records = pipe.frame_records(fit.georef, scale=scale)
+    summary = _summary(pipe, fit.georef, records, mosaic.shape)
+    doc = {"frames": records, "rejected": [r.__dict__ for r in pipe.rejected], "summary": summary}
+    (out_dir / "frames.json").write_text(json.dumps(doc, indent=1))
+    if pipe.road_mapper is not None:
+        g2m = pipe.global_to_mosaic(scale=scale)
+        canvas = (-g2m[0, 2], -g2m[1, 2], mosaic.shape[1], mosaic.shape[0])
+        try:
+            summary["roads"] = _roads_outputs(pipe, out_dir, canvas, fit.georef, mosaic, scale, roads_kwargs or {})
+        except Exception as exc:  # noqa: BLE001 - keep the mosaic even if the road step fails
+            logger.exception("imagery: road outputs failed")
+            summary["roads_error"] = f"{type(exc).__name__}: {exc}"
+    return summary
+
+
+def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[float, float, int, int],
+                   georef: GeoReference, mosaic: npt.NDArray[np.uint8], scale: float, kw: dict[str, Any]) -> Any:
+    if scale != 1.0:
+        # road evidence lives in global px: write it on the global grid and let the georef follow
+        g2m = pipe.global_to_mosaic(scale=scale)
+        georef = GeoReference.from_matrix(georef.epsg, georef.matrix @ g2m, residual_rms_m=georef.residual_rms_m,
+                                          n_points=georef.n_points, model=georef.model)
+        x0, y0 = -g2m[0, 2] / scale, -g2m[1, 2] / scale
+        w, h = round(mosaic.shape[1] / scale), round(mosaic.shape[0] / scale)
+        mosaic = cv2.resize(mosaic, (w, h), interpolation=cv2.INTER_LINEAR)
+        canvas = (x0, y0, w, h)
+    return pipe.road_mapper.write_outputs(out_dir, canvas, georef, mosaic, **kw)  # type: ignore[union-attr]
+
+
+def _summary(pipe: MosaicPipeline, georef: GeoReference, records: list[dict[str, Any]], shape: tuple[int, ...]) -> dict[str, Any]:
+    n_reg = sum(r["status"] == "registered" for r in records)
+    res = [r["gps_residual_m"] for r in records]
+    return {
+        "frames_in": len(pipe.placed) + len(pipe.rejected),
+        "placed": len(pipe.placed),
+        "registered": n_reg,
+        "geotag_placed": len(pipe.placed) - n_reg,
+        "rejected": len(pipe.rejected),
+        "mosaic_size_px": [int(shape[1]), int(shape[0])],
+        "epsg": georef.epsg,
+        "gsd_m": georef.gsd_m,
+        "georef_model": georef.model,
+        "georef_residual_rms_m": None if math.isnan(georef.residual_rms_m) else georef.residual_rms_m,
+        "gps_residual_max_m": max(res) if res else None,
+        "window_shifts": pipe.mosaicker.window.shifts if pipe.mosaicker.window else 0,
+    }

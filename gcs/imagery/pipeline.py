@@ -1,0 +1,293 @@
+"""The per-frame path shared by ``gcs mosaic`` and the live daemon.
+
+:class:`MosaicPipeline` takes a file's bytes (and optionally the matching
+CAMERA_FEEDBACK event), parses the geotag, decodes and (optionally) downscales
+the image, places it with :class:`gcs.imagery.mosaic.Mosaicker` and, when a
+road mapper is attached, feeds it the nadir-corrected frame. Bad input never
+raises out of :meth:`MosaicPipeline.process`: it is recorded in
+:attr:`MosaicPipeline.rejected` with the file and the reason, and the
+pipeline goes on. No files are read or written here (see
+:mod:`gcs.imagery.outputs` and :mod:`gcs.imagery.ingest`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from gcs.geo.georef import GeoReference
+from gcs.imagery.camera import Camera, CameraProfile, intrinsics_for
+from gcs.imagery.exif import GeoTag, GeotagError, GeotagLimits, parse_geotag
+from gcs.imagery.georef_fit import GeorefFit, GeorefFitParams, fit_georeference
+from gcs.imagery.mosaic import Frame, FrameResult, Mosaicker, MosaicParams
+from gcs.imagery.nadir import apply_h
+from gcs.imagery.window import render_frames
+
+__all__ = ["PipelineParams", "CameraFeedback", "Rejected", "Placed", "MosaicPipeline", "merge_feedback"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class PipelineParams:
+    """Pipeline knobs: mosaic, georeference fit, camera override, input downscale."""
+
+    mosaic: MosaicParams = MosaicParams()
+    georef: GeorefFitParams = GeorefFitParams()
+    camera: Camera | CameraProfile | None = None
+    max_side_px: int | None = None
+    limits: GeotagLimits = GeotagLimits()
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraFeedback:
+    """A CAMERA_FEEDBACK event (degrees, metres, ``time_usec`` since the UNIX epoch)."""
+
+    img_idx: int
+    time_usec: int
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    alt_rel_m: float
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Rejected:
+    """A file that was kept aside: which, which field, why."""
+
+    file: str
+    field: str
+    reason: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Placed:
+    """A placed file: its geotag, the scale applied to its pixels and the mosaic result."""
+
+    file: str
+    tag: GeoTag
+    scale: float
+    size_px: tuple[int, int]
+    result: FrameResult
+
+
+def merge_feedback(tag: GeoTag, fb: CameraFeedback | None) -> GeoTag:
+    """Fill what the file lacks (position, altitudes, attitude) from a CAMERA_FEEDBACK event.
+
+    Examples
+    --------
+    >>> t = GeoTag(lat_deg=None, lon_deg=None)
+    >>> fb = CameraFeedback(3, 0, 46.8, -92.0, 260.0, 60.0, 1.0, 2.0, 90.0)
+    >>> m = merge_feedback(t, fb)
+    >>> m.lat_deg, m.alt_rel_m, m.camera_attitude_deg
+    (46.8, 60.0, (1.0, 2.0, 90.0))
+    """
+    if fb is None:
+        return tag
+    upd: dict[str, Any] = {}
+    if not tag.has_position:
+        upd.update(lat_deg=fb.lat_deg, lon_deg=fb.lon_deg)
+    if tag.alt_msl_m is None:
+        upd["alt_msl_m"] = fb.alt_msl_m
+    if tag.alt_rel_m is None:
+        upd["alt_rel_m"] = fb.alt_rel_m
+    if tag.camera_attitude_deg is None:
+        upd["flight_rpy_deg"] = (fb.roll_deg, fb.pitch_deg, fb.yaw_deg)
+    if tag.img_idx is None:
+        upd["img_idx"] = fb.img_idx
+    return tag.with_updates(**upd) if upd else tag
+
+
+def _decode(data: bytes, name: str) -> npt.NDArray[np.uint8]:
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None or img.ndim != 3 or min(img.shape[:2]) < 16:
+        raise GeotagError("jpeg", "image data could not be decoded (corrupt JPEG)", name)
+    return img
+
+
+class MosaicPipeline:
+    """Geotag -> decode -> place -> (roads) for each incoming file.
+
+    Parameters
+    ----------
+    params : PipelineParams
+    road_mapper : object, optional
+        A :class:`gcs.roads.roadmap.RoadMapper` (anything with ``add_frame``).
+    seeds_lonlat : sequence of (lon, lat), optional
+        Known road points (the rover's start) passed to the road mapper as seeds.
+    """
+
+    def __init__(
+        self,
+        params: PipelineParams = PipelineParams(),
+        *,
+        road_mapper: Any | None = None,
+        seeds_lonlat: Sequence[tuple[float, float]] = (),
+        prior_lines_lonlat: Sequence[tuple[npt.ArrayLike, float]] = (),
+    ) -> None:
+        self.params = params
+        self.prior_lines_lonlat = [(np.asarray(c, float).reshape(-1, 2), float(w)) for c, w in prior_lines_lonlat]
+        self._prior_set = False
+        self.mosaicker = Mosaicker(params.mosaic)
+        self.road_mapper = road_mapper
+        self.seeds_lonlat = list(seeds_lonlat)
+        self.placed: list[Placed] = []
+        self.rejected: list[Rejected] = []
+        self.road_errors: list[str] = []
+
+    # -- per frame --------------------------------------------------------------------
+    def process(self, name: str, data: bytes, *, feedback: CameraFeedback | None = None) -> Placed | Rejected:
+        """Place one file; never raises for bad input (returns and records a :class:`Rejected`)."""
+        try:
+            tag = parse_geotag(data, source=name, require_position=feedback is None, limits=self.params.limits)
+            tag = merge_feedback(tag, feedback)
+            if not tag.has_position:
+                raise GeotagError("GPSLatitude/GPSLongitude", "no GPS position in EXIF nor CAMERA_FEEDBACK", name)
+            img = _decode(data, name)
+            img, scale = self._downscale(img)
+            cam = intrinsics_for(tag, img.shape[1], img.shape[0], camera=self.params.camera)
+            res = self.mosaicker.add(Frame(name, img, tag, cam))
+        except (GeotagError, ValueError) as exc:
+            field = exc.field if isinstance(exc, GeotagError) else "image"
+            rej = Rejected(name, field, exc.message if isinstance(exc, GeotagError) else str(exc))
+            self.rejected.append(rej)
+            logger.warning("imagery: rejected %s: %s: %s", name, rej.field, rej.reason)
+            return rej
+        placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res)
+        self.placed.append(placed)
+        if self.road_mapper is not None:
+            self._roads(img, res)
+        return placed
+
+    def _downscale(self, img: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.uint8], float]:
+        m = self.params.max_side_px
+        h, w = img.shape[:2]
+        if not m or max(h, w) <= m:
+            return img, 1.0
+        s = m / max(h, w)
+        return cv2.resize(img, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA), s
+
+    def _lonlat_to_global(self, lonlat: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        m = self.mosaicker
+        assert m.local is not None
+        e, n = m.local.to_xy(lonlat[:, 0], lonlat[:, 1])
+        e0, n0 = m.origin_en_m
+        return np.column_stack([(e - e0) / m.res_m_px, (n0 - n) / m.res_m_px])
+
+    def _roads(self, img: npt.NDArray[np.uint8], res: FrameResult) -> None:
+        h, w = img.shape[:2]
+        if self.prior_lines_lonlat and not self._prior_set and hasattr(self.road_mapper, "set_prior_px"):
+            lines = [(self._lonlat_to_global(c), wm) for c, wm in self.prior_lines_lonlat]
+            self.road_mapper.set_prior_px(lines, self.mosaicker.res_m_px)  # type: ignore[union-attr]
+        self._prior_set = True
+        nadir = cv2.warpPerspective(img, res.H_nadir, (w, h), flags=cv2.INTER_LINEAR)
+        seeds = []
+        if self.seeds_lonlat:
+            gxy = self._lonlat_to_global(np.asarray(self.seeds_lonlat, float))
+            seeds = [(float(x), float(y)) for x, y in apply_h(np.linalg.inv(res.H_img_to_global), gxy)]
+        try:
+            self.road_mapper.add_frame(nadir, res.H_img_to_global, seeds_px=seeds)  # type: ignore[union-attr]
+        except Exception as exc:  # a road-detection bug must not stop the mosaic
+            logger.exception("imagery: road mapper failed on %s", res.name)
+            self.road_errors.append(f"{res.name}: {type(exc).__name__}: {exc}")
+
+    # -- whole map --------------------------------------------------------------------
+    def extent_px(self, *, scale: float = 1.0) -> tuple[tuple[int, int, int, int], tuple[int, int]]:
+        """Global-px extent of the map and the mosaic raster size at ``scale``."""
+        x0, y0, x1, y1 = self.mosaicker.extent_px()
+        return (x0, y0, x1, y1), (max(1, round((x1 - x0) * scale)), max(1, round((y1 - y0) * scale)))
+
+    def global_to_mosaic(self, *, scale: float = 1.0) -> npt.NDArray[np.float64]:
+        """Global px -> mosaic raster px (the full re-render's pixel grid)."""
+        (x0, y0, _, _), _ = self.extent_px(scale=scale)
+        return np.array([[scale, 0.0, -x0 * scale], [0.0, scale, -y0 * scale], [0.0, 0.0, 1.0]])
+
+    def fit_georef(self, *, scale: float = 1.0) -> GeorefFit:
+        """Fit the mosaic raster's georeference from the placed frames' centres and geotags.
+
+        Frames placed from their geotag after a failed registration carry no
+        independent information and are left out (the first frame is kept).
+
+        Raises
+        ------
+        ValueError
+            Too few frames for the model.
+        """
+        g2m = self.global_to_mosaic(scale=scale)
+        _, (w, h) = self.extent_px(scale=scale)
+        use = [p for i, p in enumerate(self.placed) if p.result.status == "registered" or i == 0]
+        if len(use) < 3 and len(self.placed) >= 3:
+            use = list(self.placed)
+        local = self.mosaicker.local
+        assert local is not None
+        px = apply_h(g2m, [p.result.centre_global_px for p in use])
+        e, n = local.to_xy([p.tag.lon_deg for p in use], [p.tag.lat_deg for p in use])
+        en = np.column_stack([e, n])
+        params = self.params.georef
+        if len(use) < {"similarity": 2, "affine": 3, "homography": 4}[params.model]:
+            params = dataclasses.replace(params, model="similarity")
+        if len(use) < 2:
+            return self._nominal_georef(g2m, w, h)
+        return fit_georeference(px, en, epsg=local.epsg, width=w, height=h, params=params)
+
+    def _nominal_georef(self, g2m: npt.NDArray[np.float64], w: int, h: int) -> GeorefFit:
+        m = self.mosaicker
+        e0, n0 = m.origin_en_m
+        g2en = np.array([[m.res_m_px, 0.0, e0], [0.0, -m.res_m_px, n0], [0.0, 0.0, 1.0]])
+        g = GeoReference.from_matrix(m.epsg, g2en @ np.linalg.inv(g2m), width=w, height=h, n_points=len(self.placed),
+                                     model="similarity")
+        return GeorefFit(g, np.zeros(len(self.placed)), np.ones(len(self.placed), bool))
+
+    def render(self, load: Callable[[str], npt.NDArray[np.uint8]], *, scale: float = 1.0) -> npt.NDArray[np.uint8]:
+        """Re-render the whole map from every placed frame's transform.
+
+        Parameters
+        ----------
+        load : callable
+            ``load(file) -> BGR image`` at the file's own resolution.
+        scale : float
+            Mosaic raster pixels per global pixel.
+        """
+        bbox, _ = self.extent_px(scale=scale)
+
+        def frames() -> Iterable[tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]]:
+            for p in self.placed:
+                img = load(p.file)
+                s = p.scale if (img.shape[1], img.shape[0]) != p.size_px else 1.0
+                yield img, p.result.H_raw_to_global @ np.diag([s, s, 1.0])
+
+        return render_frames(frames(), bbox, scale=scale, feather_px=self.params.mosaic.feather_px)
+
+    def frame_records(self, georef: GeoReference, *, scale: float = 1.0) -> list[dict[str, Any]]:
+        """The ``frames.json`` entries: H (file px -> mosaic px), status, centres, inliers, error."""
+        g2m = self.global_to_mosaic(scale=scale)
+        out = []
+        for p in self.placed:
+            r = p.result
+            h_file = g2m @ r.H_raw_to_global @ np.diag([p.scale, p.scale, 1.0])
+            cx, cy = apply_h(g2m, [r.centre_global_px])[0]
+            lon, lat = georef.pixel_to_lonlat(cx, cy)
+            e, n = georef.pixel_to_crs(cx, cy)
+            ee, en = georef.frame.to_xy(p.tag.lon_deg, p.tag.lat_deg)
+            out.append({
+                "file": p.file, "status": r.status,
+                "H_image_to_mosaic": (h_file / h_file[2, 2]).tolist(),
+                "H_nadir_to_global": r.H_img_to_global.tolist(),
+                "centre_px": [float(cx), float(cy)],
+                "est_lat_deg": float(lat), "est_lon_deg": float(lon),
+                "exif_lat_deg": p.tag.lat_deg, "exif_lon_deg": p.tag.lon_deg,
+                "gps_residual_m": float(math.hypot(float(e) - float(ee), float(n) - float(en))),
+                "inliers": r.inliers, "matches": r.n_matches, "neighbours": list(r.neighbours),
+                "attitude_from_exif": r.attitude_known, "error": r.error,
+            })
+        return out
