@@ -350,3 +350,15 @@ class PeerVehicle:
             await self._server.wait_closed()
         if self._udp is not None:
             self._udp.close()
+
+
+async def _serve_forever(port: int, mav_type: int) -> None:  # pragma: no cover - manual use
+    peer = PeerVehicle(mav_type=mav_type)
+    peer._server = await asyncio.start_server(peer._client, "127.0.0.1", port)
+    peer._tasks.append(asyncio.create_task(peer._ticker()))
+    await asyncio.Event().wait()
+
+
+if __name__ == "__main__":  # pragma: no cover - ``python -m tests.bridge.ap_peer PORT``
+    import sys
+    asyncio.run(_serve_forever(int(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 2))
