@@ -1,0 +1,511 @@
+"""The simulated flight controller: MAVLink dispatch, parameters, commands, streams.
+
+:class:`Autopilot` is sans-I/O. The link layer calls :meth:`Autopilot.handle`
+for each received message (with the channel it came from) and
+:meth:`Autopilot.step` with simulated time; whatever the autopilot wants to
+send is collected in :attr:`Autopilot.outbox` as ``(channel | None, message)``
+pairs (``None`` = every channel), which the link layer packs and writes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl import commands, modes
+from sitl.ap_camera import Shot, TriggerCamera
+from sitl.mission import (FENCE, MAX_FENCE_ITEMS, MAX_RALLY_ITEMS, MISSION, RALLY, ItemProtocol,
+                          ItemStore, Item, WaypointStore, item_from_msg)
+from sitl.params import ParamTable
+from sitl.telemetry import MSG_STREAM, STREAMS, Telemetry
+from sitl.vehicle import VehicleSim
+
+logger = logging.getLogger(__name__)
+
+SEV_WARNING, SEV_INFO = 4, 6
+PARAMS_PER_STEP = 20
+HEARTBEAT_INTERVAL_S = 1.0
+VERSION_TEXT = {"copter": "ArduCopter V4.5.7 (sitl.py)", "rover": "ArduRover V4.5.7 (sitl.py)"}
+
+
+@dataclasses.dataclass
+class CameraEvent:
+    """A picture taken: what CAMERA_FEEDBACK reports and the true pose for the renderer."""
+
+    img_idx: int
+    time_usec: int
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    alt_rel_m: float
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+
+
+class Channel:
+    """Per-link state: ArduPilot's GCS_MAVLINK channel (stream intervals, param queue)."""
+
+    def __init__(self, index: int, params: ParamTable) -> None:
+        self.index = index
+        self.params = params
+        self.active = False
+        self.intervals: dict[int, float] = {}
+        self.next_due: dict[int, float] = {}
+        self.param_queue: deque[int] = deque()
+        self.init_intervals()
+
+    def stream_rate(self, stream_id: int) -> float:
+        """Rate (Hz) of a stream from ``SRn_*``."""
+        suffix = STREAMS[stream_id][0]
+        name = f"SR{min(self.index, 3)}_{suffix}"
+        return self.params.get(name) if name in self.params else 0.0
+
+    def default_interval(self, msgid: int) -> float:
+        """Default interval (s) of a message; 0 = not sent."""
+        if msgid == 0:
+            return HEARTBEAT_INTERVAL_S
+        sid = MSG_STREAM.get(msgid)
+        if sid is None:
+            return 0.0
+        rate = self.stream_rate(sid)
+        return 1.0 / rate if rate > 0 else 0.0
+
+    def init_intervals(self) -> None:
+        """Reset every message interval to its stream default (boot)."""
+        self.intervals = {0: HEARTBEAT_INTERVAL_S}
+        for mid in MSG_STREAM:
+            self.intervals[mid] = self.default_interval(mid)
+        self.next_due.clear()
+
+    def set_stream(self, stream_id: int, rate_hz: float) -> None:
+        """REQUEST_DATA_STREAM for one stream: store SRn_* and reset its messages' intervals."""
+        suffix = STREAMS[stream_id][0]
+        self.params.set_internal(f"SR{min(self.index, 3)}_{suffix}", rate_hz)
+        for mid in STREAMS[stream_id][1]:
+            self.intervals[mid] = 1.0 / rate_hz if rate_hz > 0 else 0.0
+            self.next_due.pop(mid, None)
+
+
+class Autopilot:
+    """Simulated ArduPilot flight controller (copter or rover).
+
+    Parameters
+    ----------
+    kind : str
+        ``"copter"`` or ``"rover"``.
+    params : ParamTable
+        Parameters (kept across reboots by the caller).
+    home : tuple
+        ``(lat_deg, lon_deg, alt_m, heading_deg)``.
+    seed : int
+        Seed of every random choice (attitude wobble, GPS noise).
+    n_channels : int
+        Number of links (channels 0..n-1).
+    epoch_unix_s : float
+        Simulated UNIX time at simulated time 0 (GPS time base).
+    on_camera : callable, optional
+        Called with a :class:`CameraEvent` for each picture.
+    """
+
+    def __init__(self, kind: str, params: ParamTable, home: tuple[float, float, float, float], *,
+                 seed: int = 0, n_channels: int = 4, epoch_unix_s: float = 1767225600.0,
+                 on_camera: Callable[[CameraEvent], None] | None = None,
+                 gps_warmup_s: float = 4.0) -> None:
+        self.kind = kind
+        self.params = params
+        self.now = 0.0
+        self.epoch_unix_s = epoch_unix_s
+        self.on_camera = on_camera
+        self.outbox: list[tuple[int | None, Any]] = []
+        self.fault_drop_pct = 0.0
+        self.reboot_requested = False
+        self.rng = np.random.default_rng(seed)
+        self.sim = VehicleSim(kind, params, home, self.rng, self, gps_warmup_s=gps_warmup_s)
+        self.store = WaypointStore(self._home_item, self._can_clear)
+        self.sim.store = self.store
+        self.fence = ItemStore(FENCE, MAX_FENCE_ITEMS)
+        self.rally = ItemStore(RALLY, MAX_RALLY_ITEMS)
+        self.telemetry = Telemetry(self)
+        self.channels = [Channel(i, params) for i in range(n_channels)]
+        self.protocols = {
+            MISSION: ItemProtocol(self.store, lambda: self.sysid, self.send, self.send_text_chan,
+                                  on_complete=self._mission_uploaded),
+            FENCE: ItemProtocol(self.fence, lambda: self.sysid, self.send, self.send_text_chan,
+                                buffered=True, on_complete=self._fence_uploaded),
+            RALLY: ItemProtocol(self.rally, lambda: self.sysid, self.send, self.send_text_chan,
+                                on_complete=self._rally_uploaded),
+        }
+        self._last_change = self.store.change_count
+        self.boot(0.0)
+
+    # ------------------------------------------------------------------ boot
+    def boot(self, now: float) -> None:
+        """(Re)boot: apply boot-time parameters (SYSID_THISMAV, CAM1_TYPE)."""
+        self.now = now
+        self.sysid = int(self.params.get("SYSID_THISMAV"))
+        self.params.set_internal("STAT_BOOTCNT", self.params.get("STAT_BOOTCNT") + 1)
+        self.params.apply_visibility()
+        self.camera = TriggerCamera(self.params, present=self.params.get("CAM1_TYPE") != 0)
+        self.sim.reset_boot(now)
+        for proto in self.protocols.values():
+            proto.drop_link()
+        for ch in self.channels:
+            ch.init_intervals()
+            ch.param_queue.clear()
+        self.reboot_requested = False
+        self._update_mis_total()
+
+    # ------------------------------------------------------------------ outputs
+    def send(self, chan: int | None, msg: Any) -> None:
+        """Queue ``msg`` for channel ``chan`` (``None`` = all channels)."""
+        self.outbox.append((chan, msg))
+
+    def send_text_chan(self, severity: int, text: str, chan: int | None) -> None:
+        """Queue a STATUSTEXT (50 chars max, as ArduPilot truncates)."""
+        self.send(chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode()))
+        logger.info("STATUSTEXT %s", text)
+
+    # Hooks for VehicleSim -------------------------------------------------
+    def text(self, severity: int, text: str) -> None:
+        """STATUSTEXT to all links."""
+        self.send_text_chan(severity, text, None)
+
+    def mission_item_reached(self, seq: int) -> None:
+        """MISSION_ITEM_REACHED to all links."""
+        self.send(None, mavlink.MAVLink_mission_item_reached_message(seq))
+
+    def mission_current_changed(self) -> None:
+        """MISSION_CURRENT to all links."""
+        self.send(None, self.telemetry.mission_current())
+
+    def home_changed(self) -> None:
+        """HOME_POSITION to all links."""
+        msg = self.telemetry.home_position()
+        if msg is not None:
+            self.send(None, msg)
+
+    def run_do_command(self, item: Item) -> None:
+        """Mission DO commands handled outside the vehicle model (camera)."""
+        if item.command == 206:
+            self._camera_trigg_dist(item.param1, item.param3)
+        elif item.command == 203 and item.x == 1:  # DO_DIGICAM_CONTROL, param5 (x) = shoot
+            self._picture()
+        elif item.command == 2000 and int(item.param3) == 1:
+            self._picture()
+
+    # ------------------------------------------------------------------ mission helpers
+    def _home_item(self) -> Item:
+        h = self.sim.home
+        return Item(16, 0, 0.0, 0.0, 0.0, 0.0, int(round(h[0] * 1e7)), int(round(h[1] * 1e7)),
+                    round(h[2] * 100) / 100)
+
+    def _can_clear(self) -> bool:
+        return not (self.sim.mission_running() and self.sim.armed)
+
+    def _update_mis_total(self) -> None:
+        self.params.set_internal("MIS_TOTAL", self.store.count())
+        self.params.set_internal("FENCE_TOTAL", min(127, self.fence.count()))
+        self.params.set_internal("RALLY_TOTAL", min(127, self.rally.count()))
+
+    def _mission_uploaded(self) -> None:
+        self._update_mis_total()
+        self.mission_current_changed()
+
+    def _fence_uploaded(self) -> None:
+        self._update_mis_total()
+
+    def _rally_uploaded(self) -> None:
+        self._update_mis_total()
+
+    # ------------------------------------------------------------------ camera
+    def _camera_trigg_dist(self, distance: float, trigger_now: float) -> None:
+        self.camera.set_trigger_distance(distance)
+        if int(trigger_now) == 1:
+            self._picture()
+
+    def _picture(self) -> None:
+        lat, lon, _ = self.sim.reported_location()
+        shot = self.camera.take_picture(self.sim.time_boot_s, (lat, lon))
+        if shot is not None:
+            self._feedback(shot)
+
+    def _feedback(self, shot: Shot) -> None:
+        s = self.sim
+        lat, lon, alt = s.reported_location()
+        b = s.body
+        tl, tn, ta = s.location()
+        ev = CameraEvent(shot.img_idx, self.telemetry.gps_time_usec(), tl, tn, ta, ta - s.home[2],
+                         b.roll_deg, b.pitch_deg, b.yaw_deg % 360.0)
+        self.send(None, mavlink.MAVLink_camera_feedback_message(
+            ev.time_usec, 0, 0, shot.img_idx, int(round(lat * 1e7)), int(round(lon * 1e7)),
+            alt, s.rel_alt_m(), b.roll_deg, b.pitch_deg, b.yaw_deg % 360.0, 0.0, 0, shot.img_idx))
+        if self.on_camera is not None:
+            self.on_camera(ev)
+
+    # ------------------------------------------------------------------ step
+    def step(self, now: float, dt: float) -> None:
+        """Advance simulated time to ``now`` (one physics step of ``dt``)."""
+        self.now = now
+        self.sim.step(now, dt)
+        s = self.sim
+        if self.camera.present:
+            lat, lon, _ = s.reported_location()
+            auto = (s.kind == modes.COPTER and s.mode == 3) or (s.kind == modes.ROVER and s.mode == 10)
+            shot = self.camera.update(s.time_boot_s, gps_fix=s.gps_fix, mode_is_auto=auto,
+                                      roll_deg=s.body.roll_deg,
+                                      lat_lon=(lat, lon) if s.home_set else None)
+            if shot is not None:
+                self._feedback(shot)
+        for proto in self.protocols.values():
+            proto.update(s.time_boot_s)
+        if self.store.change_count != self._last_change:
+            self._last_change = self.store.change_count
+            self._update_mis_total()
+            self.sim.mission_changed()
+        self._streams()
+
+    def _streams(self) -> None:
+        t = self.sim.time_boot_s
+        cache: dict[int, Any] = {}
+        for ch in self.channels:
+            if not ch.active:
+                continue
+            for mid, interval in ch.intervals.items():
+                if interval <= 0:
+                    continue
+                due = ch.next_due.get(mid)
+                if due is not None and t < due:
+                    continue
+                ch.next_due[mid] = t + interval if due is None or t - due > interval else due + interval
+                if mid not in cache:
+                    cache[mid] = self.telemetry.build(mid)
+                if cache[mid] is not None:
+                    self.send(ch.index, cache[mid])
+            for _ in range(min(PARAMS_PER_STEP, len(ch.param_queue))):
+                self._send_param(ch.index, ch.param_queue.popleft())
+
+    def set_channel_active(self, chan: int, active: bool) -> None:
+        """Mark a channel connected (streams run only on connected channels)."""
+        ch = self.channels[chan]
+        if active and not ch.active:
+            ch.next_due.clear()
+        ch.active = active
+        if not active:
+            ch.param_queue.clear()
+
+    # ------------------------------------------------------------------ dispatch
+    def handle(self, msg: Any, chan: int) -> None:
+        """Process one received MAVLink message from channel ``chan``."""
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA" or msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
+            return
+        tgt_sys = getattr(msg, "target_system", 0)
+        if tgt_sys not in (0, self.sysid):
+            return
+        tgt_comp = getattr(msg, "target_component", 0)
+        if tgt_comp not in (0, 1) and mtype not in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            return
+        handler = self._handlers().get(mtype)
+        if handler is not None:
+            handler(msg, chan)
+
+    def _handlers(self) -> dict[str, Callable[[Any, int], None]]:
+        return {
+            "PARAM_REQUEST_LIST": self._param_request_list,
+            "PARAM_REQUEST_READ": self._param_request_read,
+            "PARAM_SET": self._param_set,
+            "COMMAND_LONG": lambda m, c: commands.handle_command_long(self, m, c),
+            "COMMAND_INT": lambda m, c: commands.handle_command_int(self, m, c),
+            "SET_MODE": lambda m, c: commands.handle_set_mode(self, m, c),
+            "REQUEST_DATA_STREAM": self._request_data_stream,
+            "MISSION_COUNT": lambda m, c: self._proto(m).handle_count(m, c, self.sim.time_boot_s),
+            "MISSION_ITEM_INT": self._mission_item,
+            "MISSION_ITEM": self._mission_item,
+            "MISSION_REQUEST_LIST": lambda m, c: self._proto(m).handle_request_list(m, c),
+            "MISSION_REQUEST_INT": self._mission_request,
+            "MISSION_REQUEST": self._mission_request,
+            "MISSION_WRITE_PARTIAL_LIST": lambda m, c: self._proto(m).handle_write_partial(
+                m, c, self.sim.time_boot_s),
+            "MISSION_CLEAR_ALL": lambda m, c: self._proto(m).handle_clear_all(m, c),
+            "MISSION_SET_CURRENT": self._mission_set_current,
+            "SET_POSITION_TARGET_GLOBAL_INT": lambda m, c: commands.handle_position_target(self, m),
+            "RC_CHANNELS_OVERRIDE": self._rc_override,
+        }
+
+    def _proto(self, msg: Any) -> ItemProtocol:
+        mtype = int(getattr(msg, "mission_type", 0))
+        proto = self.protocols.get(mtype)
+        if proto is None:
+            return _UnsupportedProto(self, mtype)  # type: ignore[return-value]
+        return proto
+
+    def _mission_item(self, msg: Any, chan: int) -> None:
+        current = int(msg.current)
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype == MISSION and current in (2, 3):
+            self._guided_item(msg, chan, current)
+            return
+        self._proto(msg).handle_item(msg, chan, self.sim.time_boot_s)
+
+    def _guided_item(self, msg: Any, chan: int, current: int) -> None:
+        item, result = item_from_msg(msg)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if item is not None:
+            if current == 2:
+                ok = self.sim.guided_goto(item.lat_deg, item.lon_deg, item.z, item.frame)
+                result = 0 if ok else 1
+            else:
+                result = 0
+                if self.sim.guided_target is not None and self.sim.target is not None:
+                    alt = item.z if item.frame in (0, 5) else self.sim.home[2] + item.z
+                    g = self.sim.guided_target
+                    self.sim.guided_target = self.sim.target = (g[0], g[1], alt)
+        self.send(chan, mavlink.MAVLink_mission_ack_message(src[0], src[1], result, MISSION))
+
+    def _mission_request(self, msg: Any, chan: int) -> None:
+        mtype = int(getattr(msg, "mission_type", 0))
+        cur = self.sim.nav_index if mtype == MISSION else None
+        self._proto(msg).handle_request(msg, chan, cur)
+
+    def _mission_set_current(self, msg: Any, chan: int) -> None:
+        if self.sim.set_current(int(msg.seq)):
+            total = max(0, self.store.count() - 1)
+            self.send(chan, mavlink.MAVLink_mission_current_message(int(msg.seq), total,
+                                                                    int(self.sim.mis_state), 0))
+
+    def _rc_override(self, msg: Any, chan: int) -> None:
+        if msg.get_srcSystem() != int(self.params.get("SYSID_MYGCS")):
+            return
+        thr = int(msg.chan3_raw)
+        if thr not in (0, 65535, 65534):
+            self.sim.throttle_up = thr > 1100
+
+    # ------------------------------------------------------------------ streams
+    def _request_data_stream(self, msg: Any, chan: int) -> None:
+        if msg.start_stop == 0:
+            rate = 0.0
+        elif msg.start_stop == 1:
+            rate = float(msg.req_message_rate)
+        else:
+            return
+        ch = self.channels[chan]
+        sid = int(msg.req_stream_id)
+        if sid == 0:
+            for s in STREAMS:
+                ch.set_stream(s, rate)
+        elif sid in STREAMS:
+            ch.set_stream(sid, rate)
+
+    # ------------------------------------------------------------------ params
+    def _param_msg(self, index: int) -> Any | None:
+        p = self.params.by_index(index)
+        if p is None:
+            return None
+        return mavlink.MAVLink_param_value_message(p.name.encode(), p.value, p.ptype,
+                                                   len(self.params.visible()), index)
+
+    def _send_param(self, chan: int | None, index: int) -> None:
+        msg = self._param_msg(index)
+        if msg is not None:
+            self.send(chan, msg)
+
+    def _param_request_list(self, msg: Any, chan: int) -> None:
+        self.send_text_chan(SEV_INFO, VERSION_TEXT[self.kind], chan)
+        ch = self.channels[chan]
+        ch.param_queue.clear()
+        ch.param_queue.extend(range(len(self.params.visible())))
+
+    def _param_request_read(self, msg: Any, chan: int) -> None:
+        idx = int(msg.param_index)
+        if idx < 0:
+            name = _decode_name(msg.param_id)
+            found = self.params.lookup(name)
+            if found is None:
+                return
+            idx = found[0]
+        self._send_param(chan, idx)
+
+    def _param_set(self, msg: Any, chan: int) -> None:
+        name = _decode_name(msg.param_id)
+        value = float(msg.param_value)
+        if not math.isfinite(value):
+            return
+        p = self.params.set(name, value)
+        if p is None:
+            if name in ("MIS_TOTAL", "STAT_BOOTCNT"):
+                self.send_text_chan(SEV_WARNING, f"Param write denied ({name})", chan)
+            return
+        if name == "SIM_SPEEDUP":
+            logger.info("SIM_SPEEDUP set to %s", p.value)
+        found = self.params.lookup(name)
+        if found is not None:
+            self._send_param(None, found[0])
+
+    # ------------------------------------------------------------------ misc
+    def request_message(self, chan: int, msgid: int, param2: float = 0.0) -> bool:
+        """Send one message on request (MAV_CMD_REQUEST_MESSAGE); False if unknown."""
+        if msgid == 22:  # PARAM_VALUE by index
+            self._send_param(chan, int(param2))
+            return True
+        if msgid == 39 or msgid == 73:
+            return False
+        msg = self.telemetry.build(msgid)
+        if msgid not in self.telemetry.builders:
+            return False
+        if msg is not None:
+            self.send(chan, msg)
+        return True
+
+    def set_message_interval(self, chan: int, msgid: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (``GCS_MAVLINK::set_message_interval``)."""
+        if msgid not in self.telemetry.builders:
+            self.send_text_chan(SEV_INFO, f"No ap_message for mavlink id ({msgid})", chan)
+            return False
+        ch = self.channels[chan]
+        if interval_us == -1:
+            interval = 0.0
+        elif interval_us == 0:
+            interval = ch.default_interval(msgid)
+        elif interval_us < 1000:
+            interval = 0.001
+        elif interval_us > 60e6:
+            interval = 60.0
+        else:
+            interval = interval_us / 1e6
+        ch.intervals[msgid] = interval
+        ch.next_due.pop(msgid, None)
+        return True
+
+    def message_interval_us(self, chan: int, msgid: int) -> int:
+        """Current interval (µs) of a message on a channel (-1 if off)."""
+        iv = self.channels[chan].intervals.get(msgid, 0.0)
+        return int(iv * 1e6) if iv > 0 else -1
+
+
+class _UnsupportedProto:
+    """Answers every mission-protocol message of an unknown mission_type with UNSUPPORTED."""
+
+    def __init__(self, ap: Autopilot, mtype: int) -> None:
+        self.ap, self.mtype = ap, mtype
+
+    def _nack(self, msg: Any, chan: int, *_: Any) -> None:
+        self.ap.send(chan, mavlink.MAVLink_mission_ack_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), 3, self.mtype))
+
+    handle_count = handle_request_list = handle_write_partial = handle_item = _nack
+    handle_request = handle_clear_all = _nack
+
+
+def _decode_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\0", 1)[0].strip().upper()
+
