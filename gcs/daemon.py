@@ -377,6 +377,7 @@ class Daemon:
         self._last_route_at = -math.inf
         self._replanned_for_frames = -1
         self._server = None
+        self._server_task: asyncio.Task | None = None
 
     # -- life cycle ------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -420,7 +421,7 @@ class Daemon:
 
         self._server = ApiServer(create_app(self.store, services=self), host=self.settings.api_host,
                                  port=self.settings.api_port)
-        tg.create_task(self._server.serve())
+        self._server_task = tg.create_task(self._server.serve())
         await self._server.wait_started()
         self.api_url = self._server.url
         self.store.note(f"status API on {self.api_url}")
@@ -429,10 +430,8 @@ class Daemon:
         await self._stop.wait()
         if self._server is not None:
             self._server.stop()
-            with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(3.0):
-                    while self._server.is_started:
-                        await asyncio.sleep(0.02)
+            with contextlib.suppress(TimeoutError, asyncio.CancelledError):
+                await asyncio.wait_for(asyncio.shield(self._server_task), 3.0)
         raise _Stop()
 
     async def _guard(self, what: str, fn, *args) -> None:
@@ -458,6 +457,11 @@ class Daemon:
         with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(self._stop.wait(), seconds)
         return self._stop.is_set()
+
+    def set_road_snapshot(self, snapshot: RoadSnapshot) -> None:
+        """Route on this road map now (e.g. a map known beforehand); the imagery task does this itself."""
+        self._snapshot = snapshot
+        self._route_request.set()
 
     # -- services for the API --------------------------------------------------------------------
     async def request_replan(self, reason: str) -> None:
@@ -549,7 +553,8 @@ class Daemon:
         copter = await self._wait_vehicle("copter")
         if copter is None:
             return
-        cs = await self._wait_position("copter")
+        fallback = start or s.rover_start_lonlat
+        cs = await self._wait_position("copter", timeout_s=2.0 if fallback else s.connect_timeout_s)
         home = _finite_lonlat(cs) or start or s.rover_start_lonlat
         start = start or self._rover_lonlat() or home
         if home is None or start is None:
@@ -646,8 +651,7 @@ class Daemon:
             self.store.set_artifact(name, path)
         self.store.update_pipeline(road_km=road_km)
         if snapshot is not None:
-            self._snapshot = snapshot
-            self._route_request.set()
+            self.set_road_snapshot(snapshot)
 
     # -- route -----------------------------------------------------------------------------------
     async def _route_task(self) -> None:

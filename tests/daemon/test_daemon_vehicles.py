@@ -1,0 +1,81 @@
+"""The daemon drives two vehicles over real MAVLink TCP links.
+
+The vehicles are the bridge tests' ArduPilot-faithful peer (``tests/bridge/ap_peer.py``:
+MISSION_REQUEST-driven uploads, seq 0 as home, DO_SET_MODE and arming confirmed by
+HEARTBEAT) on real sockets; the daemon connects through ``autopilot_bridge`` exactly as
+it connects to ArduPilot SITL.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import httpx
+import pytest
+
+from autopilot_bridge.types import items_equal
+from gcs.daemon import Daemon, RoadSnapshot
+from gcs.geo.crs import LocalFrame
+from gcs.settings import Settings
+from tests.bridge.ap_peer import PeerVehicle
+from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _grid_snapshot, _lonlat, _prior_roads
+
+COPTER_AUTO, ROVER_AUTO = 3, 10
+
+
+async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
+    copter = PeerVehicle(sysid=1, mav_type=2)
+    rover = PeerVehicle(sysid=2, mav_type=10)
+    copter_port, rover_port = await copter.serve_tcp(), await rover.serve_tcp()
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    snap, _ = _grid_snapshot()
+    start, goal = _lonlat(snap.georef, 20, 190), _lonlat(snap.georef, 180, 20)
+    settings = Settings(out_dir=tmp_path / "out", copter_url=f"tcp:127.0.0.1:{copter_port}",
+                        rover_url=f"tcp:127.0.0.1:{rover_port}", prior_roads=tmp_path / "prior.geojson",
+                        rover_start_lonlat=start, rover_goal_lonlat=goal, api_port=0,
+                        telemetry_interval_s=0.1, replan_min_interval_s=0.0, connect_timeout_s=5.0)
+    daemon = Daemon(settings)
+    task = asyncio.create_task(daemon.run())
+    try:
+        await daemon.wait_started()
+        state = await daemon.store.wait_for(
+            lambda s: all(v in s.vehicles and s.vehicles[v].connected for v in ("copter", "rover"))
+            and s.pipeline.survey_status == "flying", timeout=30)
+        assert state.vehicles["copter"].kind == "copter" and state.vehicles["rover"].kind == "rover"
+        assert (state.vehicles["copter"].sysid, state.vehicles["rover"].sysid) == (1, 2)
+        planned = state.missions["survey"].items
+        on_copter = copter.mission.items
+        assert len(on_copter) == len(planned)
+        assert all(items_equal(a, b) for a, b in zip(on_copter[1:], planned[1:]))
+        assert copter.armed and copter.custom_mode == COPTER_AUTO
+        assert (tmp_path / "out" / "survey.waypoints").is_file() and (tmp_path / "out" / "survey.plan").is_file()
+
+        daemon.set_road_snapshot(snap)
+        state = await daemon.store.wait_for(lambda s: s.pipeline.route_status == "driving", timeout=20)
+        route = state.missions["rover_route"].items
+        assert len(rover.mission.items) == len(route) >= 3
+        assert all(items_equal(a, b) for a, b in zip(rover.mission.items[1:], route[1:]))
+        assert rover.armed and rover.custom_mode == ROVER_AUTO
+        async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
+            vehicles = {v["name"]: v for v in (await client.get("/vehicles")).json()}
+            assert vehicles["copter"]["mode"] == "AUTO" and vehicles["copter"]["armed"] is True
+            assert vehicles["rover"]["link"]["connected"] is True
+            wpl = (await client.get("/mission/rover_route.waypoints")).text
+            assert wpl.count("\n") == len(route) + 1
+            assert (await client.get("/route.geojson")).json()["features"][0]["properties"]["status"] == "exact"
+
+        # the goal cut off on the map: unreachable -> a new survey from the rover, mapped area left out
+        blocked = snap.road.copy()
+        blocked[:, 60:140] = False
+        daemon.set_road_snapshot(RoadSnapshot(blocked, snap.georef, frames=99, mapped_lonlat=()))
+        state = await daemon.store.wait_for(lambda s: s.pipeline.route_status == "unreachable"
+                                            and s.pipeline.replans == 1, timeout=20)
+        assert "connected" in state.pipeline.route_reason
+        await daemon.store.wait_for(lambda s: s.pipeline.survey_status == "flying"
+                                    and any("replanning the survey" in n for n in s.notes), timeout=20)
+    finally:
+        daemon.stop()
+        await asyncio.wait_for(task, 15)
+        await copter.aclose()
+        await rover.aclose()
