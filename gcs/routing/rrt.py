@@ -23,7 +23,8 @@ Reliable version (:func:`plan_rrt`), same ingredients, organised so that no samp
   tree's root (or the goal) is expanded instead of a random one.
 * **Parent choice by cost** (RRT*'s choose-parent, without rewiring): among the candidates
   with an on-road segment the one giving the least cost-to-root is the parent, so tree costs
-  track road distances.
+  track road distances; with ``rewire`` the neighbours that are cheaper through the new node
+  adopt it as parent (RRT*'s rewiring, Karaman & Frazzoli 2011, doi:10.1177/0278364911406761).
 * **Connect-style bidirectional growth**: a tree grows from the start and one from the goal,
   alternately; after each new node the other tree's nearby nodes are tried; once a segment
   joins them, growth goes on for ``extra_growth`` more and the cheapest junction wins (``bidirectional=False`` gives the thesis' stop-within-a-
@@ -76,18 +77,27 @@ class RrtParams:
     extra_growth : float
         After the trees first meet, keep growing for this fraction of the iterations spent so
         far and return the cheapest junction found (route choice, not just the first one).
+    rewire : bool
+        RRT*-style rewiring of the new node's on-road neighbours (no cost propagation to
+        descendants: their stored costs only over-estimate, which keeps the tree acyclic).
+    route_candidates : int
+        Junctions (at least ``2 * step_px`` apart, tree cost within ``candidate_cost_ratio``
+        of the cheapest) whose paths are smoothed; the shortest smoothed path is returned.
     smooth : SmoothParams or None
         Shortcut smoothing of the raw tree path (``None``: return the raw path).
     """
 
-    step_px: float = 30.0
-    goal_bias: float = 0.2
-    goal_tol_px: float = 30.0
+    step_px: float = 45.0
+    goal_bias: float = 0.05
+    goal_tol_px: float = 45.0
     bidirectional: bool = True
-    neighbours: int = 6
+    neighbours: int = 10
     max_bucket_failures: int = 4
     max_iters: int = 200_000
-    extra_growth: float = 0.3
+    extra_growth: float = 0.6
+    rewire: bool = True
+    route_candidates: int = 4
+    candidate_cost_ratio: float = 1.15
     smooth: SmoothParams | None = SmoothParams()
 
     def __post_init__(self) -> None:
@@ -227,26 +237,32 @@ class _Tree:
         return out  # node .. root
 
 
-def _best_free(mask: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
-               n: int, cap: float) -> tuple[int, float]:
-    """Among the ``n`` nearest nodes within ``cap`` whose segment to (x, y) is on road, the
-    one with the least cost-to-root through it; returns ``(node, cost)`` or ``(-1, inf)``."""
+def _free_near(mask: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
+               n: int, cap: float) -> tuple[list[int], np.ndarray]:
+    """The ``n`` nearest nodes within ``cap`` whose segment to (x, y) is on road, and their distances."""
     cand = tree.near(x, y)
     if not cand:
-        return -1, math.inf
+        return [], np.zeros(0)
     cxy = np.array([(tree.xs[c], tree.ys[c]) for c in cand], np.intp)
     d = np.hypot(cxy[:, 0] - x, cxy[:, 1] - y)
     order = np.argsort(d)[:n]
     order = order[d[order] <= cap]
     if len(order) == 0:
-        return -1, math.inf
+        return [], np.zeros(0)
     free = table.free(mask, cxy[order], np.broadcast_to(np.array([x, y], np.intp), (len(order), 2)))
     order = order[free]
-    if len(order) == 0:
+    return [cand[o] for o in order], d[order]
+
+
+def _best_free(mask: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
+               n: int, cap: float) -> tuple[int, float]:
+    """Among :func:`_free_near`, the node giving the least cost-to-root through it."""
+    ids, d = _free_near(mask, table, tree, x, y, n, cap)
+    if not ids:
         return -1, math.inf
-    costs = np.fromiter((tree.cost[cand[o]] for o in order), float, len(order)) + d[order]
+    costs = np.fromiter((tree.cost[i] for i in ids), float, len(ids)) + d
     best = int(np.argmin(costs))
-    return int(cand[order[best]]), float(costs[best])
+    return ids[best], float(costs[best])
 
 
 class _Sampler:
@@ -271,19 +287,36 @@ def _grow(mask, table: OffsetTable, tree: _Tree, bk: _Buckets, smp: _Sampler, p:
         b = tree.frontier[int(smp.u() * len(tree.frontier))]
     i = bk.start_l[b] + int(smp.u() * bk.count_l[b])
     x, y = int(bk.xs[i]), int(bk.ys[i])
-    par, _ = _best_free(mask, table, tree, x, y, p.neighbours, p.step_px)
-    if par < 0:
+    ids, d = _free_near(mask, table, tree, x, y, p.neighbours, p.step_px)
+    if not ids:
         tree.fail(b)
         return -1
-    return tree.add(x, y, par)
+    costs = np.fromiter((tree.cost[c] for c in ids), float, len(ids)) + d
+    best = int(np.argmin(costs))
+    k = tree.add(x, y, ids[best])
+    if p.rewire:  # RRT*-style: neighbours that are cheaper through the new node adopt it
+        ck = tree.cost[k]
+        for c, dc in zip(ids, d.tolist()):
+            if ck + dc < tree.cost[c] - 1e-9:
+                tree.parent[c] = k
+                tree.cost[c] = ck + dc  # descendants keep their (over-estimated) costs
+    return k
 
 
-def _finish(mask, raw: list[tuple[float, float]], goal, p: RrtParams, stats: dict) -> PlanResult:
-    raw_arr = np.asarray(raw, float)
-    stats["raw_length_px"] = path_length_px(raw_arr)
-    stats["raw_vertices"] = len(raw_arr)
-    path = shortcut(mask, raw_arr, params=p.smooth) if p.smooth is not None else raw_arr
-    return PlanResult.from_path(PlanStatus.EXACT, path, goal=goal, planner="rrt", stats=stats)
+def _finish(mask, raws: list[list[tuple[float, float]]], goal, p, stats: dict,
+            planner: str = "rrt") -> PlanResult:
+    """Smooth each candidate raw path and keep the shortest."""
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    for raw in raws:
+        raw_arr = np.asarray(raw, float)
+        path = shortcut(mask, raw_arr, params=p.smooth) if p.smooth is not None else raw_arr
+        length = path_length_px(path)
+        if best is None or length < best[0]:
+            best = (length, path, raw_arr)
+    assert best is not None
+    stats = {**stats, "raw_length_px": path_length_px(best[2]), "raw_vertices": len(best[2]),
+             "candidates": len(raws)}
+    return PlanResult.from_path(PlanStatus.EXACT, best[1], goal=goal, planner=planner, stats=stats)
 
 
 def plan_rrt(
@@ -318,7 +351,7 @@ def plan_rrt(
         if not (0 <= x < w and 0 <= y < h) or not mask[y, x]:
             return PlanResult.unreachable(goal=(gx, gy), planner="rrt", reason=f"{what} not on road")
     if segment_free(mask, (sx, sy), (gx, gy)):
-        return _finish(mask, [(sx, sy), (gx, gy)], (gx, gy), params, {"iterations": 0, "nodes": 2})
+        return _finish(mask, [[(sx, sy), (gx, gy)]], (gx, gy), params, {"iterations": 0, "nodes": 2})
     bk = _Buckets(mask, max(1, int(params.step_px // 3)))
     smp = _Sampler(rng)
     table = offset_table(int(math.ceil(params.step_px)))
@@ -326,7 +359,7 @@ def plan_rrt(
     tb = _Tree(bk, (gx, gy), (sx, sy), params.max_bucket_failures) if params.bidirectional else None
     trees = [ta] if tb is None else [ta, tb]
     exhausted = [False] * len(trees)
-    best: tuple[float, int, int, int] | None = None  # (cost, tree index, node, other node)
+    joins: list[tuple[float, int, int, int]] = []  # (cost, tree index, node, other node)
     stop_at = params.max_iters
     it = 0
     while it < stop_at:
@@ -347,23 +380,40 @@ def plan_rrt(
         if tb is None:
             if math.hypot(x - gx, y - gy) <= params.goal_tol_px and segment_free(mask, (x, y), (gx, gy)):
                 stats = {"iterations": it, "nodes": len(ta.xs)}
-                return _finish(mask, tree.branch(k)[::-1] + [(gx, gy)], (gx, gy), params, stats)
+                return _finish(mask, [tree.branch(k)[::-1] + [(gx, gy)]], (gx, gy), params, stats)
             continue
         other = trees[1 - ti]
         j, c = _best_free(mask, table, other, x, y, params.neighbours, params.step_px)
-        if j >= 0 and (best is None or c + tree.cost[k] < best[0]):
-            if best is None:
+        if j >= 0:
+            if not joins:
                 stop_at = min(params.max_iters, int(it * (1.0 + params.extra_growth)) + 1)
-            best = (c + tree.cost[k], ti, k, j)
-    if best is not None:
-        _, ti, k, j = best
-        tree, other = trees[ti], trees[1 - ti]
-        a, b = (tree.branch(k), other.branch(j)) if ti == 0 else (other.branch(j), tree.branch(k))
-        stats = {"iterations": it, "nodes": sum(len(t.xs) for t in trees), "tree_cost_px": best[0]}
-        return _finish(mask, a[::-1] + b, (gx, gy), params, stats)
+            joins.append((c + tree.cost[k], ti, k, j))
+    if joins:
+        stats = {"iterations": it, "nodes": sum(len(t.xs) for t in trees), "joins": len(joins),
+                 "tree_cost_px": min(joins)[0]}
+        return _finish(mask, _candidate_routes(trees, joins, params), (gx, gy), params, stats)
     reason = "road component exhausted" if all(exhausted) else "iteration budget spent"
     return PlanResult.unreachable(goal=(gx, gy), planner="rrt", reason=reason,
                                   nodes=sum(len(t.xs) for t in trees))
+
+
+def _candidate_routes(trees: list[_Tree], joins: list[tuple[float, int, int, int]],
+                      p: RrtParams) -> list[list[tuple[float, float]]]:
+    """Raw paths through the cheapest junctions that are at least ``2 * step_px`` apart."""
+    out: list[list[tuple[float, float]]] = []
+    seen: list[tuple[int, int]] = []
+    best = min(joins)[0]
+    for cost, ti, k, j in sorted(joins):
+        if len(out) >= p.route_candidates or cost > best * p.candidate_cost_ratio:
+            break
+        tree, other = trees[ti], trees[1 - ti]
+        xy = (tree.xs[k], tree.ys[k])
+        if any(math.dist(xy, q) < 2 * p.step_px for q in seen):
+            continue
+        seen.append(xy)
+        a, b = (tree.branch(k), other.branch(j)) if ti == 0 else (other.branch(j), tree.branch(k))
+        out.append(a[::-1] + b)
+    return out
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
