@@ -133,6 +133,8 @@ class Stages(Protocol):
                    goal_lonlat: tuple[float, float]) -> RoutePlan:
         """Plan the rover route on a road snapshot."""
 
+    # optional: ``add_camera_feedback(msg)`` receives every CAMERA_FEEDBACK of the copter
+
 
 # --------------------------------------------------------------------------------------------
 # Pure helpers
@@ -207,6 +209,41 @@ class DefaultStages:
         self._network = None
         self._pipe = None
         self._images_dir: pathlib.Path | None = None
+        self._feedback = None
+
+    # -- camera feedback -------------------------------------------------------------------------
+    def _feedback_book(self):
+        if self._feedback is None:
+            import threading
+
+            from gcs.imagery.ingest import FeedbackBook
+
+            class _LockedFeedbackBook(FeedbackBook):
+                """Filled from the event loop, read from the image worker thread."""
+
+                def __init__(self) -> None:
+                    super().__init__()
+                    self._lock = threading.Lock()
+
+                def add(self, ev) -> None:
+                    with self._lock:
+                        super().add(ev)
+
+                def match(self, name, tag=None):
+                    with self._lock:
+                        return super().match(name, tag)
+
+            self._feedback = _LockedFeedbackBook()
+        return self._feedback
+
+    def add_camera_feedback(self, msg: Any) -> None:
+        """Record a CAMERA_FEEDBACK (pymavlink message: lat/lng degE7) for geotagging images."""
+        from gcs.imagery.pipeline import CameraFeedback
+
+        self._feedback_book().add(CameraFeedback(
+            img_idx=int(msg.img_idx), time_usec=int(msg.time_usec), lat_deg=msg.lat * 1e-7, lon_deg=msg.lng * 1e-7,
+            alt_msl_m=float(msg.alt_msl), alt_rel_m=float(msg.alt_rel), roll_deg=float(msg.roll),
+            pitch_deg=float(msg.pitch), yaw_deg=float(msg.yaw)))
 
     # -- survey ----------------------------------------------------------------------------------
     def _road_network(self):
@@ -263,7 +300,7 @@ class DefaultStages:
 
         self._images_dir = folder
         quarantine = self.settings.out_dir / "quarantine"
-        watcher = FolderWatcher(folder, self._pipeline(), quarantine_dir=quarantine,
+        watcher = FolderWatcher(folder, self._pipeline(), feedback=self._feedback_book(), quarantine_dir=quarantine,
                                 params=WatchParams(poll_s=self.settings.poll_interval_s))
         async for outcome in watcher.events(stop):
             if isinstance(outcome, Rejected):
@@ -485,7 +522,16 @@ class Daemon:
                     self.store.note(f"{role} connected: sysid {vehicle.sysid} on {url}")
                     with contextlib.suppress(BridgeError, TimeoutError):
                         await vehicle.request_telemetry(4.0)
-                    await self._publish_telemetry(role, url, vehicle, link)
+                    feedback = None
+                    if role == "copter" and hasattr(self.stages, "add_camera_feedback"):
+                        feedback = asyncio.create_task(self._camera_feedback(vehicle))
+                    try:
+                        await self._publish_telemetry(role, url, vehicle, link)
+                    finally:
+                        if feedback is not None:
+                            feedback.cancel()
+                            with contextlib.suppress(asyncio.CancelledError, Exception):
+                                await feedback
             except (BridgeError, OSError, TimeoutError) as exc:
                 self.store.set_vehicle(VehicleStatus(name=role, kind=role, url=url, connected=False,
                                                      error=f"{type(exc).__name__}: {exc}"))
@@ -494,6 +540,17 @@ class Daemon:
                 self._vehicle_ready[role].clear()
             if await self._sleep(s.retry_delay_s):
                 return
+
+    async def _camera_feedback(self, copter) -> None:
+        """Hand every CAMERA_FEEDBACK to the imagery stage (images are matched by img_idx)."""
+        async for msg in copter.messages("CAMERA_FEEDBACK"):
+            try:
+                self.stages.add_camera_feedback(msg)
+            except Exception as exc:  # noqa: BLE001 - a bad event must not end the stream
+                logger.warning("CAMERA_FEEDBACK ignored: %s", exc)
+                continue
+            p = self.store.snapshot.pipeline
+            self.store.update_pipeline(camera_feedback=p.camera_feedback + 1)
 
     async def _wait_role(self, link, role: str):
         from autopilot_bridge import LinkTimeout

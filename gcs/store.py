@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
+import math
 import pathlib
 import threading
 import time
@@ -62,6 +63,13 @@ _MAX_NOTES = 50
 
 def _frozen_map(m: Mapping | None) -> Mapping:
     return types.MappingProxyType(dict(m or {}))
+
+
+def _known(value: Any) -> Any:
+    """NaN / inf (the bridge's "not reported yet") -> None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 class StoreClosed(RuntimeError):
@@ -116,14 +124,23 @@ class VehicleStatus:
     )
 
     @classmethod
-    def from_state(cls, name: str, state: Any, *, kind: str = "other", sysid: int | None = None,
+    def from_state(cls, name: str, state: Any, *, kind: str | None = None, sysid: int | None = None,
                    url: str | None = None, stale_after_s: float = 5.0) -> "VehicleStatus":
         """Build from an ``autopilot_bridge`` ``VehicleState`` (any object with those attributes).
 
-        ``connected`` is true when the last heartbeat is younger than ``stale_after_s``.
+        ``connected`` is true when the last heartbeat is younger than ``stale_after_s``;
+        ``kind`` / ``sysid`` default to the state's own. NaN / inf / -1 ("not
+        reported yet" in the bridge) become None.
         """
-        values = {f: getattr(state, f, None) for f in cls.STATE_FIELDS}
+        kind = kind if kind is not None else str(getattr(state, "kind", "other") or "other")
+        sysid = sysid if sysid is not None else getattr(state, "sysid", None)
+        values = {f: _known(getattr(state, f, None)) for f in cls.STATE_FIELDS}
         values["armed"] = bool(values["armed"])
+        for f in ("mission_seq", "mission_total"):  # the bridge reports -1 until MISSION_CURRENT
+            if values[f] is not None and values[f] < 0:
+                values[f] = None
+        if values["mode"] == "UNKNOWN":
+            values["mode"] = None
         age = values["last_heartbeat_age_s"]
         connected = age is not None and age < stale_after_s
         return cls(name=name, kind=kind, sysid=sysid, url=url, connected=connected, **values)
@@ -143,6 +160,8 @@ class PipelineStatus:
 
     Attributes
     ----------
+    camera_feedback : int
+        CAMERA_FEEDBACK events received from the copter (geotags for the images).
     images_rejected : mapping of str to int
         Count of rejected images per reason (e.g. "no GPS EXIF": 2).
     frames_registered, frames_geotag : int
@@ -155,6 +174,7 @@ class PipelineStatus:
 
     survey_status: str = "idle"
     images_ingested: int = 0
+    camera_feedback: int = 0
     images_rejected: Mapping[str, int] = dataclasses.field(default_factory=dict)
     frames_registered: int = 0
     frames_geotag: int = 0

@@ -73,6 +73,7 @@ class PipelineModel(BaseModel):
 
     survey_status: str
     images_ingested: int
+    camera_feedback: int
     images_rejected: int
     images_rejected_by_reason: dict[str, int]
     frames_registered: int
@@ -152,6 +153,7 @@ def pipeline_model(p: PipelineStatus) -> PipelineModel:
     return PipelineModel(
         survey_status=p.survey_status,
         images_ingested=p.images_ingested,
+        camera_feedback=p.camera_feedback,
         images_rejected=p.images_rejected_total,
         images_rejected_by_reason=dict(p.images_rejected),
         frames_registered=p.frames_registered,

@@ -13,6 +13,7 @@ import asyncio
 import httpx
 import pytest
 
+from autopilot_bridge.codec import message
 from autopilot_bridge.types import items_equal
 from gcs.daemon import Daemon, RoadSnapshot
 from gcs.geo.crs import LocalFrame
@@ -50,6 +51,14 @@ async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
         assert all(items_equal(a, b) for a, b in zip(on_copter[1:], planned[1:]))
         assert copter.armed and copter.custom_mode == COPTER_AUTO
         assert (tmp_path / "out" / "survey.waypoints").is_file() and (tmp_path / "out" / "survey.plan").is_file()
+
+        # CAMERA_FEEDBACK from the copter reaches the imagery stage (geotags matched by img_idx)
+        copter._emit([message("CAMERA_FEEDBACK", time_usec=1_700_000_007_000_000, target_system=255, cam_idx=0,
+                              img_idx=7, lat=-353630000, lng=1491650000, alt_msl=644.5, alt_rel=60.5, roll=1.5,
+                              pitch=-2.0, yaw=91.0, foc_len=4.0, flags=0, completed_captures=7)])
+        await daemon.store.wait_for(lambda s: s.pipeline.camera_feedback == 1, timeout=5)
+        ev = daemon.stages._feedback_book().match("IMG_00007.jpg")
+        assert (ev.img_idx, ev.lat_deg, ev.lon_deg, ev.alt_rel_m, ev.yaw_deg) == (7, -35.363, 149.165, 60.5, 91.0)
 
         daemon.set_road_snapshot(snap)
         state = await daemon.store.wait_for(lambda s: s.pipeline.route_status == "driving", timeout=20)
