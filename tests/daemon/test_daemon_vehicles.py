@@ -88,3 +88,27 @@ async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
         await asyncio.wait_for(task, 15)
         await copter.aclose()
         await rover.aclose()
+
+
+async def test_unreachable_vehicle_is_reported_and_the_daemon_keeps_serving(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    settings = Settings(out_dir=tmp_path, copter_url=f"tcp:127.0.0.1:{port}", rover_url=None, api_port=0,
+                        connect_timeout_s=0.3, retry_delay_s=0.1)
+    daemon = Daemon(settings)
+    task = asyncio.create_task(daemon.run())
+    try:
+        await daemon.wait_started()
+        state = await daemon.store.wait_for(lambda s: "copter" in s.vehicles, timeout=10)
+        copter = state.vehicles["copter"]
+        assert copter.connected is False and str(port) in (copter.url or "") and copter.error
+        async with httpx.AsyncClient(base_url=daemon.api_url, timeout=5) as client:
+            body = (await client.get("/vehicles/copter")).json()
+            assert body["link"]["connected"] is False and body["error"]
+    finally:
+        daemon.stop()
+        await asyncio.wait_for(task, 10)
+    assert not task.exception()
