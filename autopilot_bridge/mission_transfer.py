@@ -56,8 +56,6 @@ MISSION_MESSAGES = frozenset(
      "MISSION_ITEM_INT", "MISSION_ITEM"}
 )
 
-_FATAL_UPLOAD = {MissionResult.DENIED, MissionResult.NO_SPACE, MissionResult.UNSUPPORTED}
-
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class TransferParams:
@@ -324,8 +322,8 @@ class UploadMachine(_Machine):
                 return self._finish()
             return self._restart(now, MissionResult.ERROR)
         self.ack_result = result if isinstance(result, MissionResult) else None
-        item = None if result in _FATAL_UPLOAD else max(self.awaited, 0)
         phase = "count" if self.phase == "count" else "upload"
+        item = None if phase == "count" else max(self.awaited, 0)
         return self._finish(MissionTransferError(result, phase, item))
 
     # -- timers ---------------------------------------------------------------------------
