@@ -119,43 +119,17 @@ _ALIASES = {
 def sitl_camera() -> Camera:
     """Return the simulator's camera model.
 
-    Reads ``sitl.camera`` when it exposes a ``CAMERA``/``DEFAULT_CAMERA`` object with
-    sensor and image sizes; otherwise the documented default (640x480 px,
+    Reads ``sitl.camera_model.CameraModel()`` (the simulator's default camera) when the
+    ``sitl`` package is importable; otherwise the documented default (640x480 px,
     6.17 x 4.55 mm, f 4.5 mm).
     """
     try:
-        import sitl.camera as sim_camera  # optional peer package
+        from sitl.camera_model import CameraModel  # optional peer package
+        spec = CameraModel()
+        return Camera(str(spec.model), float(spec.sensor_w_mm), float(spec.sensor_h_mm), float(spec.focal_mm),
+                      int(spec.width_px), int(spec.height_px))
     except Exception:  # noqa: BLE001 - the simulator is optional here
         return SITL_CAMERA
-    for attr in ("CAMERA", "DEFAULT_CAMERA", "SIM_CAMERA"):
-        spec = getattr(sim_camera, attr, None)
-        cam = _camera_from_object(spec)
-        if cam is not None:
-            return cam
-    return SITL_CAMERA
-
-
-def _camera_from_object(spec: object) -> Camera | None:
-    names = {
-        "sensor_w_mm": ("sensor_w_mm", "sensor_width_mm"),
-        "sensor_h_mm": ("sensor_h_mm", "sensor_height_mm"),
-        "focal_mm": ("focal_mm", "focal_length_mm"),
-        "image_w_px": ("image_w_px", "width_px"),
-        "image_h_px": ("image_h_px", "height_px"),
-    }
-    if spec is None:
-        return None
-    values = {}
-    for field, candidates in names.items():
-        found = next((getattr(spec, c) for c in candidates if hasattr(spec, c)), None)
-        if found is None:
-            return None
-        values[field] = found
-    try:
-        return Camera("SimCam 640", float(values["sensor_w_mm"]), float(values["sensor_h_mm"]),
-                      float(values["focal_mm"]), int(values["image_w_px"]), int(values["image_h_px"]))
-    except (TypeError, ValueError):
-        return None
 
 
 def camera_by_name(name: str) -> Camera:

@@ -54,6 +54,9 @@ class SurveyParams:
     tsp : TspParams
     global_tour : bool
         Also compute the one-tour length for comparison.
+    min_band_width_m : float or None
+        Bands narrower than this are merged (fewer bands): a band thinner than the
+        image footprint only adds zig-zags. None: the across-track footprint; 0: off.
     """
 
     corridor: CorridorParams = CorridorParams()
@@ -64,6 +67,7 @@ class SurveyParams:
     solver: str = "elkai"
     tsp: TspParams = TspParams()
     global_tour: bool = True
+    min_band_width_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.pattern not in PATTERNS:
@@ -277,7 +281,8 @@ def plan_from_corridor(
         pts = pts[prune_covered(pts, start, cover_radius_m=geometry.cover_radius_m)]
     wave = lawn = None
     if params.pattern in ("wave", "auto"):
-        wave = plan_wave(pts, start, bands=params.bands, band_width_m=params.band_width_m,
+        bands, width = _effective_bands(pts, start, geometry, params)
+        wave = plan_wave(pts, start, bands=bands, band_width_m=width,
                          solver=params.solver, tsp=params.tsp, global_tour=params.global_tour)
     if params.pattern in ("lawnmower", "auto") and corridor.points_xy_m.shape[0]:
         lawn = plan_lawnmower(_corridor_polygon(corridor, geometry), start, corridor.goal_xy_m,
@@ -297,6 +302,22 @@ def plan_from_corridor(
                 None if wave is None else round(wave.length_m), None if lawn is None else round(lawn.length_m))
     return SurveyPlan(corridor.network, corridor, geometry, pts, np.asarray(wps, float).reshape(-1, 2), band,
                       pattern, float(length), wave, lawn, params, excluded_points, blocked_edges)
+
+
+def _effective_bands(pts: npt.NDArray[np.float64], start: npt.NDArray[np.float64], geometry: CameraGeometry,
+                     params: SurveyParams) -> tuple[int | None, float | None]:
+    """Bands and band width after merging bands thinner than ``min_band_width_m``."""
+    min_w = geometry.footprint_across_m if params.min_band_width_m is None else params.min_band_width_m
+    if params.band_width_m is not None:
+        return params.bands, max(params.band_width_m, min_w)
+    far = float(np.hypot(*(pts - start).T).max()) if pts.size else 0.0
+    bands = params.bands or 1
+    if min_w > 0 and far > 0:
+        fit = max(1, int(far // min_w))
+        if fit < bands:
+            logger.info("survey: %d bands would be %.0f m wide (< %.0f m): using %d", bands, far / bands, min_w, fit)
+            bands = fit
+    return bands, None
 
 
 def _corridor_polygon(corridor: Corridor, geometry: CameraGeometry) -> object:
