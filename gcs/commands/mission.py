@@ -140,7 +140,7 @@ def _download(args: argparse.Namespace) -> int:
             extra["rally"] = await v.download_mission(mission_type=MissionType.RALLY)
         vtype = {"copter": 2, "rover": 10}.get(v.kind)
         if not items:
-            return fail("vehicle has no mission (not even home)")
+            progress("vehicle has no mission items (not even home): writing an empty mission")
         try:
             out = save_mission(args.out, MissionFile(items=tuple(items), vehicle_type=vtype,
                                                      **extra))

@@ -53,7 +53,8 @@ def test_cli_upload_download_vehicle_clear(copter, tmp_path):
     r = gcs("mission", "clear", copter.url)
     assert r.returncode == 0, r.stderr
     r = gcs("mission", "download", copter.url, str(tmp_path / "empty.waypoints"))
-    assert r.returncode != 0 or len(load_mission(tmp_path / "empty.waypoints").items) <= 1
+    assert r.returncode == 0, r.stderr
+    assert len(load_mission(tmp_path / "empty.waypoints").items) <= 1
 
 
 def test_cli_rejected_upload_is_one_line(copter, tmp_path):
