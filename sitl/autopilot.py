@@ -305,6 +305,8 @@ class Autopilot:
     def handle(self, msg: Any, chan: int) -> None:
         """Process one received MAVLink message from channel ``chan``."""
         mtype = msg.get_type()
+        if logger.isEnabledFor(logging.DEBUG):
+            logger.debug("rx chan %d %s", chan, msg)
         if mtype == "BAD_DATA" or msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
             return
         tgt_sys = getattr(msg, "target_system", 0)

@@ -71,8 +71,7 @@ class _TcpPeer(asyncio.Protocol):
         self.transport: asyncio.Transport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
+        self.transport = transport  # type: ignore[assignment]
         self.chan.writers.add(self._write)
         logger.info("%s: client connected from %s", self.chan.name, transport.get_extra_info("peername"))
         self.on_change()
@@ -118,18 +117,19 @@ def feed_bytes(parser: Any, data: bytes, chan: ChannelIO, deliver: Deliver) -> N
 
 
 class _UdpOut(asyncio.DatagramProtocol):
-    def __init__(self, chan: ChannelIO, deliver: Deliver) -> None:
+    def __init__(self, chan: ChannelIO, deliver: Deliver, on_change: Callable[[], None]) -> None:
         self.chan = chan
         self.deliver = deliver
+        self.on_change = on_change
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.transport: asyncio.DatagramTransport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.DatagramTransport)
-        self.transport = transport
+        self.transport = transport  # type: ignore[assignment]  # selector transport is not a subclass on 3.11
         self.chan.writers.add(self._write)
         self.chan.always_active = True
+        self.on_change()
 
     def _write(self, data: bytes) -> None:
         if self.transport is not None and not self.transport.is_closing():
@@ -173,7 +173,7 @@ class Links:
             self._servers.append(server)
         for chan, (host, port) in zip(self.channels[len(self.tcp_ports):], self.udp_out):
             transport, _ = await loop.create_datagram_endpoint(
-                lambda c=chan: _UdpOut(c, self.deliver), remote_addr=(host, port))
+                lambda c=chan: _UdpOut(c, self.deliver, self.on_change), remote_addr=(host, port))
             self._udp.append(transport)  # type: ignore[arg-type]
 
     def _peer(self, chan: ChannelIO) -> _TcpPeer:
