@@ -46,7 +46,7 @@ class GridParams:
 
     neighbours: int = 8
     any_angle: bool = True
-    smooth: SmoothParams = SmoothParams(densify_px=2.0, pull_passes=8)
+    smooth: SmoothParams = SmoothParams(densify_px=2.0, pull_passes=20)
 
     def __post_init__(self) -> None:
         if self.neighbours not in (8, 16):

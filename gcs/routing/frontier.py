@@ -50,7 +50,9 @@ class RouteParams:
     vehicle_width_px : float
         Vehicle width; the drivable set keeps this clearance from non-road pixels.
     snap_px : float
-        Start/goal farther than this from a drivable pixel are not on the road.
+        A start farther than this from a drivable pixel is not on the road.
+    goal_snap_px : float
+        A goal farther than this from a drivable pixel is not on a mapped road.
     fallback_to_grid : bool
         If the RRT spends its budget on a connected pair, return the grid planner's path
         (``stats['fallback'] = True``) instead of ``unreachable``.
@@ -61,6 +63,7 @@ class RouteParams:
     planner: str = "rrt"
     vehicle_width_px: float = 0.0
     snap_px: float = 30.0
+    goal_snap_px: float = 10.0
     fallback_to_grid: bool = True
     retarget_px: float = 10.0
     rrt: RrtParams = RrtParams()
@@ -104,17 +107,27 @@ def choose_target(
     *,
     known: npt.NDArray[np.bool_] | None = None,
     snap_px: float = 30.0,
+    goal_snap_px: float = 10.0,
     labels: npt.NDArray[np.int32] | None = None,
 ) -> Target:
-    """Connectivity check, then the exact or intermediate goal (see the module docstring)."""
+    """Connectivity check, then the exact or intermediate goal (see the module docstring).
+
+    The start snaps to the nearest drivable pixel within ``snap_px``; the goal, if it lies
+    in the mapped area, to the nearest drivable pixel within ``goal_snap_px`` (of any
+    component: the goal's own road). The plan is exact only when that pixel is in the
+    start's component.
+    """
     s = snap_to_road(drivable, start, max_px=snap_px)
     if s is None:
         return Target(PlanStatus.UNREACHABLE, None, None,
                       f"start ({start[0]:.1f}, {start[1]:.1f}) is not within {snap_px:g} px of a drivable road pixel")
     labels = components(drivable) if labels is None else labels
     comp = int(labels[s[1], s[0]])
-    g = snap_to_road(drivable, goal, max_px=snap_px, labels=labels, label=comp)
-    if g is not None:
+    h, w = drivable.shape
+    gi = (int(round(goal[0])), int(round(goal[1])))
+    goal_known = 0 <= gi[0] < w and 0 <= gi[1] < h and (known is None or bool(known[gi[1], gi[0]]))
+    g = snap_to_road(drivable, goal, max_px=goal_snap_px) if goal_known else None
+    if g is not None and int(labels[g[1], g[0]]) == comp:
         return Target(PlanStatus.EXACT, s, g)
     edge = touches_unknown(drivable, known) & (labels == comp)
     ys, xs = np.nonzero(edge)
@@ -171,7 +184,8 @@ def plan_route(
     known_m = None if known is None else as_road_mask(known, name="known")
     if drivable is None:
         drivable = drivable_area(road_m, known_m, params.vehicle_width_px)
-    tgt = choose_target(drivable, start, goal, known=known_m, snap_px=params.snap_px)
+    tgt = choose_target(drivable, start, goal, known=known_m, snap_px=params.snap_px,
+                        goal_snap_px=params.goal_snap_px)
     if tgt.status is PlanStatus.UNREACHABLE:
         return PlanResult.unreachable(goal=(float(goal[0]), float(goal[1])), planner=params.planner,
                                       reason=tgt.reason)
@@ -271,7 +285,7 @@ class Replanner:
         self._road, self._known = road_m, known_m
         drivable = self._drivable
         tgt = choose_target(drivable, position, self.goal, known=None if known is None else known_m,
-                            snap_px=self.params.snap_px)
+                            snap_px=self.params.snap_px, goal_snap_px=self.params.goal_snap_px)
         stats = {"drivable_recomputed_frac": frac, "target": tgt.xy, "target_status": tgt.status.value}
         if self.result is not None and self.result.ok and tgt.xy is not None and (
             tgt.status is self.result.status

@@ -6,8 +6,9 @@ to move or add points to reduce the overall path distance") done deterministical
 1. densify the path (points every ``densify_px`` along its segments, so shortcuts can start
    and end mid-segment);
 2. greedy farthest-visible shortcutting (exponential + binary search along the path);
-3. corner pulling: each interior vertex slides towards the chord of its neighbours as far as
-   both of its segments stay on road, and vertices whose chord is on road are dropped.
+3. corner pulling: each interior vertex moves (towards the chord of its neighbours or along
+   its segments) while that shortens the path and both its segments stay on road, and
+   vertices whose neighbours see each other are dropped.
 
 Every accepted change is checked with :func:`gcs.routing.collision.segments_free`, so an
 on-road input path gives an on-road output path, never longer than the input.
@@ -38,13 +39,13 @@ class SmoothParams:
         Spacing of the candidate points inserted along the input path.
     pull_passes : int
         Corner-pulling passes (each is O(vertices)).
-    pull_steps : tuple of float
-        Fractions of the way to the chord tried for each vertex, largest first.
+    pull_steps_px : tuple of float
+        Step lengths a vertex tries towards the chord and towards each neighbour.
     """
 
     densify_px: float = 3.0
-    pull_passes: int = 6
-    pull_steps: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125, 0.0625)
+    pull_passes: int = 12
+    pull_steps_px: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0, 1.0, 0.5, 0.25)
 
     def __post_init__(self) -> None:
         if not self.densify_px > 0:
@@ -102,8 +103,15 @@ def _greedy(mask: npt.NDArray[np.bool_], p: np.ndarray) -> np.ndarray:
 def pull_corners(
     mask: npt.NDArray[np.bool_], path: npt.ArrayLike, *, params: SmoothParams = SmoothParams()
 ) -> npt.NDArray[np.float64]:
-    """Slide interior vertices towards their neighbours' chord while staying on road."""
+    """Move interior vertices to shorten the path while both their segments stay on road.
+
+    Each vertex tries steps of ``params.pull_steps_px`` towards its neighbours' chord, towards
+    the previous and towards the next vertex, and takes the candidate giving the shortest
+    two-segment length; a vertex whose neighbours see each other is dropped. Repeated for
+    ``pull_passes`` passes or until nothing moves.
+    """
     p = np.asarray(path, float).reshape(-1, 2).copy()
+    steps = np.asarray(params.pull_steps_px, float)
     for _ in range(params.pull_passes):
         moved = 0.0
         k = 1
@@ -115,15 +123,28 @@ def pull_corners(
                 continue
             ab = b - a
             t = float(np.clip(np.dot(v - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
-            target = a + t * ab
-            cands = np.array([v + s * (target - v) for s in params.pull_steps])
-            ok = segments_free(mask, np.repeat(a[None], len(cands), 0), cands) & segments_free(
-                mask, cands, np.repeat(b[None], len(cands), 0)
-            )
-            if ok.any():
-                c = cands[int(np.argmax(ok))]
-                moved += float(np.hypot(*(c - v)))
-                p[k] = c
+            cands = []
+            for target in (a + t * ab, a, b):
+                dv = target - v
+                dist = float(np.hypot(*dv))
+                if dist < 1e-9:
+                    continue
+                s = steps[steps < dist]
+                cands.append(v + (s / dist)[:, None] * dv[None, :])
+            if not cands:
+                k += 1
+                continue
+            c = np.vstack(cands)
+            length = np.hypot(*(c - a).T) + np.hypot(*(b - c).T)
+            better = length < np.hypot(*(v - a)) + np.hypot(*(b - v)) - 1e-9
+            c, length = c[better], length[better]
+            if len(c):
+                ok = segments_free(mask, np.repeat(a[None], len(c), 0), c) & segments_free(
+                    mask, c, np.repeat(b[None], len(c), 0))
+                if ok.any():
+                    i = int(np.argmin(np.where(ok, length, np.inf)))
+                    moved += float(np.hypot(*(c[i] - v)))
+                    p[k] = c[i]
             k += 1
         if moved < 0.05:
             break

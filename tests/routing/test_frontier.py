@@ -1,0 +1,126 @@
+"""Incomplete maps on small literal rasters whose right answer can be checked by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.routing.frontier import Replanner, RouteParams, choose_target, drivable_area, plan_route
+from gcs.routing.result import PlanStatus
+from tests.routing.onroad import assert_on_road
+
+
+def _h(m, row0, row1, col0, col1):
+    m[row0:row1 + 1, col0:col1 + 1] = True
+
+
+@pytest.mark.parametrize("planner", ["rrt", "astar"])
+def test_goal_off_the_map_aims_at_the_exit_nearest_the_goal(planner):
+    # 40 x 60 raster: a road along rows 18..22 leaving at the right edge (x = 59) and a
+    # road along cols 8..12 leaving at the top edge (y = 0). Goal far to the right.
+    m = np.zeros((40, 60), bool)
+    _h(m, 18, 22, 5, 59)
+    _h(m, 0, 22, 8, 12)
+    res = plan_route(m, (6, 20), (200, 21), params=RouteParams(planner=planner), rng=0)
+    assert res.status is PlanStatus.APPROXIMATE
+    assert res.goal == (59.0, 21.0)  # the right-edge road pixel nearest (200, 21)
+    assert_on_road(m, res.path)
+    # goal above the map: the top exit (row 0, cols 8..12) nearest x = 11
+    res = plan_route(m, (6, 20), (11, -100), params=RouteParams(planner=planner), rng=0)
+    assert res.status is PlanStatus.APPROXIMATE and res.goal == (11.0, 0.0)
+
+
+def test_dead_end_spur_is_ignored():
+    # Mapped area: cols 0..49 of a 40 x 70 canvas (cols 50.. unknown). Main road rows 5..8
+    # from x = 2 to x = 40; a spur from it down to a dead end at (40, 30), close to the goal
+    # (60, 32); the only road leaving the mapped area is the main road's branch at the top
+    # (cols 20..23 up to row 0).
+    m = np.zeros((40, 70), bool)
+    _h(m, 5, 8, 2, 40)
+    _h(m, 5, 30, 37, 40)   # spur, dead end at row 30
+    _h(m, 0, 8, 20, 23)    # exit at the top edge
+    known = np.zeros_like(m)
+    known[:, :50] = True
+    res = plan_route(m, (3, 6), (60, 32), known=known, rng=0)
+    assert res.status is PlanStatus.APPROXIMATE
+    # frontier pixels: the top exit only (row 0, cols 20..23); nearest to (60, 32) is (23, 0)
+    assert res.goal == (23.0, 0.0)
+    assert_on_road(m, res.path)
+
+
+def test_road_leaving_the_known_area_is_a_frontier():
+    m = np.zeros((20, 40), bool)
+    _h(m, 8, 11, 0, 39)
+    known = np.zeros_like(m)
+    known[:, :25] = True
+    t = choose_target(drivable_area(m, known, 0.0), (2, 9), (39, 10), known=known)
+    assert t.status is PlanStatus.APPROXIMATE and t.xy == (24, 10)
+
+
+def test_exact_when_connected_and_unreachable_when_enclosed():
+    m = np.zeros((30, 30), bool)
+    _h(m, 5, 8, 5, 24)
+    _h(m, 5, 24, 21, 24)
+    _h(m, 21, 24, 5, 24)   # a U, fully inside the raster (no exit)
+    _h(m, 14, 15, 0, 10)   # a separate road to the west edge
+    res = plan_route(m, (6, 6), (6, 22), rng=0)
+    assert res.status is PlanStatus.EXACT and res.goal == (6.0, 22.0)
+    assert_on_road(m, res.path)
+    res = plan_route(m, (6, 6), (2, 14), rng=0)
+    assert res.status is PlanStatus.UNREACHABLE
+    assert "no road" in res.stats["reason"]
+    res = plan_route(m, (15, 15), (2, 14), rng=0, params=RouteParams(snap_px=3))
+    assert res.status is PlanStatus.UNREACHABLE and "start" in res.stats["reason"]
+
+
+def test_vehicle_width_closes_a_narrow_gap():
+    m = np.zeros((20, 40), bool)  # nothing touches the raster edge: no frontier
+    _h(m, 5, 14, 1, 15)
+    _h(m, 9, 10, 15, 25)   # 2 px wide neck
+    _h(m, 5, 14, 25, 38)
+    assert plan_route(m, (3, 9), (36, 9), params=RouteParams(planner="astar")).status is PlanStatus.EXACT
+    res = plan_route(m, (3, 9), (36, 9), params=RouteParams(planner="astar", vehicle_width_px=4))
+    assert res.status is PlanStatus.UNREACHABLE
+
+
+def _loop_map():
+    # a rectangular loop: start at the left, goal at the right; the top branch is shorter
+    m = np.zeros((60, 100), bool)
+    _h(m, 10, 14, 5, 94)    # top (short) branch
+    _h(m, 10, 54, 5, 9)     # left side
+    _h(m, 10, 54, 90, 94)   # right side
+    _h(m, 50, 54, 5, 94)    # bottom (long) branch
+    return m
+
+
+def test_blockage_appearing_forces_the_other_branch_and_unchanged_map_is_reused():
+    m = _loop_map()
+    rp = Replanner((92, 30), params=RouteParams(planner="rrt"), rng=0)
+    first, changed = rp.update(m, (7, 30))
+    assert changed and first.status is PlanStatus.EXACT
+    assert max(y for _, y in first.path) <= 30  # takes the top branch
+    again, changed = rp.update(m, (7, 25))
+    assert not changed and rp.last_stats["reused"] and rp.last_stats["drivable_recomputed_frac"] == 0.0
+    blocked = m.copy()
+    blocked[8:17, 48:53] = False  # debris across the top branch
+    new, changed = rp.update(blocked, (7, 25))
+    assert changed and new.status is PlanStatus.EXACT
+    assert_on_road(blocked, new.path)
+    assert max(y for _, y in new.path) > 48  # goes round by the bottom branch
+    assert rp.last_stats["drivable_recomputed_frac"] < 0.2
+
+
+def test_map_growth_moves_the_target_then_goal_becomes_exact():
+    m = _loop_map()
+    known = np.zeros_like(m)
+    known[:, :40] = True
+    rp = Replanner((92, 30), params=RouteParams(planner="astar"), rng=0)
+    r1, _ = rp.update(m & known, (7, 30), known=known)
+    assert r1.status is PlanStatus.APPROXIMATE and r1.goal[0] == 39
+    known[:, :70] = True
+    r2, changed = rp.update(m & known, (20, 12), known=known)
+    assert changed and r2.status is PlanStatus.APPROXIMATE and r2.goal[0] == 69
+    known[:] = True
+    r3, changed = rp.update(m, (50, 12), known=known)
+    assert changed and r3.status is PlanStatus.EXACT and r3.goal == (92.0, 30.0)
+    assert_on_road(m, r3.path)
