@@ -6,9 +6,9 @@ pitch θ, yaw ψ in degrees, ZYX aerospace, NED, yaw from *true* north;
 (right) = body +y, image y (down) = body −x (top of the image = forward), optical axis =
 body +z (down). At zero attitude the image is north-up with east to the right.
 
-Default camera: a 1/2.3" sensor (6.17 x 4.55 mm) with a 4.5 mm lens at 640x480 pixels,
-i.e. fx = 466.8 px, a 68.9° x 53.6° field of view; from 60 m it covers 82 x 61 m at
-0.129 m/px.
+Default camera: a 1/2.3" sensor (6.17 mm wide; the 4:3 image uses 6.17 x 4.6275 mm so the
+pixels are square, 9.64 µm) with a 4.5 mm lens at 640x480 pixels, i.e. fx = fy = 466.8 px,
+a 68.9° x 54.4° field of view; from 60 m it covers 82 x 62 m at 0.129 m/px.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class CameraModel:
     width_px: int = 640
     height_px: int = 480
     sensor_w_mm: float = 6.17
-    sensor_h_mm: float = 4.55
+    sensor_h_mm: float = 4.6275  # 4:3 window of a 6.17 x 4.55 mm 1/2.3" sensor: square pixels
     focal_mm: float = 4.5
     make: str = "ArduSim"
     model: str = "SimCam 640"

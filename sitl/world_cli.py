@@ -132,10 +132,17 @@ def _run_render(args: argparse.Namespace) -> int:
 
 
 def _run_camera(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
     from sitl.camera_follow import follow
 
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"sitl camera: following CAMERA_FEEDBACK on {args.link} into {args.images}", file=sys.stderr)
     n = follow(args.world, args.link, args.images, truth_dir=args.truth, seed=args.seed,
-               count=args.count, idle_timeout_s=args.timeout)
+               count=args.count, idle_timeout_s=args.timeout, stop=stop)
     print(json.dumps({"images": n, "images_dir": str(args.images)}))
     return 0
 
