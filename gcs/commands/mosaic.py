@@ -70,8 +70,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--features", type=int, default=3000, metavar="N",
                    help="ORB features per frame (default 3000; 1500 is enough on textured 640x480 frames)")
     p.add_argument("--scale", type=float, default=1.0, help="output mosaic pixels per working-grid pixel (default 1)")
-    p.add_argument("--model", choices=("affine", "homography"), default="affine",
-                   help="frame registration model (default affine: frames are nadir-corrected)")
+    p.add_argument("--model", choices=("similarity", "affine", "homography"), default="similarity",
+                   help="frame registration model (default similarity: frames are nadir-corrected)")
     p.add_argument("--georef-model", choices=("similarity", "affine", "homography"), default="similarity")
     p.add_argument("--roads", action=argparse.BooleanOptionalAction, default=True,
                    help="also map roads with gcs.roads (default on)")

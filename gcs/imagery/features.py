@@ -37,6 +37,7 @@ class FeatureParams:
     scale_factor: float = 1.3
     fast_threshold: int = 12
     patch_size: int = 31
+    subpixel: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +92,11 @@ def detect(gray: npt.NDArray[np.uint8], params: FeatureParams = FeatureParams())
     order = np.argsort(-resp, kind="stable")
     pts = np.array([k.pt for k in kps], float)[order]
     desc = desc[order]
+    if params.subpixel:
+        p32 = pts.astype(np.float32).reshape(-1, 1, 2)
+        cv2.cornerSubPix(img, p32, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 10, 0.05))
+        moved = np.linalg.norm(p32.reshape(-1, 2) - pts, axis=1)
+        pts = np.where((moved < 1.5)[:, None], p32.reshape(-1, 2).astype(float), pts)
     if scale < 1.0:
         pts = (pts + 0.5) / scale - 0.5
     return Features(pts, desc)

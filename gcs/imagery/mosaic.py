@@ -60,14 +60,14 @@ class MosaicParams:
     window_px: tuple[int, int] = (1920, 1080)
     features: FeatureParams = FeatureParams()
     max_neighbours: int = 5
-    coarse_features: int = 500
+    coarse_features: int = 300
     gate_m: float = 15.0
     coarse_ratio: float = 0.8
     coarse_thresh_px: float = 5.0
     guided_radius_px: float = 5.0
     fine_thresh_px: float = 2.0
     min_inliers: int = 20
-    model: str = "affine"
+    model: str = "similarity"
     max_shift_m: float = 30.0
     max_scale_dev: float = 0.25
     max_rot_dev_deg: float = 20.0
@@ -78,8 +78,8 @@ class MosaicParams:
     keep_window: bool = True
 
     def __post_init__(self) -> None:
-        if self.model not in ("homography", "affine"):
-            raise ValueError(f"MosaicParams.model must be 'homography' or 'affine', got {self.model!r}")
+        if self.model not in ("homography", "affine", "similarity"):
+            raise ValueError(f"MosaicParams.model must be 'homography', 'affine' or 'similarity', got {self.model!r}")
         if self.res_m_px is not None and not self.res_m_px > 0:
             raise ValueError(f"MosaicParams.res_m_px must be positive, got {self.res_m_px}")
 
@@ -156,6 +156,20 @@ class _RegFailed(Exception):
 def _rms_corner_shift(a: Mat, b: Mat, w: int, h: int) -> float:
     c = [[0, 0], [w, 0], [w, h], [0, h]]
     return float(np.sqrt(np.mean(np.sum((apply_h(a, c) - apply_h(b, c)) ** 2, axis=1))))
+
+
+def _umeyama(src: Mat, dst: Mat) -> Mat:
+    """Least-squares similarity (rotation, uniform scale, shift) src -> dst."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    u, sig, vt = np.linalg.svd(b.T @ a / len(a))
+    d = np.diag([1.0, float(np.sign(np.linalg.det(u @ vt)) or 1.0)])
+    r = u @ d @ vt
+    scale = float(np.trace(np.diag(sig) @ d) / (a**2).sum(1).mean())
+    m = np.eye(3)
+    m[:2, :2] = scale * r
+    m[:2, 2] = md - scale * r @ ms
+    return m
 
 
 def _local_similarity(H: Mat, x: float, y: float) -> tuple[float, float]:  # noqa: N803
@@ -342,11 +356,12 @@ class Mosaicker:
         ok = np.linalg.norm(q_pred[qi] - nb.pos[ti], axis=1) < gate_px
         return qi[ok], nb.pos[ti[ok]]
 
-    def _fit(self, src: Mat, dst: Mat, thresh_px: float) -> tuple[Mat | None, npt.NDArray[np.bool_]]:
+    def _fit(self, src: Mat, dst: Mat, thresh_px: float, model: str | None = None) -> tuple[Mat | None, npt.NDArray[np.bool_]]:
+        model = model or self.params.model
         if len(src) < 6:
             return None, np.zeros(len(src), bool)
         s, d = src.astype(np.float32), dst.astype(np.float32)
-        if self.params.model == "homography":
+        if model == "homography":
             h, mask = cv2.findHomography(s, d, cv2.USAC_MAGSAC, thresh_px, maxIters=2000, confidence=0.999)
         else:
             a, mask = cv2.estimateAffine2D(s, d, method=cv2.USAC_MAGSAC, ransacReprojThreshold=thresh_px,
@@ -354,13 +369,20 @@ class Mosaicker:
             h = None if a is None else np.vstack([a, [0.0, 0.0, 1.0]])
         if h is None or mask is None or not np.all(np.isfinite(h)):
             return None, np.zeros(len(src), bool)
-        return h / h[2, 2], mask.ravel().astype(bool)
+        inl = mask.ravel().astype(bool)
+        if model == "similarity" and inl.sum() >= 3:
+            h = _umeyama(src[inl], dst[inl])
+        return h / h[2, 2], inl
 
     def _guided(self, nbrs: list[PlacedFrame], q_pos: Mat, desc: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.intp], Mat]:
         src_i, dst = [], []
+        r = self.params.guided_radius_px
         for nb in nbrs:
-            qi, ti = match_guided(q_pos, desc, nb.pos, nb.desc, radius_px=self.params.guided_radius_px, tree=nb.tree)
-            src_i.append(qi)
+            bx0, by0, bx1, by1 = nb.bbox
+            q_in = np.flatnonzero((q_pos[:, 0] > bx0 - r) & (q_pos[:, 0] < bx1 + r)
+                                  & (q_pos[:, 1] > by0 - r) & (q_pos[:, 1] < by1 + r))
+            qi, ti = match_guided(q_pos[q_in], desc[q_in], nb.pos, nb.desc, radius_px=r, tree=nb.tree)
+            src_i.append(q_in[qi])
             dst.append(nb.pos[ti])
         return np.concatenate(src_i), np.concatenate(dst)
 
@@ -387,7 +409,8 @@ class Mosaicker:
         if h_c is None or inl.sum() < need:
             raise _RegFailed(f"coarse match: {int(inl.sum())} inliers of {len(qi)} ratio-test matches", int(inl.sum()), len(qi), names)
         qg, dg = self._guided(nbrs, apply_h(h_c, nadir_pts), feats.desc)
-        h_f, inl_f = self._fit(nadir_pts[qg], dg, p.fine_thresh_px)
+        # without attitude the frame's tilt is still in it: let a homography take it up
+        h_f, inl_f = self._fit(nadir_pts[qg], dg, p.fine_thresh_px, None if pred.attitude_known else "homography")
         n_in = int(inl_f.sum())
         if h_f is None or n_in < p.min_inliers:
             raise _RegFailed(f"guided match: {n_in} inliers of {len(qg)} (need {p.min_inliers})", n_in, len(qg), names)

@@ -38,7 +38,7 @@ def _feather(width_px: int, height_px: int, feather_px: int) -> npt.NDArray[np.u
     x = np.minimum(np.arange(width_px) + 1, width_px - np.arange(width_px)).astype(np.float32)
     y = np.minimum(np.arange(height_px) + 1, height_px - np.arange(height_px)).astype(np.float32)
     d = np.minimum(x[None, :], y[:, None])
-    w = np.clip(d / max(1, feather_px), 0.0, 1.0) * 254.0 + 1.0
+    w = np.clip(d / max(1, feather_px), 0.0, 1.0) * 254.0 + 1.0  # 1..255: 0 stays 'outside'
     return w.astype(np.uint8)
 
 
@@ -67,11 +67,16 @@ def paste(
     wt = cv2.warpPerspective(_feather(w_img, h_img, feather_px), t, size, flags=cv2.INTER_LINEAR)
     region = canvas[y0:y1, x0:x1]
     fill = filled[y0:y1, x0:x1]
-    a = wt.astype(np.float32) * (1.0 / 255.0)
-    a[~fill & (wt > 0)] = 1.0
-    a3 = a[:, :, None]
-    region[...] = (region.astype(np.float32) * (1.0 - a3) + tile.astype(np.float32) * a3 + 0.5).astype(np.uint8)
-    fill |= wt > 0
+    cover = wt > 0
+    # interior of the frame, or pixels nothing covered yet: plain copy; the feather band over old pixels: blend
+    copy = (wt == 255) | (cover & ~fill)
+    cv2.copyTo(tile, copy.view(np.uint8), region)
+    band = np.nonzero(cover & ~copy)
+    if band[0].size:
+        a = wt[band].astype(np.float32)[:, None] * (1.0 / 255.0)
+        old = region[band].astype(np.float32)
+        region[band] = (old + (tile[band].astype(np.float32) - old) * a + 0.5).astype(np.uint8)
+    fill |= cover
     return x0, y0, x1, y1
 
 

@@ -18,8 +18,13 @@ import cv2
 import numpy as np
 import piexif
 
+from scipy.spatial.transform import Rotation
+
 from gcs.geo.crs import LocalFrame
-from gcs.imagery.nadir import R_BODY_CAM, rot_x, rot_y, rot_z
+
+# INTERFACES.md §3, written out independently of gcs.imagery.nadir: columns are the
+# camera's image x (= body +y), image y (= body -x) and optical axis (= body +z) in body axes.
+_BODY_CAM = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 ORIGIN_LONLAT = (-91.994, 46.8426)
 
@@ -107,8 +112,8 @@ def insert_app1(jpeg: bytes, payload: bytes) -> bytes:
 
 
 def h_ortho_to_image(o: Ortho, K, en_m, alt_agl_m, rpy_deg):
-    r_wb = rot_z(rpy_deg[2]) @ rot_y(rpy_deg[1]) @ rot_x(rpy_deg[0])
-    r_cw = (r_wb @ R_BODY_CAM).T
+    r_wb = Rotation.from_euler("ZYX", [rpy_deg[2], rpy_deg[1], rpy_deg[0]], degrees=True).as_matrix()
+    r_cw = (r_wb @ _BODY_CAM).T
     g = o.gsd_m
     # ortho (c, r, 1) -> world NED minus camera centre
     a = np.array([[0.0, -g, o.n0_m - en_m[1]], [g, 0.0, o.e0_m - en_m[0]], [0.0, 0.0, alt_agl_m]])
@@ -158,4 +163,50 @@ def render_sequence(o: Ortho, out_dir: pathlib.Path, poses, *, rng, alt_agl_m=60
 def _with_exif(jpeg: bytes, exif: bytes) -> bytes:
     out = __import__("io").BytesIO()
     piexif.insert(exif, jpeg, out)
+    return out.getvalue()
+
+
+_XMP_HDR = b"http://ns.adobe.com/xap/1.0/\x00"
+
+
+def _xmp_payload(data: bytes) -> bytes | None:
+    i = data.find(_XMP_HDR)
+    if i < 0:
+        return None
+    j = data.find(b"</x:xmpmeta>", i) + len(b"</x:xmpmeta>")
+    return data[i:j]
+
+
+def strip_xmp(data: bytes) -> bytes:
+    """The same JPEG without its XMP APP1 segment."""
+    i = data.find(_XMP_HDR)
+    if i < 0:
+        return data
+    start = i - 4  # FF E1 + length
+    length = int.from_bytes(data[start + 2 : start + 4], "big")
+    return data[:start] + data[start + 2 + length :]
+
+
+def replace_pixels(data: bytes, img: np.ndarray, quality: int = 90) -> bytes:
+    """A new JPEG of ``img`` carrying the EXIF and XMP of ``data``."""
+    jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])[1].tobytes()
+    xmp = _xmp_payload(data)
+    if xmp is not None:
+        jpg = insert_app1(jpg, xmp)
+    return _with_exif(jpg, piexif.dump(piexif.load(data)))
+
+
+def shift_gps(data: bytes, o: Ortho, de_m: float, dn_m: float) -> bytes:
+    """The same JPEG with its EXIF GPS position moved by (de, dn) metres."""
+    ex = piexif.load(data)
+    g = ex["GPS"]
+    lat = sum(a / b / 60**k for k, (a, b) in enumerate(g[piexif.GPSIFD.GPSLatitude]))
+    lon = -sum(a / b / 60**k for k, (a, b) in enumerate(g[piexif.GPSIFD.GPSLongitude]))
+    e, n = o.frame.to_xy(lon, lat)
+    lon2, lat2 = o.frame.to_lonlat(float(e) + de_m, float(n) + dn_m)
+    g[piexif.GPSIFD.GPSLatitude] = _dms(float(lat2))
+    g[piexif.GPSIFD.GPSLongitude] = _dms(float(lon2))
+    ex.pop("thumbnail", None)
+    out = __import__("io").BytesIO()
+    piexif.insert(piexif.dump(ex), data, out)
     return out.getvalue()
