@@ -28,7 +28,9 @@ from scipy.spatial import cKDTree
 
 from gcs.survey.roadnet import RoadNetwork, RoadNetworkError, Snap
 
-__all__ = ["CorridorParams", "Corridor", "build_corridor", "densify", "prune_covered", "segment_distance"]
+__all__ = [
+    "CorridorParams", "Corridor", "build_corridor", "densify", "prune_covered", "segment_distance", "thin_path",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -270,3 +272,40 @@ def prune_covered(
         keep.append(i)
         covered[tree.query_ball_point(P[i], cover_radius_m)] = True
     return np.sort(np.asarray(keep, np.int64))
+
+
+def thin_path(
+    path_xy_m: npt.ArrayLike, points_xy_m: npt.ArrayLike, *, cover_radius_m: float
+) -> npt.NDArray[np.int64]:
+    """Indices of the path vertices to keep so every point near the path stays within ``cover_radius_m`` of it.
+
+    The camera fires all along the flight line, so a waypoint is needed only where
+    the line bends away from the roads: walking the path, a vertex ``b`` between the
+    last kept vertex ``a`` and the next one ``c`` is dropped when every point within
+    ``cover_radius_m`` of ``a-b`` or ``b-c`` is within ``cover_radius_m`` of ``a-c``.
+    The first and last vertices are always kept.
+
+    Examples
+    --------
+    >>> path = np.array([[0, 0], [10, 1], [20, 0], [20, 30]], float)
+    >>> pts = np.array([[5, 0], [15, 0], [20, 15]], float)
+    >>> thin_path(path, pts, cover_radius_m=3.0).tolist()
+    [0, 2, 3]
+    """
+    P = np.asarray(path_xy_m, float)
+    Q = np.asarray(points_xy_m, float)
+    n = P.shape[0]
+    if n <= 2 or Q.shape[0] == 0:
+        return np.arange(n, dtype=np.int64)
+    tree = cKDTree(Q)
+    keep = [0]
+    for i in range(1, n - 1):
+        a, b, c = P[keep[-1]], P[i], P[i + 1]
+        reach = max(np.hypot(*(b - a)), np.hypot(*(c - b))) + cover_radius_m
+        cand = Q[tree.query_ball_point(b, reach)]
+        if cand.shape[0]:
+            near = (segment_distance(cand, a, b) <= cover_radius_m) | (segment_distance(cand, b, c) <= cover_radius_m)
+            if np.any(segment_distance(cand[near], a, c) > cover_radius_m):
+                keep.append(i)
+    keep.append(n - 1)
+    return np.asarray(keep, np.int64)

@@ -24,11 +24,11 @@ import numpy.typing as npt
 
 from autopilot_bridge.types import MissionItem
 from gcs.survey.camera import CameraGeometry
-from gcs.survey.corridor import Corridor, CorridorParams, build_corridor, prune_covered
+from gcs.survey.corridor import Corridor, CorridorParams, build_corridor, prune_covered, thin_path
 from gcs.survey.mission import build_mission
 from gcs.survey.roadnet import RoadNetwork
 from gcs.survey.tsp import TspParams
-from gcs.survey.wave import LawnmowerPlan, WavePlan, path_length, plan_lawnmower, plan_wave
+from gcs.survey.wave import LawnmowerPlan, WavePlan, band_lengths, path_length, plan_lawnmower, plan_wave
 
 __all__ = ["SurveyParams", "SurveyPlan", "PATTERNS", "plan_survey", "plan_from_corridor"]
 
@@ -57,6 +57,9 @@ class SurveyParams:
     min_band_width_m : float or None
         Bands narrower than this are merged (fewer bands): a band thinner than the
         image footprint only adds zig-zags. None: the across-track footprint; 0: off.
+    thin : bool
+        With ``prune``, also drop tour waypoints whose removal keeps every corridor
+        point within the cover radius of the flight line (:func:`thin_path`).
     """
 
     corridor: CorridorParams = CorridorParams()
@@ -68,6 +71,7 @@ class SurveyParams:
     tsp: TspParams = TspParams()
     global_tour: bool = True
     min_band_width_m: float | None = None
+    thin: bool = True
 
     def __post_init__(self) -> None:
         if self.pattern not in PATTERNS:
@@ -284,6 +288,8 @@ def plan_from_corridor(
         bands, width = _effective_bands(pts, start, geometry, params)
         wave = plan_wave(pts, start, bands=bands, band_width_m=width,
                          solver=params.solver, tsp=params.tsp, global_tour=params.global_tour)
+        if params.prune and params.thin:
+            wave = _thin_wave(wave, corridor.points_xy_m, geometry.cover_radius_m)
     if params.pattern in ("lawnmower", "auto") and corridor.points_xy_m.shape[0]:
         lawn = plan_lawnmower(_corridor_polygon(corridor, geometry), start, corridor.goal_xy_m,
                               lane_spacing_m=geometry.lane_spacing_m)
@@ -294,7 +300,7 @@ def plan_from_corridor(
         band = np.full(wps.shape[0], -1, np.int64)
         pattern, length = "lawnmower", lawn.length_m
     elif wave is not None:
-        wps = pts[wave.order] if wave.order.size else np.zeros((0, 2))
+        wps = wave.path_xy_m[1:]
         band, pattern, length = wave.band_of, "wave", wave.length_m
     else:
         wps, band, pattern, length = np.zeros((0, 2)), np.zeros(0, np.int64), params.pattern, 0.0
@@ -302,6 +308,20 @@ def plan_from_corridor(
                 None if wave is None else round(wave.length_m), None if lawn is None else round(lawn.length_m))
     return SurveyPlan(corridor.network, corridor, geometry, pts, np.asarray(wps, float).reshape(-1, 2), band,
                       pattern, float(length), wave, lawn, params, excluded_points, blocked_edges)
+
+
+def _thin_wave(wave: WavePlan, points: npt.NDArray[np.float64], radius_m: float) -> WavePlan:
+    """The wave (and its one-tour comparison) with the waypoints the flight line makes redundant removed."""
+    keep = thin_path(wave.path_xy_m, points, cover_radius_m=radius_m)
+    path = wave.path_xy_m[keep]
+    band = wave.band_of[keep[1:] - 1]
+    glob, gpath = wave.global_tour_m, wave.global_path_xy_m
+    if gpath is not None:
+        gpath = gpath[thin_path(gpath, points, cover_radius_m=radius_m)]
+        glob = path_length(gpath)
+    return dataclasses.replace(wave, order=wave.order[keep[1:] - 1], band_of=band, path_xy_m=path,
+                               length_m=path_length(path), band_lengths_m=band_lengths(path, band),
+                               global_tour_m=glob, global_path_xy_m=gpath)
 
 
 def _effective_bands(pts: npt.NDArray[np.float64], start: npt.NDArray[np.float64], geometry: CameraGeometry,

@@ -34,7 +34,7 @@ from gcs.survey.tsp import TspParams, distance_matrix, open_tour
 
 __all__ = [
     "WavePlan", "LawnmowerPlan", "band_edges", "plan_wave", "plan_lawnmower", "path_length",
-    "open_tour_length_ratio",
+    "open_tour_length_ratio", "band_lengths",
 ]
 
 logger = logging.getLogger(__name__)
@@ -67,6 +67,8 @@ class WavePlan:
     global_tour_m : float
         Length of one fixed-start open tour over the same waypoints (NaN if not computed).
     solver : str
+    global_path_xy_m : (N+1, 2) array or None
+        That tour (start first).
     """
 
     order: npt.NDArray[np.int64]
@@ -77,6 +79,7 @@ class WavePlan:
     band_lengths_m: tuple[float, ...]
     global_tour_m: float
     solver: str
+    global_path_xy_m: npt.NDArray[np.float64] | None = None
 
     @property
     def n_bands(self) -> int:
@@ -154,11 +157,20 @@ def plan_wave(
         cur = P[members[seq[-1]]]
     o = np.asarray(order, np.int64)
     path = np.vstack((start, P[o])) if o.size else start[None, :]
-    glob = float("nan")
+    glob, gpath = float("nan"), None
     if global_tour and P.shape[0] > 0:
         seq = _open_from(P, start, solver, dataclasses.replace(tsp, max_trials=tsp.max_trials or 50))
-        glob = path_length(np.vstack((start, P[seq])))
-    return WavePlan(o, band[o], edges, path, path_length(path), tuple(lengths), glob, solver)
+        gpath = np.vstack((start, P[seq]))
+        glob = path_length(gpath)
+    return WavePlan(o, band[o], edges, path, path_length(path), tuple(lengths), glob, solver, gpath)
+
+
+def band_lengths(path_xy_m: npt.ArrayLike, band_of: npt.ArrayLike) -> tuple[float, ...]:
+    """Length flown per band: each leg counts for the band of the waypoint it flies to."""
+    p = np.asarray(path_xy_m, float)
+    b = np.asarray(band_of, np.int64)
+    legs = np.hypot(*np.diff(p, axis=0).T)
+    return tuple(float(legs[b == k].sum()) for k in np.unique(b))
 
 
 def _open_from(P: npt.NDArray[np.float64], start: npt.NDArray[np.float64], solver: str, tsp: TspParams) -> npt.NDArray[np.int64]:

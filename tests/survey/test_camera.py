@@ -65,13 +65,21 @@ def test_database_and_lookup():
     assert (cam.image_w_px, cam.image_h_px) == (640, 480)
 
 
-def test_sitl_camera_defaults():
+def test_sitl_camera_is_the_simulators():
     cam = camera_by_name("sitl")
-    assert (cam.sensor_w_mm, cam.sensor_h_mm, cam.focal_mm, cam.image_w_px, cam.image_h_px) == (
-        SITL_CAMERA.sensor_w_mm, SITL_CAMERA.sensor_h_mm, SITL_CAMERA.focal_mm, 640, 480)
-    # 6.17 mm / 4.5 mm at 60 m -> 82.27 m across, 4.55 / 4.5 * 60 = 60.67 m along
+    try:
+        from sitl.camera_model import CameraModel
+    except ImportError:
+        ref = (SITL_CAMERA.sensor_w_mm, SITL_CAMERA.sensor_h_mm, SITL_CAMERA.focal_mm, 640, 480)
+    else:
+        m = CameraModel()
+        ref = (m.sensor_w_mm, m.sensor_h_mm, m.focal_mm, m.width_px, m.height_px)
+    assert (cam.sensor_w_mm, cam.sensor_h_mm, cam.focal_mm, cam.image_w_px, cam.image_h_px) == ref
+    assert (cam.image_w_px, cam.image_h_px, cam.sensor_w_mm, cam.focal_mm) == (640, 480, 6.17, 4.5)
+    # 6.17 mm / 4.5 mm at 60 m -> 82.27 m across; 480 px at 12.854 cm/px -> 61.7 m along
     g = survey_geometry(cam, alt_m=60.0, overlap=0.5, sidelap=0.3)
     assert g.footprint_across_m == pytest.approx(6.17 * 60 / 4.5)
+    assert g.footprint_along_m == pytest.approx(480 * 0.1285417, rel=1e-5)
 
 
 @pytest.mark.parametrize("kwargs, match", [

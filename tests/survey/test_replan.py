@@ -47,9 +47,10 @@ def test_blocked_road_moves_the_path_round_it(ladder):
     bxy = ladder.to_xy(*block.coords[0])
     path = plan.corridor.path_xy_m
     assert min(segment_distance(bxy, a, b)[0] for a, b in zip(path[:-1], path[1:])) > 15.0
-    # the detour's far road is now in the survey
+    # the detour's far road is now in the survey: the flight line passes over it
     top = ladder.to_xy(LON0 + 0.009, LAT0 + 0.004)
-    assert np.hypot(*(plan.waypoints_xy_m - top).T).min() < GEO.cover_radius_m + 10.0
+    flight = np.vstack((plan.start_xy_m, plan.waypoints_xy_m))
+    assert min(segment_distance(top, a, b)[0] for a, b in zip(flight[:-1], flight[1:])) <= GEO.cover_radius_m
 
 
 def test_cut_network_keeps_the_box_and_says_not_connected(ladder):

@@ -68,6 +68,7 @@ def test_every_corridor_point_is_imaged_after_pruning(finland, pattern):
     pts = plan.corridor.points_xy_m
     if pattern == "wave":
         assert len(plan.waypoints_xy_m) < 0.6 * len(pts)  # pruning removed points ...
+        assert len(plan.waypoints_xy_m) < len(plan.candidates_xy_m)  # ... and the flight line made some redundant
     path = np.vstack((plan.start_xy_m, plan.waypoints_xy_m))
     ok = covered(pts, path, trigger_m=geo.trigger_distance_m, across_m=geo.footprint_across_m,
                  along_m=geo.footprint_along_m)
