@@ -1,0 +1,126 @@
+"""A plain pymavlink (``mavutil``) client used by the sitl tests, written as a GCS script would be.
+
+It deliberately knows nothing about ``sitl`` internals: it speaks MAVLink over
+TCP to the simulator subprocess, exactly as it would to ``arducopter``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # mavutil switches to MAVLink2 on the first v2 frame
+
+CMAC = (-35.363261, 149.165230, 584.0)
+
+
+def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 15.0) -> Any:
+    """Open ``url`` (``tcp:HOST:PORT``) and wait for the vehicle's HEARTBEAT."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
+                                              autoreconnect=False)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+    hb = conn.wait_heartbeat(timeout=timeout)
+    assert hb is not None, f"no HEARTBEAT from {url}"
+    conn.target_component = 1
+    return conn
+
+
+def wait(conn: Any, types: str | list[str], pred: Any = None, timeout: float = 10.0) -> Any:
+    """Return the first message of ``types`` satisfying ``pred``; fail after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=types, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+        if msg is not None and (pred is None or pred(msg)):
+            return msg
+    raise AssertionError(f"no {types} (matching) within {timeout} s")
+
+
+def collect(conn: Any, types: str | list[str], duration: float) -> list[Any]:
+    """Return every message of ``types`` received during ``duration`` wall seconds."""
+    out = []
+    deadline = time.monotonic() + duration
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=types, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+        if msg is not None:
+            out.append(msg)
+    return out
+
+
+def request_streams(conn: Any, rate_hz: int = 10) -> None:
+    """REQUEST_DATA_STREAM(ALL) as MAVProxy does on connect."""
+    conn.mav.request_data_stream_send(conn.target_system, 1, mavlink.MAV_DATA_STREAM_ALL, rate_hz, 1)
+
+
+def wait_fix(conn: Any, timeout: float = 15.0) -> Any:
+    """Wait for a 3-D GPS fix and home (HOME_POSITION or GLOBAL_POSITION_INT non-zero)."""
+    wait(conn, "GPS_RAW_INT", lambda m: m.fix_type >= 3, timeout)
+    return wait(conn, "GLOBAL_POSITION_INT", lambda m: m.lat != 0, timeout)
+
+
+def command(conn: Any, cmd: int, *params: float, timeout: float = 5.0) -> int:
+    """Send COMMAND_LONG and return the COMMAND_ACK result."""
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(conn.target_system, 1, cmd, 0, *p)
+    return wait(conn, "COMMAND_ACK", lambda m: m.command == cmd, timeout).result
+
+
+def set_mode(conn: Any, custom_mode: int) -> int:
+    """MAV_CMD_DO_SET_MODE with CUSTOM_MODE_ENABLED; returns the result."""
+    return command(conn, mavlink.MAV_CMD_DO_SET_MODE, 1, custom_mode)
+
+
+def item_int(conn: Any, seq: int, cmd: int, frame: int, p1: float = 0, p2: float = 0, p3: float = 0,
+             p4: float = 0, lat: float = 0.0, lon: float = 0.0, alt: float = 0.0,
+             mission_type: int = 0) -> Any:
+    """A MISSION_ITEM_INT for ``conn``'s target."""
+    return mavlink.MAVLink_mission_item_int_message(
+        conn.target_system, 1, seq, frame, cmd, 0, 1, p1, p2, p3, p4, int(round(lat * 1e7)),
+        int(round(lon * 1e7)), alt, mission_type)
+
+
+def upload(conn: Any, items: list[Any], *, mission_type: int = 0, timeout: float = 20.0) -> int:
+    """Upload driven by the vehicle's requests (MISSION_REQUEST or _INT); return the ACK type."""
+    conn.mav.mission_count_send(conn.target_system, 1, len(items), mission_type)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = wait(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
+                   lambda m: getattr(m, "mission_type", 0) == mission_type, deadline - time.monotonic())
+        if msg.get_type() == "MISSION_ACK":
+            return msg.type
+        conn.mav.send(items[msg.seq])
+    raise AssertionError("upload did not finish")
+
+
+def download(conn: Any, *, mission_type: int = 0, timeout: float = 10.0) -> list[Any]:
+    """Download with MISSION_REQUEST_LIST / MISSION_REQUEST_INT; sends the final ACK."""
+    conn.mav.mission_request_list_send(conn.target_system, 1, mission_type)
+    count = wait(conn, "MISSION_COUNT", None, timeout).count
+    items = []
+    for seq in range(count):
+        conn.mav.mission_request_int_send(conn.target_system, 1, seq, mission_type)
+        items.append(wait(conn, "MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, timeout))
+    conn.mav.mission_ack_send(conn.target_system, 1, 0, mission_type)
+    return items
+
+
+def distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """Equirectangular distance (fine at survey scales)."""
+    dn = math.radians(lat2 - lat1) * 6378137.0
+    de = math.radians(lon2 - lon1) * 6378137.0 * math.cos(math.radians((lat1 + lat2) / 2))
+    return math.hypot(dn, de)
+
+
+def offset(lat: float, lon: float, north_m: float, east_m: float) -> tuple[float, float]:
+    """Move a location by metres north/east (spherical approximation)."""
+    dlat = math.degrees(north_m / 6378137.0)
+    dlon = math.degrees(east_m / (6378137.0 * math.cos(math.radians(lat))))
+    return lat + dlat, lon + dlon
