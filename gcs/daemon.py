@@ -210,6 +210,9 @@ class DefaultStages:
         self._pipe = None
         self._images_dir: pathlib.Path | None = None
         self._feedback = None
+        self._watcher = None
+        #: Why road detection is off (None when it works); the daemon publishes it.
+        self.road_error: str | None = None
 
     # -- camera feedback -------------------------------------------------------------------------
     def _feedback_book(self):
@@ -289,8 +292,14 @@ class DefaultStages:
 
             s = self.settings
             seeds = [s.rover_start_lonlat] if s.rover_start_lonlat else []
-            self._pipe = MosaicPipeline(PipelineParams(max_side_px=s.max_side_px),
-                                        road_mapper=RoadMapper(rng=s.seed), seeds_lonlat=seeds)
+            try:
+                mapper = RoadMapper(rng=s.seed)
+            except Exception as exc:  # noqa: BLE001 - keep mosaicking without roads
+                logger.exception("road mapper unavailable; mosaicking without road detection")
+                self.road_error = f"road mapper unavailable: {type(exc).__name__}: {exc}"
+                mapper = None
+            self._pipe = MosaicPipeline(PipelineParams(max_side_px=s.max_side_px), road_mapper=mapper,
+                                        seeds_lonlat=seeds)
         return self._pipe
 
     async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event):
@@ -299,10 +308,12 @@ class DefaultStages:
         from gcs.imagery.pipeline import Rejected
 
         self._images_dir = folder
-        quarantine = self.settings.out_dir / "quarantine"
-        watcher = FolderWatcher(folder, self._pipeline(), feedback=self._feedback_book(), quarantine_dir=quarantine,
-                                params=WatchParams(poll_s=self.settings.poll_interval_s))
-        async for outcome in watcher.events(stop):
+        if self._watcher is None:  # kept across restarts of the imagery task: no file is placed twice
+            quarantine = self.settings.out_dir / "quarantine"
+            self._watcher = FolderWatcher(folder, self._pipeline(), feedback=self._feedback_book(),
+                                          quarantine_dir=quarantine,
+                                          params=WatchParams(poll_s=self.settings.poll_interval_s))
+        async for outcome in self._watcher.events(stop):
             if isinstance(outcome, Rejected):
                 yield FrameOutcome(pathlib.Path(outcome.file).name, "rejected", f"{outcome.field}: {outcome.reason}")
             else:
@@ -673,7 +684,12 @@ class Daemon:
         s = self.settings
         s.images_dir.mkdir(parents=True, exist_ok=True)
         pending = 0
+        road_error_seen = None
         async for outcome in self.stages.watch_images(s.images_dir, self._stop):
+            road_error = getattr(self.stages, "road_error", None)
+            if road_error and road_error != road_error_seen:
+                road_error_seen = road_error
+                self._error(road_error)
             self._count_frame(outcome)
             if outcome.status != "rejected":
                 pending += 1

@@ -123,8 +123,9 @@ async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
     try:
         await daemon.wait_started()
         state = await daemon.store.wait_for(
-            lambda s: s.pipeline.images_ingested == 6 and s.pipeline.images_rejected_total == 2
-            and "roads.geojson" in s.artifacts, timeout=60)
+            lambda s: (s.pipeline.images_ingested == 6 and s.pipeline.images_rejected_total == 2
+                       and "roads.geojson" in s.artifacts) or s.pipeline.last_error is not None, timeout=60)
+        assert state.pipeline.last_error is None, state.pipeline.last_error
         async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
             body = (await client.get("/status")).json()
             p = body["pipeline"]
