@@ -28,11 +28,19 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gcs.survey.corridor import densify  # noqa: E402
-from gcs.survey.roadnet import load_road_network  # noqa: E402
-from gcs.survey.tsp import GaParams, TspParams, closed_tour, distance_matrix, ga_open_tour, open_tour, tour_length  # noqa: E402
-from gcs.survey.tsplib import parse_tour, parse_tsplib  # noqa: E402
-from gcs.survey.wave import path_length, plan_wave  # noqa: E402
+from gcs.survey.corridor import densify
+from gcs.survey.roadnet import load_road_network
+from gcs.survey.tsp import (
+    GaParams,
+    TspParams,
+    closed_tour,
+    distance_matrix,
+    ga_open_tour,
+    open_tour,
+    tour_length,
+)
+from gcs.survey.tsplib import parse_tour, parse_tsplib
+from gcs.survey.wave import path_length, plan_wave
 
 DATA = REPO.parent / "shared" / "data"
 OPTIMA = {"eil51": 426, "berlin52": 7542, "st70": 675, "eil76": 538, "pr76": 108159, "kroA100": 21282,
@@ -98,8 +106,8 @@ def wave_table(ga: GaParams, sizes: list[int], bands: int = 8) -> None:
     xy, _, _ = densify(net, 10.0)
     start = xy.min(axis=0)
     rng = np.random.default_rng(0)
-    print(f"\n| n | bands | wave ms | wave m | ÷ elkai 10 runs/band | elkai-10 ms | numpy ÷ | numpy ms "
-          f"| GA ÷ | GA ms | one tour m | band cost | with one tour ms |")
+    print("\n| n | bands | wave ms | wave m | ÷ elkai 10 runs/band | elkai-10 ms | numpy ÷ | numpy ms "
+          "| GA ÷ | GA ms | one tour m | band cost | with one tour ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         pts = xy[rng.choice(len(xy), n, replace=False)]

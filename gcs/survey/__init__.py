@@ -10,7 +10,14 @@ Public API::
     items = plan.mission_items()          # autopilot_bridge.types.MissionItem list, seq 0 = home
 """
 
-from gcs.survey.camera import CAMERAS, Camera, CameraGeometry, camera_by_name, custom_camera, survey_geometry
+from gcs.survey.camera import (
+    CAMERAS,
+    Camera,
+    CameraGeometry,
+    camera_by_name,
+    custom_camera,
+    survey_geometry,
+)
 from gcs.survey.corridor import Corridor, CorridorParams, build_corridor, prune_covered
 from gcs.survey.mission import build_mission
 from gcs.survey.planner import SurveyParams, SurveyPlan, plan_from_corridor, plan_survey
@@ -20,9 +27,30 @@ from gcs.survey.tsp import TspParams, closed_tour, open_tour
 from gcs.survey.wave import plan_lawnmower, plan_wave
 
 __all__ = [
-    "CAMERAS", "Camera", "CameraGeometry", "camera_by_name", "custom_camera", "survey_geometry",
-    "Corridor", "CorridorParams", "build_corridor", "prune_covered", "build_mission",
-    "SurveyParams", "SurveyPlan", "plan_from_corridor", "plan_survey", "ReplanParams", "replan_survey",
-    "RoadNetwork", "RoadNetworkError", "RoadParams", "load_road_network",
-    "TspParams", "closed_tour", "open_tour", "plan_lawnmower", "plan_wave",
+    "CAMERAS",
+    "Camera",
+    "CameraGeometry",
+    "Corridor",
+    "CorridorParams",
+    "ReplanParams",
+    "RoadNetwork",
+    "RoadNetworkError",
+    "RoadParams",
+    "SurveyParams",
+    "SurveyPlan",
+    "TspParams",
+    "build_corridor",
+    "build_mission",
+    "camera_by_name",
+    "closed_tour",
+    "custom_camera",
+    "load_road_network",
+    "open_tour",
+    "plan_from_corridor",
+    "plan_lawnmower",
+    "plan_survey",
+    "plan_wave",
+    "prune_covered",
+    "replan_survey",
+    "survey_geometry",
 ]

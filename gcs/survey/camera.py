@@ -32,15 +32,15 @@ import logging
 import math
 
 __all__ = [
-    "Camera",
-    "CameraGeometry",
     "CAMERAS",
     "SITL_CAMERA",
+    "Camera",
+    "CameraGeometry",
+    "altitude_for_gsd",
     "camera_by_name",
     "custom_camera",
-    "sitl_camera",
     "gsd_cm",
-    "altitude_for_gsd",
+    "sitl_camera",
     "survey_geometry",
 ]
 

@@ -29,7 +29,13 @@ from scipy.spatial import cKDTree
 from gcs.survey.roadnet import RoadNetwork, RoadNetworkError, Snap
 
 __all__ = [
-    "CorridorParams", "Corridor", "build_corridor", "densify", "prune_covered", "segment_distance", "thin_path",
+    "Corridor",
+    "CorridorParams",
+    "build_corridor",
+    "densify",
+    "prune_covered",
+    "segment_distance",
+    "thin_path",
 ]
 
 logger = logging.getLogger(__name__)

@@ -28,9 +28,16 @@ from gcs.survey.corridor import Corridor, CorridorParams, build_corridor, prune_
 from gcs.survey.mission import build_mission
 from gcs.survey.roadnet import RoadNetwork
 from gcs.survey.tsp import TspParams
-from gcs.survey.wave import LawnmowerPlan, WavePlan, band_lengths, path_length, plan_lawnmower, plan_wave
+from gcs.survey.wave import (
+    LawnmowerPlan,
+    WavePlan,
+    band_lengths,
+    path_length,
+    plan_lawnmower,
+    plan_wave,
+)
 
-__all__ = ["SurveyParams", "SurveyPlan", "PATTERNS", "plan_survey", "plan_from_corridor"]
+__all__ = ["PATTERNS", "SurveyParams", "SurveyPlan", "plan_from_corridor", "plan_survey"]
 
 logger = logging.getLogger(__name__)
 

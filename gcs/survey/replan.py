@@ -36,7 +36,7 @@ from gcs.survey.corridor import build_corridor
 from gcs.survey.planner import SurveyParams, SurveyPlan, plan_from_corridor
 from gcs.survey.roadnet import RoadNetwork
 
-__all__ = ["ReplanParams", "replan_survey", "blocked_edge_mask", "project_geometry"]
+__all__ = ["ReplanParams", "blocked_edge_mask", "project_geometry", "replan_survey"]
 
 logger = logging.getLogger(__name__)
 
@@ -122,7 +122,9 @@ def replan_survey(
     if mapped_lonlat is not None:
         mapped_xy = project_geometry(network, mapped_lonlat)
         pts = corridor.points_xy_m
-        inside = np.asarray(shapely.contains_xy(mapped_xy, pts[:, 0], pts[:, 1]), bool) if pts.size else np.zeros(0, bool)
+        inside = np.zeros(0, bool)
+        if pts.size:
+            inside = np.asarray(shapely.contains_xy(mapped_xy, pts[:, 0], pts[:, 1]), bool)
         excluded = int(inside.sum())
         corridor = dataclasses.replace(corridor, points_xy_m=pts[~inside], on_path=corridor.on_path[~inside])
     logger.info("replan: %d blocked edges removed, %d mapped points left out, connected=%s",

@@ -39,9 +39,9 @@ from gcs.geo.crs import LocalFrame
 
 __all__ = [
     "DRIVABLE_HIGHWAYS",
+    "RoadNetwork",
     "RoadNetworkError",
     "RoadParams",
-    "RoadNetwork",
     "Snap",
     "load_road_network",
     "parse_geojson_roads",
@@ -192,7 +192,7 @@ class RoadNetwork:
         k = int(np.argmin(d))
         return Snap(k, float(t[k]), (float(q[k, 0]), float(q[k, 1])), float(d[k]))
 
-    def with_node_at(self, snap: Snap) -> tuple["RoadNetwork", int]:
+    def with_node_at(self, snap: Snap) -> tuple[RoadNetwork, int]:
         """Return a network with a node at the snapped point (splitting its edge) and its index."""
         u, v = (int(x) for x in self.edges[snap.edge])
         if snap.t <= 1e-9 or self._near(u, snap.xy_m):
@@ -210,7 +210,7 @@ class RoadNetwork:
     def _near(self, node: int, xy: tuple[float, float]) -> bool:
         return bool(np.hypot(*(self.xy_m[node] - np.asarray(xy))) < 1e-3)
 
-    def without_edges(self, mask: npt.NDArray[np.bool_]) -> "RoadNetwork":
+    def without_edges(self, mask: npt.NDArray[np.bool_]) -> RoadNetwork:
         """Return a copy with the edges where ``mask`` is True removed (nodes kept)."""
         keep = ~np.asarray(mask, bool)
         rid = tuple(r for r, k in zip(self.road_id, keep) if k)
@@ -287,7 +287,7 @@ def _node_geojson_lines(
     return out
 
 
-def _insert_vertices(line: "object", pts: npt.NDArray[np.float64], tolerance_m: float) -> "object":
+def _insert_vertices(line: object, pts: npt.NDArray[np.float64], tolerance_m: float) -> object:
     """Add the crossing points ``pts`` to ``line`` as vertices at their positions along it."""
     import shapely
 

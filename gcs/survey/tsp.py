@@ -40,14 +40,14 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "TspParams",
-    "GaParams",
     "SOLVERS",
-    "distance_matrix",
-    "tour_length",
-    "open_tour",
+    "GaParams",
+    "TspParams",
     "closed_tour",
+    "distance_matrix",
     "ga_open_tour",
+    "open_tour",
+    "tour_length",
 ]
 
 logger = logging.getLogger(__name__)
@@ -355,7 +355,9 @@ def ga_open_tour(
     return np.concatenate(([start], best_route)).astype(np.int64)
 
 
-def _ga_generation(pop: npt.NDArray[np.int64], lengths: npt.NDArray[np.float64], gen: np.random.Generator) -> npt.NDArray[np.int64]:
+def _ga_generation(
+    pop: npt.NDArray[np.int64], lengths: npt.NDArray[np.float64], gen: np.random.Generator
+) -> npt.NDArray[np.int64]:
     pop_size, m = pop.shape
     perm = gen.permutation(pop_size).reshape(-1, 4)
     winners = perm[np.arange(perm.shape[0]), np.argmin(lengths[perm], axis=1)]

@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["TsplibInstance", "parse_tsplib", "parse_tour"]
+__all__ = ["TsplibInstance", "parse_tour", "parse_tsplib"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,8 +33,14 @@ import numpy.typing as npt
 from gcs.survey.tsp import TspParams, distance_matrix, open_tour
 
 __all__ = [
-    "WavePlan", "LawnmowerPlan", "band_edges", "plan_wave", "plan_lawnmower", "path_length",
-    "open_tour_length_ratio", "band_lengths",
+    "LawnmowerPlan",
+    "WavePlan",
+    "band_edges",
+    "band_lengths",
+    "open_tour_length_ratio",
+    "path_length",
+    "plan_lawnmower",
+    "plan_wave",
 ]
 
 logger = logging.getLogger(__name__)
@@ -87,7 +93,9 @@ class WavePlan:
         return len(self.band_lengths_m)
 
 
-def band_edges(dist_m: npt.ArrayLike, *, bands: int | None = 8, band_width_m: float | None = None) -> npt.NDArray[np.float64]:
+def band_edges(
+    dist_m: npt.ArrayLike, *, bands: int | None = 8, band_width_m: float | None = None
+) -> npt.NDArray[np.float64]:
     """Band limits from 0 to the farthest distance: ``bands`` equal bands or bands ``band_width_m`` wide.
 
     Examples
@@ -173,7 +181,9 @@ def band_lengths(path_xy_m: npt.ArrayLike, band_of: npt.ArrayLike) -> tuple[floa
     return tuple(float(legs[b == k].sum()) for k in np.unique(b))
 
 
-def _open_from(P: npt.NDArray[np.float64], start: npt.NDArray[np.float64], solver: str, tsp: TspParams) -> npt.NDArray[np.int64]:
+def _open_from(
+    P: npt.NDArray[np.float64], start: npt.NDArray[np.float64], solver: str, tsp: TspParams
+) -> npt.NDArray[np.int64]:
     """Open tour over ``P`` from the external point ``start``; indices into ``P``."""
     if P.shape[0] == 1:
         return np.zeros(1, np.int64)

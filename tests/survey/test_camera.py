@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import pytest
 
-from gcs.survey.camera import (CAMERAS, SITL_CAMERA, Camera, altitude_for_gsd, camera_by_name, custom_camera,
-                               gsd_cm, survey_geometry)
+from gcs.survey.camera import (
+    CAMERAS,
+    SITL_CAMERA,
+    Camera,
+    altitude_for_gsd,
+    camera_by_name,
+    custom_camera,
+    gsd_cm,
+    survey_geometry,
+)
 
 P4P = Camera("ODM vector", 13.2, 8.8, 8.8, 5472, 3648)
 

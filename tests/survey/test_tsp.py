@@ -7,7 +7,14 @@ import itertools
 import numpy as np
 import pytest
 
-from gcs.survey.tsp import GaParams, closed_tour, distance_matrix, ga_open_tour, open_tour, tour_length
+from gcs.survey.tsp import (
+    GaParams,
+    closed_tour,
+    distance_matrix,
+    ga_open_tour,
+    open_tour,
+    tour_length,
+)
 from gcs.survey.tsplib import parse_tour, parse_tsplib
 from tests.conftest import shared_path
 
