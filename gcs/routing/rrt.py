@@ -49,7 +49,7 @@ import numpy.typing as npt
 
 from gcs.routing.collision import OffsetTable, offset_table, segment_free
 from gcs.routing.result import PlanResult, PlanStatus, path_length_px
-from gcs.routing.smooth import SmoothParams, shortcut
+from gcs.routing.smooth import SmoothParams, pull_corners, shortcut
 
 __all__ = ["RrtParams", "ThesisRrtParams", "plan_rrt", "plan_thesis_rrt"]
 
@@ -305,18 +305,20 @@ def _grow(mask, table: OffsetTable, tree: _Tree, bk: _Buckets, smp: _Sampler, p:
 
 def _finish(mask, raws: list[list[tuple[float, float]]], goal, p, stats: dict,
             planner: str = "rrt") -> PlanResult:
-    """Smooth each candidate raw path and keep the shortest."""
+    """Shortcut each candidate raw path, corner-pull the shortest, return it."""
+    sp = p.smooth
     best: tuple[float, np.ndarray, np.ndarray] | None = None
     for raw in raws:
         raw_arr = np.asarray(raw, float)
-        path = shortcut(mask, raw_arr, params=p.smooth) if p.smooth is not None else raw_arr
+        path = shortcut(mask, raw_arr, params=sp, pull=False) if sp is not None else raw_arr
         length = path_length_px(path)
         if best is None or length < best[0]:
             best = (length, path, raw_arr)
     assert best is not None
+    path = pull_corners(mask, best[1], params=sp) if sp is not None else best[1]
     stats = {**stats, "raw_length_px": path_length_px(best[2]), "raw_vertices": len(best[2]),
              "candidates": len(raws)}
-    return PlanResult.from_path(PlanStatus.EXACT, best[1], goal=goal, planner=planner, stats=stats)
+    return PlanResult.from_path(PlanStatus.EXACT, path, goal=goal, planner=planner, stats=stats)
 
 
 def plan_rrt(

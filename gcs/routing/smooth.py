@@ -152,7 +152,8 @@ def pull_corners(
 
 
 def shortcut(
-    mask: npt.NDArray[np.bool_], path: npt.ArrayLike, *, params: SmoothParams = SmoothParams()
+    mask: npt.NDArray[np.bool_], path: npt.ArrayLike, *, params: SmoothParams = SmoothParams(),
+    pull: bool = True,
 ) -> npt.NDArray[np.float64]:
     """Shorten an on-road path without leaving the road (see the module docstring).
 
@@ -167,7 +168,7 @@ def shortcut(
         return p.copy()
     dense = densify(p, params.densify_px)
     out = _greedy(mask, dense)
-    return pull_corners(mask, out, params=params)
+    return pull_corners(mask, out, params=params) if pull else out
 
 
 def thin(mask: npt.NDArray[np.bool_], path: npt.ArrayLike, *, max_window: int = 400) -> npt.NDArray[np.float64]:
