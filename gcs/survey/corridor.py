@@ -179,7 +179,7 @@ def _snap_pair(network: RoadNetwork, start: npt.NDArray[np.float64], goal: npt.N
             s_snap = _map_snap(network, sub, s2)
             g_snap = _map_snap(network, sub, g2)
     net, s_node = network.with_node_at(s_snap)
-    g_snap = _resnap_after_split(net, g_snap, goal)
+    g_snap = _resnap_after_split(net, g_snap)
     net, g_node = net.with_node_at(g_snap)
     return net, s_node, g_node, s_snap, g_snap
 
@@ -191,7 +191,7 @@ def _map_snap(full: RoadNetwork, sub: RoadNetwork, snap: Snap) -> Snap:
     return Snap(k, snap.t, snap.xy_m, snap.distance_m)
 
 
-def _resnap_after_split(net: RoadNetwork, snap: Snap, goal: npt.NDArray[np.float64]) -> Snap:
+def _resnap_after_split(net: RoadNetwork, snap: Snap) -> Snap:
     """The goal's edge may have been split by the start's node: snap again, on the same spot."""
     s = net.snap(np.asarray(snap.xy_m))
     return Snap(s.edge, s.t, s.xy_m, snap.distance_m)
