@@ -28,6 +28,7 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 logger = logging.getLogger(__name__)
@@ -45,16 +46,16 @@ MAX_RALLY_ITEMS = 20
 
 SEV_WARNING, SEV_INFO, SEV_CRITICAL = 4, 6, 2
 
-GLOBAL_FRAMES = {0, 3, 10, 5, 6, 11}
+GLOBAL_FRAMES = {0, 2, 3, 10, 5, 6, 11}  # MAV_FRAME_MISSION counts as absolute (AP_Mission)
 INT_TO_PLAIN_FRAME = {5: 0, 6: 3, 11: 10}
 
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME = 16, 17, 18, 19
 NAV_RTL, NAV_LAND, NAV_TAKEOFF, NAV_SPLINE_WAYPOINT, NAV_DELAY = 20, 21, 22, 82, 93
 DO_JUMP, DO_CHANGE_SPEED, DO_SET_CAM_TRIGG_DIST = 177, 178, 206
 
-# Commands that carry a location (the frame must be a global frame).
-LOCATION_CMDS = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 84, 85, 94, 179, 195, 201, 5100,
-                           5000, 5001, 5002, 5003, 5004})
+# Commands stored with a location (``AP_Mission::stored_in_location``); the frame must be global.
+LOCATION_CMDS = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 189, 191, 201, 84, 85, 94})
+FENCE_RALLY_LOCATION_CMDS = frozenset({5000, 5001, 5002, 5003, 5100})
 NAV_CMDS = frozenset({16, 17, 18, 19, 20, 21, 22, 30, 31, 82, 84, 85, 92, 93, 94, 42702, 42703})
 # Mission commands AP_Mission::mavlink_int_to_mission_cmd accepts (others: UNSUPPORTED).
 MISSION_CMDS = NAV_CMDS | frozenset({
@@ -91,6 +92,21 @@ class Item:
         return self.y * 1e-7
 
 
+def _f32(v: float) -> float:
+    return float(np.float32(v))
+
+
+def _legacy_xy(msg: Any) -> tuple[int, int] | int:
+    """MISSION_ITEM x/y -> int (float32 maths, ``convert_MISSION_ITEM_to_MISSION_ITEM_INT``)."""
+    if int(msg.command) in (202, 203):
+        return int(msg.x), int(msg.y)
+    if not -90.0 <= msg.x <= 90.0:
+        return INVALID_PARAM5_X
+    if not -180.0 <= msg.y <= 180.0:
+        return INVALID_PARAM6_Y
+    return int(np.float32(msg.x) * np.float32(1e7)), int(np.float32(msg.y) * np.float32(1e7))
+
+
 def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     """Convert a MISSION_ITEM(_INT) message to an :class:`Item` and a MAV_MISSION_RESULT.
 
@@ -99,7 +115,10 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     ``UNSUPPORTED_FRAME``, out-of-range coordinates ``INVALID_PARAM5_X/6_Y``.
     """
     if msg.get_type() == "MISSION_ITEM":
-        x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+        xy = _legacy_xy(msg)
+        if isinstance(xy, int):
+            return None, xy
+        x, y = xy
     else:
         x, y = int(msg.x), int(msg.y)
     cmd = int(msg.command)
@@ -108,17 +127,62 @@ def item_from_msg(msg: Any) -> tuple[Item | None, int]:
     if cmd not in allowed:
         return None, UNSUPPORTED
     frame = int(msg.frame)
-    if cmd in LOCATION_CMDS:
-        if frame not in GLOBAL_FRAMES:
-            return None, UNSUPPORTED_FRAME
+    located = cmd in LOCATION_CMDS or cmd in FENCE_RALLY_LOCATION_CMDS
+    if located:
         if abs(x) > 900000000:
             return None, INVALID_PARAM5_X
         if abs(y) > 1800000000:
             return None, INVALID_PARAM6_Y
-    z = round(float(msg.z) * 100.0) / 100.0 if cmd in LOCATION_CMDS else float(msg.z)
-    item = Item(cmd, frame, float(msg.param1), float(msg.param2), float(msg.param3),
-                float(msg.param4), x, y, z)
+        if frame not in GLOBAL_FRAMES:
+            return None, UNSUPPORTED_FRAME
+    item = Item(cmd, frame, _f32(msg.param1), _f32(msg.param2), _f32(msg.param3),
+                _f32(msg.param4), x, y, _f32(msg.z))
     return item, ACCEPTED
+
+
+def _u16(v: float) -> float:
+    return float(int(v) & 0xFFFF) if v >= 0 else 0.0
+
+
+def _stored_params(item: Item) -> tuple[float, float, float, float]:
+    """The params ``AP_Mission::mission_cmd_to_mavlink_int`` gives back (copter/rover build)."""
+    c, p1, p2, p3, p4 = item.command, item.param1, item.param2, item.param3, item.param4
+    ccw = -1.0 if p3 < 0 else 1.0
+    table: dict[int, tuple[float, float, float, float]] = {
+        16: (_u16(p1), 0, 0, 0), 82: (_u16(p1), 0, 0, 0), 22: (_u16(p1), 0, 0, 0),
+        17: (0, 0, ccw * _u16(abs(p3)), 0),
+        18: (float(int(p1) & 0xFF), 0, ccw * float(int(abs(p3)) & 0xFF), 1.0 if p4 > 0 else 0.0),
+        19: (_u16(p1), 0, ccw, 1.0 if p4 > 0 else 0.0),
+        20: (0, 0, 0, 0), 21: (_u16(p1), 0, 0, -1.0 if p4 < 0 else 1.0),
+        30: (_u16(p1), 0, 0, 0), 31: (0, ccw * _u16(abs(p2)), 0, 1.0 if p4 > 0 else 0.0),
+        92: (_u16(p1), 0, 0, 0), 112: (p1, 0, 0, 0), 114: (p1, 0, 0, 0),
+        176: (_u16(p1), 0, 0, 0), 177: (_u16(p1), float(int(p2)), 0, 0),
+        178: (float(int(p1) & 0xFF), p2, p3, 0), 179: (_u16(p1), 0, 0, 0),
+        181: (float(int(p1) & 0xFF), float(int(p2)), 0, 0), 183: (_u16(p1), _u16(p2), 0, 0),
+        184: (_u16(p1), _u16(p2), _u16(p3), p4), 189: (0, 0, 0, 0), 191: (0, 0, 0, 0),
+        201: (_u16(p1), 0, 0, 0), 205: (p1, p2, p3, 0),
+        206: (p1, 0, 1.0 if int(p3) == 1 else 0.0, 0), 207: (_u16(p1), 0, 0, 0),
+        208: (_u16(p1), 0, 0, 0), 211: (float(int(p1) & 0xFF), float(int(p2) & 0xFF), 0, 0),
+    }
+    return table.get(c, (p1, p2, p3, p4))
+
+
+def to_storage(item: Item) -> Item:
+    """What ArduPilot's ``AP_Mission`` keeps of an item (and so returns on download).
+
+    Location commands keep lat/lon, the altitude in whole centimetres and one of
+    the frames GLOBAL (0), GLOBAL_RELATIVE_ALT (3), GLOBAL_TERRAIN_ALT (10);
+    other commands come back with frame 0 and x = y = z = 0 (DIGICAM commands keep
+    x/y); params not stored for the command come back as 0.
+    """
+    p = _stored_params(item)
+    if item.command in LOCATION_CMDS:
+        frame = {0: 0, 2: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}[item.frame]
+        alt_cm = int(np.float32(item.z) * np.float32(100.0))
+        return Item(item.command, frame, *p, item.x, item.y, _f32(alt_cm * 0.01))
+    if item.command in (202, 203):
+        return Item(item.command, 0, *p, item.x, item.y, item.z if item.command == 202 else 0.0)
+    return Item(item.command, 0, *p, 0, 0, 0.0)
 
 
 class ItemStore:
@@ -175,7 +239,11 @@ class WaypointStore(ItemStore):
 
     def replace(self, seq: int, item: Item) -> int:
         """Replace item ``seq`` (writing seq 0 only stores a placeholder: home wins on read)."""
-        return super().replace(seq, item)
+        return super().replace(seq, to_storage(item))
+
+    def append(self, item: Item) -> int:
+        """Append an item as ArduPilot stores it."""
+        return super().append(to_storage(item))
 
     def read(self, seq: int) -> Item | None:
         """Return item ``seq``; seq 0 always reads the current home."""
@@ -371,7 +439,9 @@ class ItemProtocol:
             self._ack(chan, src[0], src[1], ERROR)
             return
         frame = INT_TO_PLAIN_FRAME.get(item.frame, item.frame)
-        current = 1 if (current_seq is not None and seq == current_seq and seq != 0) else 0
+        # MissionItemProtocol_Waypoints::get_item compares the command *id* with the current
+        # nav index (sic) to set ``current``; reproduced as is.
+        current = 1 if (current_seq is not None and item.command == current_seq) else 0
         if legacy:
             out = mavlink.MAVLink_mission_item_message(
                 src[0], src[1], seq, frame, item.command, current, 1, item.param1, item.param2,
