@@ -76,7 +76,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--roads", action=argparse.BooleanOptionalAction, default=True,
                    help="also map roads with gcs.roads (default on)")
     p.add_argument("--seed-lonlat", type=_lonlat, action="append", default=[], metavar="LON,LAT",
-                   help="known road position (the rover's), a seed for road detection; repeatable")
+                   help="known road position (the rover's), a seed for road detection; repeatable (write --seed-lonlat=-91.99,46.84 for a negative longitude)")
     p.add_argument("--prior-roads", type=pathlib.Path, default=None, metavar="FILE.geojson",
                    help="prior road network (LineStrings lon/lat, property width_m)")
     p.add_argument("--watch", action="store_true", help="keep watching IMAGES_DIR for new images (live ingest)")
@@ -132,13 +132,19 @@ def _build(args: argparse.Namespace) -> tuple[Any, Any]:
     return pipe, (json.loads(args.prior_roads.read_text()) if args.prior_roads else None)
 
 
+_ROADS_SKIPPED: list[str] = []
+
+
 def _road_mapper() -> Any | None:
-    """The road hook: engineer E's RoadMapper when it is installed."""
+    """The road hook: gcs.roads' RoadMapper when it is there and loads (else the mosaic goes on without)."""
     try:
         from gcs.roads.roadmap import RoadMapper
-    except ImportError:
+
+        return RoadMapper(rng=0)
+    except Exception as exc:  # noqa: BLE001 - a broken road step must not stop the mosaic
+        _ROADS_SKIPPED.append(f"{type(exc).__name__}: {exc}")
+        print(f"gcs mosaic: road mapping skipped: {exc}", file=sys.stderr)
         return None
-    return RoadMapper(rng=0)
 
 
 async def _watch(args: argparse.Namespace, pipe: Any, qdir: pathlib.Path, t0: float) -> None:
@@ -204,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     summary["seconds"] = round(time.monotonic() - t0, 2)
     if pipe.road_mapper is None and args.roads:
-        summary["roads"] = "skipped: gcs.roads.roadmap.RoadMapper not available"
+        summary["roads"] = "skipped: " + ("; ".join(_ROADS_SKIPPED) or "gcs.roads.roadmap.RoadMapper not available")
     print(f"gcs mosaic: {summary['placed']}/{summary['frames_in']} placed ({summary['registered']} registered, "
           f"{summary['rejected']} rejected), georef RMS {summary['georef_residual_rms_m']} m -> {args.out}",
           file=sys.stderr)

@@ -149,10 +149,11 @@ class MosaicPipeline:
     def process(self, name: str, data: bytes, *, feedback: CameraFeedback | None = None) -> Placed | Rejected:
         """Place one file; never raises for bad input (returns and records a :class:`Rejected`)."""
         try:
-            tag = parse_geotag(data, source=name, require_position=feedback is None, limits=self.params.limits)
+            tag = parse_geotag(data, source=name, require_position=False, limits=self.params.limits)
             tag = merge_feedback(tag, feedback)
             if not tag.has_position:
-                raise GeotagError("GPSLatitude/GPSLongitude", "no GPS position in EXIF nor CAMERA_FEEDBACK", name)
+                raise GeotagError("GPSLatitude/GPSLongitude",
+                                  "no GPS position in EXIF and no CAMERA_FEEDBACK event for this image", name)
             img = _decode(data, name)
             img, scale = self._downscale(img)
             cam = intrinsics_for(tag, img.shape[1], img.shape[0], camera=self.params.camera)
