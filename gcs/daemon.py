@@ -86,9 +86,14 @@ class RoadSnapshot:
     georef: Any  # gcs.geo.georef.GeoReference of the raster
     frames: int
     mapped_lonlat: tuple[tuple[float, float], ...] = ()  # the raster's outline (lon, lat)
+    known: npt.NDArray[np.bool_] | None = None  # pixels some frame has seen (None: all of the raster)
 
     def __post_init__(self) -> None:
         self.road.setflags(write=False)
+        if self.known is not None:
+            if self.known.shape != self.road.shape:
+                raise ValueError(f"known mask {self.known.shape} differs from road raster {self.road.shape}")
+            self.known.setflags(write=False)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -345,38 +350,39 @@ class DefaultStages:
             georef = pipe.fit_georef().georef
             g2m = pipe.global_to_mosaic()
             _, (w, h) = pipe.extent_px()
-            road = np.array(pipe.road_mapper.raster((-g2m[0, 2], -g2m[1, 2], w, h)), bool)
+            canvas = (-g2m[0, 2], -g2m[1, 2], w, h)
+            road = np.array(pipe.road_mapper.raster(canvas), bool)
+            known = np.asarray(pipe.road_mapper.seen(canvas)) > 0
             lon, lat = georef.pixel_to_lonlat(np.array([0, w - 1, w - 1, 0]), np.array([0, 0, h - 1, h - 1]))
             outline = tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
-            snapshot = RoadSnapshot(road, georef, len(pipe.placed), outline)
+            snapshot = RoadSnapshot(road, georef, len(pipe.placed), outline, known)
         return files, road_km, snapshot
 
     # -- routing ---------------------------------------------------------------------------------
     def plan_route(self, snapshot, start_lonlat, goal_lonlat):
-        """Snap start/goal to the road raster and run :func:`gcs.routing.astar.plan_grid`."""
-        from gcs.routing.astar import plan_grid
-        from gcs.routing.grid import snap_to_road
+        """:func:`gcs.routing.frontier.plan_route` on the snapshot (exact, or approximate to the map's
+        frontier nearest the goal, or unreachable), thinned, in lon/lat."""
+        from gcs.routing.frontier import RouteParams, plan_route
         from gcs.routing.smooth import thin
 
         g = snapshot.georef
         gsd = float(g.gsd_m)
-        max_px = 30.0 / gsd
-        ends = []
-        for what, ll in (("start", start_lonlat), ("goal", goal_lonlat)):
+        px = []
+        for ll in (start_lonlat, goal_lonlat):
             col, row = g.lonlat_to_pixel(ll[0], ll[1])
-            snapped = snap_to_road(snapshot.road, (float(col), float(row)), max_px=max_px)
-            if snapped is None:
-                where = "outside the mapped area" if not (0 <= col < snapshot.road.shape[1]
-                                                          and 0 <= row < snapshot.road.shape[0]) else "off the roads"
-                return RoutePlan("unreachable", reason=f"rover {what} is {where} (no road within 30 m)")
-            ends.append(snapped)
-        res = plan_grid(snapshot.road, ends[0], ends[1])
+            px.append((float(col), float(row)))
+        params = RouteParams(planner=self.settings.route_planner, snap_px=self.settings.route_snap_m / gsd,
+                             goal_snap_px=self.settings.route_snap_m / gsd)
+        res = plan_route(snapshot.road, px[0], px[1], known=snapshot.known, params=params, rng=self.settings.seed)
         if not res.ok:
-            return RoutePlan("unreachable", reason=str(res.stats.get("reason") or "goal not connected to start on the mapped roads"))
-        path = thin(snapshot.road, res.array)
+            return RoutePlan("unreachable", reason=str(res.stats.get("reason") or "no road path"))
+        drivable = snapshot.road if snapshot.known is None else snapshot.road & snapshot.known
+        path = thin(drivable, res.array)
         lon, lat = g.pixel_to_lonlat(path[:, 0], path[:, 1])
-        pts = tuple((float(a), float(b)) for a, b in zip(lon, lat))
-        return RoutePlan(str(getattr(res.status, "value", res.status)), pts, float(res.length_px) * gsd)
+        pts = tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
+        status = str(getattr(res.status, "value", res.status))
+        reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
+        return RoutePlan(status, pts, float(res.length_px) * gsd, reason)
 
 
 # --------------------------------------------------------------------------------------------
@@ -426,6 +432,7 @@ class Daemon:
         self._replanned_for_frames = -1
         self._server = None
         self._server_task: asyncio.Task | None = None
+        self._last_route_status: str | None = None
 
     # -- life cycle ------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -585,8 +592,28 @@ class Daemon:
         while not self._stop.is_set():
             if getattr(link, "closed", False):
                 raise LinkClosed(f"{url} closed")
-            self.store.set_vehicle(VehicleStatus.from_state(role, vehicle.state, url=url))
+            status = VehicleStatus.from_state(role, vehicle.state, url=url)
+            self.store.set_vehicle(status)
+            if role == "copter":
+                self._check_survey_done(status)
             await self._sleep(self.settings.telemetry_interval_s)
+
+    def _check_survey_done(self, copter: VehicleStatus) -> None:
+        """"flying" -> "done" once the copter reaches the end of the survey (or lands and disarms)."""
+        p = self.store.snapshot.pipeline
+        if p.survey_status != "flying":
+            return
+        seq, total = copter.mission_seq, copter.mission_total
+        at_end = seq is not None and total is not None and total > 1 and seq >= total - 1
+        if not (at_end or not copter.armed):
+            return
+        self.store.update_pipeline(survey_status="done")
+        self.store.note("survey flight finished")
+        if p.route_status in ("approximate", "unreachable") or (p.route_status in ("uploaded", "driving")
+                                                                 and self._last_route_status == "approximate"):
+            start, snap = self._rover_lonlat(), self._snapshot
+            if start is not None and snap is not None:
+                self._request_flight_replan(start, snap)
 
     def _vehicle_status(self, role: str) -> VehicleStatus | None:
         return self.store.snapshot.vehicles.get(role)
@@ -758,11 +785,15 @@ class Daemon:
         path = await asyncio.to_thread(_write_atomic, s.out_dir / "route.geojson", json.dumps(geo).encode())
         self.store.set_artifact("route.geojson", path)
         if not plan.ok:
+            self._last_route_status = "unreachable"
             self.store.update_pipeline(route_status="unreachable", route_reason=plan.reason, route_length_m=None)
             self.store.note(f"route unreachable: {plan.reason}")
             self._request_flight_replan(start, snapshot)
             return
-        self.store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=None)
+        self._last_route_status = plan.status
+        self.store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
+        if plan.status == "approximate" and self.store.snapshot.pipeline.survey_status == "done":
+            self._request_flight_replan(start, snapshot)  # the map ends before the goal: map further
         rs = self._vehicle_status("rover")
         home_alt = rs.alt_msl_m if rs is not None and rs.alt_msl_m is not None else 0.0
         items = route_mission_items(plan.waypoints_lonlat, home_lonlat=start, home_alt_msl_m=home_alt)
@@ -796,7 +827,7 @@ class Daemon:
         if not self.settings.copter_url or self._replanned_for_frames == snapshot.frames:
             return
         if self.store.snapshot.pipeline.survey_status in ("planning", "uploading", "waiting for copter"):
-            return
+            return  # a survey is being set up already
         self._replanned_for_frames = snapshot.frames
         p = self.store.snapshot.pipeline
         self.store.update_pipeline(replans=p.replans + 1)

@@ -68,6 +68,10 @@ class Settings:
         Front / side image overlap as fractions (0.6 = 60 %).
     max_side_px : int or None
         Downscale incoming images to this longer side before mosaicking.
+    route_planner : str
+        "rrt" | "astar" | "thesis-rrt" (``gcs.routing.frontier``).
+    route_snap_m : float
+        Rover start / goal farther than this from a mapped road cannot be routed.
     fly_survey, drive_rover : bool
         Upload *and start* the missions (False: upload only, the operator starts them).
     api_host, api_port : str, int
@@ -101,6 +105,8 @@ class Settings:
     overlap: float = 0.6
     sidelap: float = 0.3
     max_side_px: int | None = None
+    route_planner: str = "rrt"
+    route_snap_m: float = 30.0
     fly_survey: bool = True
     drive_rover: bool = True
     api_host: str = "127.0.0.1"
@@ -125,7 +131,9 @@ class Settings:
                 raise SettingsError(name, f"must be a fraction in [0, 1), got {getattr(self, name)}")
         if self.max_side_px is not None and self.max_side_px < 16:
             raise SettingsError("max_side_px", f"must be >= 16 or null, got {self.max_side_px}")
-        positive = ("survey_alt_m", "survey_speed_m_s", "poll_interval_s",
+        if self.route_planner not in ("rrt", "astar", "thesis-rrt"):
+            raise SettingsError("route_planner", f"expected rrt, astar or thesis-rrt, got {self.route_planner!r}")
+        positive = ("route_snap_m", "survey_alt_m", "survey_speed_m_s", "poll_interval_s",
                     "telemetry_interval_s", "connect_timeout_s")
         for name in positive:
             if not getattr(self, name) > 0:

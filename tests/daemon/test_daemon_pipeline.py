@@ -24,9 +24,10 @@ ORIGIN_LONLAT = (149.165, -35.363)
 def _grid_snapshot(size_px: int = 200, gsd_m: float = 1.0) -> tuple[RoadSnapshot, LocalFrame]:
     """A 3x3 street grid (roads 6 px wide every 80 px) georeferenced around ORIGIN_LONLAT."""
     road = np.zeros((size_px, size_px), bool)
+    lo, hi = 10, size_px - 10  # the streets end inside the raster (a closed network)
     for c in (20, 100, 180):
-        road[:, c - 3:c + 3] = True
-        road[c - 3:c + 3, :] = True
+        road[lo:hi, c - 3:c + 3] = True
+        road[c - 3:c + 3, lo:hi] = True
     frame = LocalFrame.around(*ORIGIN_LONLAT)
     e0, n0 = frame.to_xy(*ORIGIN_LONLAT)
     g = GeoReference.from_origin(epsg=frame.epsg, east_m=float(e0), north_m=float(n0), gsd_m=gsd_m,
@@ -39,30 +40,51 @@ def _lonlat(g: GeoReference, col: float, row: float) -> tuple[float, float]:
     return float(lon), float(lat)
 
 
-def test_route_on_a_road_snapshot_stays_on_road_and_reaches_the_goal():
-    snap, _ = _grid_snapshot()
-    stages = DefaultStages(Settings())
-    start, goal = _lonlat(snap.georef, 20, 190), _lonlat(snap.georef, 180, 20)  # opposite corners
-    plan = stages.plan_route(snap, start, goal)
-    assert plan.ok and plan.status == "exact"
+def _assert_on_road(snap: RoadSnapshot, plan: RoutePlan) -> tuple[np.ndarray, np.ndarray]:
     cols, rows = snap.georef.lonlat_to_pixel(*np.array(plan.waypoints_lonlat).T)
-    assert math.hypot(cols[0] - 20, rows[0] - 190) < 2 and math.hypot(cols[-1] - 180, rows[-1] - 20) < 2
     dense = np.linspace(0, 1, 50)
     for (c0, r0), (c1, r1) in zip(zip(cols[:-1], rows[:-1]), zip(cols[1:], rows[1:])):
         cs, rs = c0 + (c1 - c0) * dense, r0 + (r1 - r0) * dense
         assert snap.road[np.round(rs).astype(int), np.round(cs).astype(int)].all()
-    # along the centrelines it is 160 + 170 = 330 m; corners may be cut inside the 6 m wide roads
-    assert 300 <= plan.length_m <= 335
-    poly_px = float(np.hypot(np.diff(cols), np.diff(rows)).sum())  # gsd 1 m/px
-    assert plan.length_m == pytest.approx(poly_px, rel=0.02)
+    return cols, rows
 
+
+def test_route_on_a_road_snapshot_stays_on_road_and_reaches_the_goal():
+    snap, _ = _grid_snapshot()
+    start, goal = _lonlat(snap.georef, 20, 188), _lonlat(snap.georef, 180, 20)  # opposite corners
+    optimum = None
+    for planner in ("astar", "rrt"):
+        plan = DefaultStages(Settings(route_planner=planner)).plan_route(snap, start, goal)
+        assert plan.ok and plan.status == "exact" and plan.reason is None
+        cols, rows = _assert_on_road(snap, plan)
+        assert math.hypot(cols[0] - 20, rows[0] - 188) < 2 and math.hypot(cols[-1] - 180, rows[-1] - 20) < 2
+        poly_px = float(np.hypot(np.diff(cols), np.diff(rows)).sum())  # gsd 1 m/px
+        assert plan.length_m == pytest.approx(poly_px, rel=0.02)
+        if planner == "astar":
+            # along the centrelines it is 160 + 168 = 328 m; corners may be cut inside the 6 m wide roads
+            assert 300 <= plan.length_m <= 335
+            optimum = plan.length_m
+        else:
+            assert plan.length_m <= 1.3 * optimum
+
+
+def test_route_unreachable_and_approximate_on_incomplete_maps():
+    snap, _ = _grid_snapshot()
+    stages = DefaultStages(Settings(route_planner="astar"))
+    start, goal = _lonlat(snap.georef, 20, 188), _lonlat(snap.georef, 180, 20)
     blocked = snap.road.copy()
-    blocked[:, 60:140] = False  # cut every east-west street in the middle
-    cut = RoadSnapshot(blocked, snap.georef, frames=4)
-    res = stages.plan_route(cut, start, goal)
-    assert res.status == "unreachable" and not res.ok and "connected" in res.reason
-    far = stages.plan_route(snap, start, _lonlat(snap.georef, 900, 900))
-    assert far.status == "unreachable" and "outside the mapped area" in far.reason
+    blocked[:, 60:140] = False  # cut every east-west street: the start's block is closed
+    res = stages.plan_route(RoadSnapshot(blocked, snap.georef, frames=4), start, goal)
+    assert res.status == "unreachable" and not res.ok and res.reason
+    far = stages.plan_route(snap, start, _lonlat(snap.georef, 900, 900))  # goal off the map, no road leaves it
+    assert far.status == "unreachable"
+    known = np.zeros_like(snap.road)
+    known[:, :120] = True  # only the west part is mapped: drive to its frontier nearest the goal
+    half = RoadSnapshot(snap.road, snap.georef, frames=2, known=known)
+    part = stages.plan_route(half, start, goal)
+    assert part.status == "approximate" and part.ok and "frontier" in part.reason
+    cols, rows = _assert_on_road(half, part)
+    assert 115 <= cols[-1] <= 120 and rows[-1] < 30  # the end of the mapped east-west street nearest the goal
 
 
 def test_route_mission_and_geojson(tmp_path):
@@ -152,6 +174,7 @@ def test_exports_written_by_the_daemon_load_in_pymavlink(tmp_path):
     snap, _ = _grid_snapshot()
     stages = DefaultStages(Settings())
     plan = stages.plan_route(snap, _lonlat(snap.georef, 20, 20), _lonlat(snap.georef, 180, 180))
+    assert plan.ok
     items = route_mission_items(plan.waypoints_lonlat, home_alt_msl_m=10.0)
     daemon = Daemon(Settings(out_dir=tmp_path, copter_url=None, rover_url=None), serve_api=False)
     from autopilot_bridge.missionfile import MissionFile

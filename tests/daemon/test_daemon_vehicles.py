@@ -31,7 +31,7 @@ async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
     frame = LocalFrame.around(*ORIGIN_LONLAT)
     to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
     snap, _ = _grid_snapshot()
-    start, goal = _lonlat(snap.georef, 20, 190), _lonlat(snap.georef, 180, 20)
+    start, goal = _lonlat(snap.georef, 20, 188), _lonlat(snap.georef, 180, 20)
     settings = Settings(out_dir=tmp_path / "out", copter_url=f"tcp:127.0.0.1:{copter_port}",
                         rover_url=f"tcp:127.0.0.1:{rover_port}", prior_roads=tmp_path / "prior.geojson",
                         rover_start_lonlat=start, rover_goal_lonlat=goal, api_port=0,
