@@ -12,7 +12,7 @@ population 100, 1000 generations) in the same process.
 
 Table 2 (wave planner, thesis §4.1.2): ``n`` road points drawn from the densified
 road network of ``osm/pyrosm_test.osm.pbf``, 8 bands from the south-west corner; length
-and ms of the planner (elkai 1 run per band), ratios to elkai with 10 runs per band,
+and ms (best of 5) of the planner (elkai 1 run per band), ratios to elkai with 10 runs per band,
 to the numpy solver and to the GA per band; and the one-tour length (band cost).
 """
 
@@ -45,13 +45,17 @@ from gcs.survey.wave import path_length, plan_wave
 DATA = REPO.parent / "shared" / "data"
 OPTIMA = {"eil51": 426, "berlin52": 7542, "st70": 675, "eil76": 538, "pr76": 108159, "kroA100": 21282,
           "lin105": 14379, "ch150": 6528, "a280": 2579}
-REF = TspParams(runs=10)
+REF = TspParams(runs=10, max_trials=None)  # elkai's default effort: 10 runs of n trials
 
 
-def _timed(fn, *args, **kwargs):
-    t = time.perf_counter()
-    out = fn(*args, **kwargs)
-    return out, (time.perf_counter() - t) * 1000.0
+def _timed(fn, *args, repeat=1, **kwargs):
+    """Result and best-of-``repeat`` wall time in ms (the machine is shared)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn(*args, **kwargs)
+        best = min(best, (time.perf_counter() - t) * 1000.0)
+    return out, best
 
 
 def _open_upper_bound(D, name, opt):
@@ -70,10 +74,10 @@ def tsplib_table(ga: GaParams, names: list[str]) -> None:
     for name in names:
         inst = parse_tsplib((DATA / "tsplib" / f"{name}.tsp").read_text(), source=name)
         D, opt = inst.distances(), OPTIMA[name]
-        ce, ce_ms = _timed(closed_tour, D)
-        cn, cn_ms = _timed(closed_tour, D, solver="numpy")
-        oe, oe_ms = _timed(open_tour, D, start=0)
-        on, on_ms = _timed(open_tour, D, start=0, solver="numpy")
+        ce, ce_ms = _timed(closed_tour, D, repeat=3)
+        cn, cn_ms = _timed(closed_tour, D, solver="numpy", repeat=3)
+        oe, oe_ms = _timed(open_tour, D, start=0, repeat=3)
+        on, on_ms = _timed(open_tour, D, start=0, solver="numpy", repeat=3)
         og, og_ms = _timed(ga_open_tour, D, start=0, params=ga, rng=0)
         ref = open_tour(D, start=0, params=REF)
         lengths = {k: tour_length(D, t) for k, t in (("e", oe), ("n", on), ("g", og), ("r", ref))}
@@ -111,10 +115,9 @@ def wave_table(ga: GaParams, sizes: list[int], bands: int = 8) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         pts = xy[rng.choice(len(xy), n, replace=False)]
-        plan_wave(pts, start, bands=bands, global_tour=False)  # warm-up
-        fast, ms = _timed(plan_wave, pts, start, bands=bands, global_tour=False)
+        fast, ms = _timed(plan_wave, pts, start, bands=bands, global_tour=False, repeat=5)
         ref, ref_ms = _timed(plan_wave, pts, start, bands=bands, tsp=REF, global_tour=False)
-        nump, n_ms = _timed(plan_wave, pts, start, bands=bands, solver="numpy", global_tour=False)
+        nump, n_ms = _timed(plan_wave, pts, start, bands=bands, solver="numpy", global_tour=False, repeat=3)
         ga_len, ga_ms = _timed(_ga_wave, pts, start, bands, ga)
         full, full_ms = _timed(plan_wave, pts, start, bands=bands)
         print(f"| {n} | {fast.n_bands} | {ms:.0f} | {fast.length_m:.0f} | {fast.length_m / ref.length_m:.4f} "

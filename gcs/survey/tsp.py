@@ -67,7 +67,8 @@ class TspParams:
     runs : int
         LKH runs (elkai's default is 10; one run is already optimal or very close for n <= 400).
     max_trials : int or None
-        LKH trials per run (None: LKH's default, the dimension). Capped at ``n``.
+        LKH trials per run (None: LKH's default, the dimension). Capped at ``n``. 50 keeps
+        every TSPLIB tour here optimal and halves the time on 100-node problems.
     subgradient_max_n : int
         Above this size LKH skips the subgradient ascent (candidate sets from
         plain alpha-nearness): much faster, a little worse.
@@ -76,7 +77,7 @@ class TspParams:
     """
 
     runs: int = 1
-    max_trials: int | None = None
+    max_trials: int | None = 50
     subgradient_max_n: int = 150
     seed: int = 1
 

@@ -167,7 +167,7 @@ def plan_wave(
     path = np.vstack((start, P[o])) if o.size else start[None, :]
     glob, gpath = float("nan"), None
     if global_tour and P.shape[0] > 0:
-        seq = _open_from(P, start, solver, dataclasses.replace(tsp, max_trials=tsp.max_trials or 50))
+        seq = _open_from(P, start, solver, dataclasses.replace(tsp, max_trials=min(tsp.max_trials or 50, 50)))
         gpath = np.vstack((start, P[seq]))
         glob = path_length(gpath)
     return WavePlan(o, band[o], edges, path, path_length(path), tuple(lengths), glob, solver, gpath)
