@@ -45,24 +45,24 @@ import pathlib
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from autopilot_bridge.types import GLOBAL_FRAMES, MavCmd, MavFrame, MissionItem, MissionType
+from autopilot_bridge.types import MavCmd, MavFrame, MissionItem, MissionType
 
 __all__ = [
+    "FENCE_CIRCLE_EXCLUSION",
+    "FENCE_CIRCLE_INCLUSION",
+    "FENCE_POLYGON_EXCLUSION",
+    "FENCE_POLYGON_INCLUSION",
+    "FENCE_RETURN_POINT",
+    "RALLY_POINT",
     "MissionFile",
     "MissionFileError",
-    "load_mission",
-    "save_mission",
-    "parse_waypoints",
-    "format_waypoints",
-    "parse_plan",
     "format_plan",
+    "format_waypoints",
     "home_item",
-    "FENCE_RETURN_POINT",
-    "FENCE_POLYGON_INCLUSION",
-    "FENCE_POLYGON_EXCLUSION",
-    "FENCE_CIRCLE_INCLUSION",
-    "FENCE_CIRCLE_EXCLUSION",
-    "RALLY_POINT",
+    "load_mission",
+    "parse_plan",
+    "parse_waypoints",
+    "save_mission",
 ]
 
 logger = logging.getLogger(__name__)
@@ -180,7 +180,7 @@ class MissionFile:
         return self.items[0] if self.items else None
 
     @classmethod
-    def from_items(cls, items: Iterable[MissionItem], **kwargs: Any) -> "MissionFile":
+    def from_items(cls, items: Iterable[MissionItem], **kwargs: Any) -> MissionFile:
         """Build from items; a blank home is inserted if ``items[0].seq != 0``.
 
         Items are renumbered from 0 in order.

@@ -47,14 +47,14 @@ from gcs.store import StateStore, VehicleStatus
 
 __all__ = [
     "Daemon",
-    "Stages",
     "DefaultStages",
-    "SurveyJob",
+    "FrameOutcome",
     "RoadSnapshot",
     "RoutePlan",
-    "FrameOutcome",
-    "route_mission_items",
+    "Stages",
+    "SurveyJob",
     "route_geojson",
+    "route_mission_items",
     "run_daemon",
 ]
 
@@ -299,7 +299,7 @@ class DefaultStages:
             seeds = [s.rover_start_lonlat] if s.rover_start_lonlat else []
             try:
                 mapper = RoadMapper(rng=s.seed)
-            except Exception as exc:  # noqa: BLE001 - keep mosaicking without roads
+            except Exception as exc:
                 logger.exception("road mapper unavailable; mosaicking without road detection")
                 self.road_error = f"road mapper unavailable: {type(exc).__name__}: {exc}"
                 mapper = None
@@ -497,7 +497,7 @@ class Daemon:
                 return
             except asyncio.CancelledError:
                 raise
-            except Exception as exc:  # noqa: BLE001 - the daemon must survive any step's bug
+            except Exception as exc:
                 logger.exception("%s task failed", what)
                 self._error(f"{what}: {type(exc).__name__}: {exc}")
                 await self._sleep(max(self.settings.retry_delay_s, 0.1))
@@ -636,7 +636,7 @@ class Daemon:
                 await self._fly_survey(start, mapped)
             except asyncio.CancelledError:
                 raise
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 logger.exception("survey failed")
                 self.store.update_pipeline(survey_status="failed", last_error=f"survey: {type(exc).__name__}: {exc}")
                 self.store.note(f"survey failed: {exc}")
@@ -743,7 +743,7 @@ class Daemon:
     async def _write_outputs(self) -> None:
         try:
             files, road_km, snapshot = await asyncio.to_thread(self.stages.write_outputs, self.settings.out_dir)
-        except Exception as exc:  # noqa: BLE001 - keep ingesting
+        except Exception as exc:
             logger.exception("outputs failed")
             self._error(f"outputs: {type(exc).__name__}: {exc}")
             return

@@ -155,7 +155,7 @@ class Settings:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "<settings>",
-                     base_dir: pathlib.Path | None = None) -> "Settings":
+                     base_dir: pathlib.Path | None = None) -> Settings:
         """Build from a dict (e.g. parsed JSON); relative paths are taken from ``base_dir``.
 
         Raises
@@ -177,7 +177,7 @@ class Settings:
         except SettingsError as exc:
             raise SettingsError(exc.field, exc.message, source) from None
 
-    def replace(self, **changes: Any) -> "Settings":
+    def replace(self, **changes: Any) -> Settings:
         """A copy with some settings changed (validated)."""
         return dataclasses.replace(self, **changes)
 

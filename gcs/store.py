@@ -36,11 +36,11 @@ from autopilot_bridge.missionfile import MissionFile
 __all__ = [
     "ARTIFACTS",
     "MISSIONS",
-    "VehicleStatus",
-    "PipelineStatus",
     "GcsState",
+    "PipelineStatus",
     "StateStore",
     "StoreClosed",
+    "VehicleStatus",
 ]
 
 logger = logging.getLogger(__name__)
@@ -125,7 +125,7 @@ class VehicleStatus:
 
     @classmethod
     def from_state(cls, name: str, state: Any, *, kind: str | None = None, sysid: int | None = None,
-                   url: str | None = None, stale_after_s: float = 5.0) -> "VehicleStatus":
+                   url: str | None = None, stale_after_s: float = 5.0) -> VehicleStatus:
         """Build from an ``autopilot_bridge`` ``VehicleState`` (any object with those attributes).
 
         ``connected`` is true when the last heartbeat is younger than ``stale_after_s``;
@@ -239,7 +239,7 @@ class GcsState:
 
 
 class _Subscriber:
-    __slots__ = ("loop", "event")
+    __slots__ = ("event", "loop")
 
     def __init__(self, loop: asyncio.AbstractEventLoop):
         self.loop = loop

@@ -13,13 +13,13 @@ from gcs.api.app import (
 from gcs.api.server import ApiServer
 
 __all__ = [
-    "create_app",
-    "ApiServer",
+    "ERROR_TABLE",
     "ApiError",
+    "ApiServer",
+    "GcsServices",
+    "InvalidRequest",
     "NotFound",
     "NotReady",
-    "InvalidRequest",
     "Unavailable",
-    "ERROR_TABLE",
-    "GcsServices",
+    "create_app",
 ]

@@ -36,14 +36,14 @@ from gcs.api import models
 from gcs.store import ARTIFACTS, MISSIONS, GcsState, StateStore, StoreClosed
 
 __all__ = [
-    "create_app",
+    "ERROR_TABLE",
     "ApiError",
+    "GcsServices",
+    "InvalidRequest",
     "NotFound",
     "NotReady",
-    "InvalidRequest",
     "Unavailable",
-    "ERROR_TABLE",
-    "GcsServices",
+    "create_app",
 ]
 
 logger = logging.getLogger(__name__)

@@ -7,19 +7,19 @@ from pydantic import BaseModel, Field
 from gcs.store import ARTIFACTS, GcsState, PipelineStatus, VehicleStatus
 
 __all__ = [
-    "LinkModel",
-    "PositionModel",
-    "MissionProgressModel",
-    "VehicleModel",
-    "PipelineModel",
-    "MissionSummaryModel",
-    "StatusModel",
-    "ErrorModel",
     "AcceptedModel",
-    "vehicle_model",
+    "ErrorModel",
+    "LinkModel",
+    "MissionProgressModel",
+    "MissionSummaryModel",
+    "PipelineModel",
+    "PositionModel",
+    "StatusModel",
+    "VehicleModel",
+    "mission_summaries",
     "pipeline_model",
     "status_model",
-    "mission_summaries",
+    "vehicle_model",
 ]
 
 

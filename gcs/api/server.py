@@ -89,14 +89,14 @@ class ApiServer:
         self._server.should_exit = True
 
     @contextlib.contextmanager
-    def running_in_thread(self, timeout: float = 10.0) -> Iterator["ApiServer"]:
+    def running_in_thread(self, timeout: float = 10.0) -> Iterator[ApiServer]:
         """Run in a background thread with its own event loop for the ``with`` block."""
         errors: list[BaseException] = []
 
         def run() -> None:
             try:
                 asyncio.run(self.serve())
-            except BaseException as exc:  # reported to the caller below
+            except BaseException as exc:  # noqa: BLE001 - reported to the caller below
                 errors.append(exc)
 
         thread = threading.Thread(target=run, name=f"api-{self.port}", daemon=True)

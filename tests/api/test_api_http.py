@@ -7,11 +7,10 @@ import json
 import math
 
 import numpy as np
-import pytest
 from PIL import Image
 from pymavlink import mavwp
 
-from autopilot_bridge.missionfile import MissionFile, load_mission, parse_plan, parse_waypoints
+from autopilot_bridge.missionfile import MissionFile, parse_plan, parse_waypoints
 from autopilot_bridge.types import MissionItem
 from gcs.store import VehicleStatus
 

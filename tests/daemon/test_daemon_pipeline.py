@@ -12,7 +12,14 @@ import pytest
 from pymavlink import mavwp
 
 from autopilot_bridge.missionfile import load_mission
-from gcs.daemon import Daemon, DefaultStages, RoadSnapshot, RoutePlan, route_geojson, route_mission_items
+from gcs.daemon import (
+    Daemon,
+    DefaultStages,
+    RoadSnapshot,
+    RoutePlan,
+    route_geojson,
+    route_mission_items,
+)
 from gcs.geo.crs import LocalFrame
 from gcs.geo.georef import GeoReference
 from gcs.settings import Settings
@@ -108,7 +115,7 @@ def _prior_roads(path, frame: LocalFrame):
             feats.append({"type": "Feature", "properties": {"width_m": 6},
                           "geometry": {"type": "LineString", "coordinates": [[float(x), float(y)] for x, y in zip(lon, lat)]}})
     path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
-    to_ll = lambda x, y: tuple(float(v) for v in frame.to_lonlat(e0 + x, n0 + y))  # noqa: E731
+    to_ll = lambda x, y: tuple(float(v) for v in frame.to_lonlat(e0 + x, n0 + y))
     return to_ll
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import asyncio
 
 import httpx
-import pytest
 
 from autopilot_bridge.codec import message
 from autopilot_bridge.types import items_equal
@@ -29,7 +28,7 @@ async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
     rover = PeerVehicle(sysid=2, mav_type=10)
     copter_port, rover_port = await copter.serve_tcp(), await rover.serve_tcp()
     frame = LocalFrame.around(*ORIGIN_LONLAT)
-    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    _prior_roads(tmp_path / "prior.geojson", frame)
     snap, _ = _grid_snapshot()
     start, goal = _lonlat(snap.georef, 20, 188), _lonlat(snap.georef, 180, 20)
     settings = Settings(out_dir=tmp_path / "out", copter_url=f"tcp:127.0.0.1:{copter_port}",

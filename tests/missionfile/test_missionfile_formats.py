@@ -10,7 +10,6 @@ import json
 import math
 import pathlib
 
-import pytest
 from pymavlink import mavwp
 
 from autopilot_bridge.missionfile import (
@@ -18,7 +17,6 @@ from autopilot_bridge.missionfile import (
     FENCE_POLYGON_INCLUSION,
     RALLY_POINT,
     MissionFile,
-    format_plan,
     format_waypoints,
     load_mission,
     parse_plan,
