@@ -20,7 +20,6 @@ import numpy.typing as npt
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from gcs.routing.collision import segments_free
 from gcs.routing.result import PlanResult, PlanStatus, path_length_px
 from gcs.routing.smooth import SmoothParams, shortcut
 
@@ -70,8 +69,10 @@ def grid_graph(mask: npt.NDArray[np.bool_], neighbours: int = 8):  # noqa: ANN20
         b = index[y2, x2]
         keep = b >= 0
         a, b = a[keep], b[keep]
-        if abs(dx) + abs(dy) == 3:  # knight move: its own segment must be on road
-            free = segments_free(mask, np.c_[xs[a], ys[a]], np.c_[xs[b], ys[b]])
+        if abs(dx) + abs(dy) == 3:  # knight move: the two cells its segment crosses must be road
+            sx, sy = int(np.sign(dx)), int(np.sign(dy))
+            c1 = (0, sy) if abs(dy) == 2 else (sx, 0)  # supercover of (0,0)->(dx,dy) minus its ends
+            free = mask[ys[a] + c1[1], xs[a] + c1[0]] & mask[ys[a] + sy, xs[a] + sx]
             a, b = a[free], b[free]
         rows.append(a)
         cols.append(b)
