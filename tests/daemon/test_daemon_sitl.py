@@ -7,7 +7,6 @@ import asyncio
 import httpx
 import numpy as np
 
-from autopilot_bridge.types import items_equal
 from gcs.daemon import Daemon, RoadSnapshot
 from gcs.geo.crs import LocalFrame
 from gcs.geo.georef import GeoReference
@@ -16,6 +15,17 @@ from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _prior_roads
 from tests.helpers.sitl_proc import start_sitl
 
 SPEEDUP = 5.0
+
+
+def _survives(sent, got) -> bool:
+    """Compare what ArduPilot's AP_Mission keeps of an item (DO items come back in frame 0, x=y=z=0;
+    NAV_WAYPOINT keeps only param1 of its params)."""
+    if sent.command != got.command:
+        return False
+    if sent.command in (16, 22, 21):  # location commands
+        return (abs(sent.x - got.x) < 1.5e-7 and abs(sent.y - got.y) < 1.5e-7 and abs(sent.z - got.z) < 0.011
+                and got.frame == sent.frame)
+    return abs(sent.param1 - got.param1) < 1e-4
 
 
 def _road_snapshot_over_prior(frame: LocalFrame) -> RoadSnapshot:
@@ -52,7 +62,7 @@ async def test_daemon_flies_survey_and_drives_route_on_sitl(tmp_path):
             on_vehicle = await copter.download_mission()
             planned = state.missions["survey"].items
             assert len(on_vehicle) == len(planned)
-            assert all(items_equal(a, b) for a, b in zip(on_vehicle[1:], planned[1:]))
+            assert all(_survives(a, b) for a, b in zip(planned[1:], on_vehicle[1:]))
             # the copter climbs in AUTO: the API shows it armed with a rising relative altitude
             state = await daemon.store.wait_for(
                 lambda s: (s.vehicles["copter"].alt_rel_m or 0.0) > 3.0 and s.vehicles["copter"].mode == "AUTO",
@@ -67,7 +77,7 @@ async def test_daemon_flies_survey_and_drives_route_on_sitl(tmp_path):
             route = state.missions["rover_route"].items
             got = await rover.download_mission()
             assert len(got) == len(route) >= 3
-            assert all(items_equal(a, b) for a, b in zip(got[1:], route[1:]))
+            assert all(_survives(a, b) for a, b in zip(route[1:], got[1:]))
             await daemon.store.wait_for(lambda s: (s.vehicles["rover"].groundspeed_m_s or 0.0) > 0.3
                                         and s.vehicles["rover"].mode == "AUTO", timeout=30)
             async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
