@@ -313,13 +313,21 @@ class Mosaicker:
             return self.frames[-1].tag.alt_rel_m or self.params.default_agl_m
         return self.params.default_agl_m
 
+    def _convergence_deg(self, lon_deg: float, lat_deg: float) -> float:
+        """Angle of true north clockwise from grid north at a point."""
+        assert self.local is not None
+        e, n = self.local.to_xy([lon_deg, lon_deg], [lat_deg, min(lat_deg + 1e-4, 90.0)])
+        return math.degrees(math.atan2(float(e[1] - e[0]), float(n[1] - n[0])))
+
     def _predict(self, frame: Frame, yaw_deg: float | None = None) -> _Prediction:
+        """Geotag placement; ``yaw_deg`` (grid yaw) overrides the tag's yaw."""
         assert self.local is not None
         t = frame.tag
         att = t.camera_attitude_deg
         roll, pitch, yaw = att if att is not None else (0.0, 0.0, self._last_yaw_deg)
-        yaw = yaw if yaw_deg is None else yaw_deg
         e, n = self.local.to_xy(t.lon_deg, t.lat_deg)
+        # yaw tags are from true north; the grid is UTM: add the meridian convergence
+        yaw = yaw + self._convergence_deg(t.lon_deg, t.lat_deg) if yaw_deg is None else yaw_deg
         k = frame.camera.K
         h_nadir = nadir_homography(k, roll, pitch)
         h_raw = nadir_to_global(

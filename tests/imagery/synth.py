@@ -111,8 +111,16 @@ def insert_app1(jpeg: bytes, payload: bytes) -> bytes:
     return jpeg[:2] + seg + jpeg[2:]
 
 
+def _grid_convergence_deg(o: Ortho, en_m) -> float:
+    lon, lat = o.frame.to_lonlat(*en_m)
+    e, n = o.frame.to_xy([float(lon)] * 2, [float(lat), float(lat) + 1e-4])
+    return float(np.degrees(np.arctan2(e[1] - e[0], n[1] - n[0])))
+
+
 def h_ortho_to_image(o: Ortho, K, en_m, alt_agl_m, rpy_deg):
-    r_wb = Rotation.from_euler("ZYX", [rpy_deg[2], rpy_deg[1], rpy_deg[0]], degrees=True).as_matrix()
+    """Truth ortho px -> image px; the yaw is from true north (INTERFACES.md §3), the ortho is UTM."""
+    yaw_grid = rpy_deg[2] + _grid_convergence_deg(o, en_m)
+    r_wb = Rotation.from_euler("ZYX", [yaw_grid, rpy_deg[1], rpy_deg[0]], degrees=True).as_matrix()
     r_cw = (r_wb @ _BODY_CAM).T
     g = o.gsd_m
     # ortho (c, r, 1) -> world NED minus camera centre

@@ -39,7 +39,7 @@ def test_nadir_correction_and_placement_match_the_camera_model(ortho: synth.Orth
     k = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
     en = (ortho.e0_m + 100.0, ortho.n0_m - 80.0)
     h_truth = synth.h_ortho_to_image(ortho, k, en, 60.0, rpy)  # independent (scipy Rotation) model
-    h = nadir_to_global(k, yaw_deg=rpy[2], alt_agl_m=60.0, east_m=en[0], north_m=en[1],
+    h = nadir_to_global(k, yaw_deg=rpy[2] + synth._grid_convergence_deg(ortho, en), alt_agl_m=60.0, east_m=en[0], north_m=en[1],
                         origin_en_m=(ortho.e0_m, ortho.n0_m), res_m_px=ortho.gsd_m) @ nadir_homography(k, rpy[0], rpy[1])
     pts = np.array([[0, 0], [639, 0], [639, 479], [0, 479], [320, 240], [100, 400]], float)
     np.testing.assert_allclose(apply_h(h, pts), apply_h(np.linalg.inv(h_truth), pts), atol=1e-6)
