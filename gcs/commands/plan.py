@@ -169,8 +169,6 @@ def run(args: argparse.Namespace) -> int:
     except (_UsageError, RoadNetworkError, MissionFileError, ValueError, OSError) as exc:
         print(f"gcs plan: error: {exc}", file=sys.stderr)
         return 1
-    for w in geometry.warnings:
-        print(f"plan: warning: {w}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -271,8 +271,8 @@ def survey_geometry(
     if camera.min_interval_s > 0 and interval < camera.min_interval_s:
         msg = (
             f"time between shots {interval:.2f} s at {speed_m_s:g} m/s is below the {camera.name} minimum "
-            f"interval {camera.min_interval_s:g} s: fly slower than {trigger / camera.min_interval_s:.1f} m/s "
-            f"or higher"
+            f"interval {camera.min_interval_s:g} s: fly slower than {trigger / camera.min_interval_s:.1f} m/s, "
+            f"higher or with less overlap"
         )
         warnings.append(msg)
         logger.warning("camera: %s", msg)
