@@ -125,6 +125,7 @@ class Autopilot:
         self.epoch_unix_s = epoch_unix_s
         self.on_camera = on_camera
         self.outbox: list[tuple[int | None, Any]] = []
+        self._deferred: list[tuple[int | None, Any]] = []
         self.fault_drop_pct = 0.0
         self.reboot_requested = False
         self.rng = np.random.default_rng(seed)
@@ -169,9 +170,20 @@ class Autopilot:
         self.outbox.append((chan, msg))
 
     def send_text_chan(self, severity: int, text: str, chan: int | None) -> None:
-        """Queue a STATUSTEXT (50 chars max, as ArduPilot truncates)."""
-        self.send(chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode()))
+        """Queue a STATUSTEXT (50 chars max); like ArduPilot's statustext queue it goes out
+        after the messages sent directly in the same cycle (e.g. after a MISSION_ACK)."""
+        self._deferred.append((chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode())))
         logger.info("STATUSTEXT %s", text)
+
+    def send_deferred(self, chan: int | None, msg: Any) -> None:
+        """Queue a message as ArduPilot's ``send_message(MSG_...)`` does: after direct replies."""
+        self._deferred.append((chan, msg))
+
+    def drain(self) -> list[tuple[int | None, Any]]:
+        """Return and clear everything queued for sending (direct messages, then texts)."""
+        out = self.outbox + self._deferred
+        self.outbox, self._deferred = [], []
+        return out
 
     # Hooks for VehicleSim -------------------------------------------------
     def text(self, severity: int, text: str) -> None:
@@ -180,17 +192,17 @@ class Autopilot:
 
     def mission_item_reached(self, seq: int) -> None:
         """MISSION_ITEM_REACHED to all links."""
-        self.send(None, mavlink.MAVLink_mission_item_reached_message(seq))
+        self.send_deferred(None, mavlink.MAVLink_mission_item_reached_message(seq))
 
     def mission_current_changed(self) -> None:
         """MISSION_CURRENT to all links."""
-        self.send(None, self.telemetry.mission_current())
+        self.send_deferred(None, self.telemetry.mission_current())
 
     def home_changed(self) -> None:
         """HOME_POSITION to all links."""
         msg = self.telemetry.home_position()
         if msg is not None:
-            self.send(None, msg)
+            self.send_deferred(None, msg)
 
     def run_do_command(self, item: Item) -> None:
         """Mission DO commands handled outside the vehicle model (camera)."""
@@ -244,7 +256,7 @@ class Autopilot:
         tl, tn, ta = s.location()
         ev = CameraEvent(shot.img_idx, self.telemetry.gps_time_usec(), tl, tn, ta, ta - s.home[2],
                          b.roll_deg, b.pitch_deg, b.yaw_deg % 360.0)
-        self.send(None, mavlink.MAVLink_camera_feedback_message(
+        self.send_deferred(None, mavlink.MAVLink_camera_feedback_message(
             ev.time_usec, 0, 0, shot.img_idx, int(round(lat * 1e7)), int(round(lon * 1e7)),
             alt, s.rel_alt_m(), b.roll_deg, b.pitch_deg, b.yaw_deg % 360.0, 0.0, 0, shot.img_idx))
         if self.on_camera is not None:

@@ -100,8 +100,7 @@ class Runner:
             self.ap.set_channel_active(ch.index, ch.active)
 
     def _flush(self) -> None:
-        out, self.ap.outbox = self.ap.outbox, []
-        for chan, msg in out:
+        for chan, msg in self.ap.drain():
             self.links.send(chan, msg, self.ap.sysid)
         drops = [c.out_faults.drop_fraction for c in self.links.channels if c.out_faults.frames]
         self.ap.fault_drop_pct = max(drops) if drops else 0.0
