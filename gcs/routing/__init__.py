@@ -14,13 +14,7 @@ Pure cores (no I/O, randomness through an injected ``rng``):
 Edge: :mod:`gcs.routing.push` converts pixel paths to lat/lon and drives a rover.
 """
 
+from gcs.routing.frontier import Replanner, RouteParams, plan_route
 from gcs.routing.result import PlanResult, PlanStatus
 
-__all__ = ["PlanResult", "PlanStatus", "plan_route"]
-
-
-def plan_route(*args, **kwargs):  # noqa: ANN002, ANN003 - thin re-export, see frontier.plan_route
-    """Plan on a (possibly incomplete) road map; see :func:`gcs.routing.frontier.plan_route`."""
-    from gcs.routing.frontier import plan_route as _plan_route
-
-    return _plan_route(*args, **kwargs)
+__all__ = ["PlanResult", "PlanStatus", "RouteParams", "Replanner", "plan_route"]

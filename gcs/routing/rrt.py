@@ -355,22 +355,41 @@ def plan_rrt(
     if segment_free(mask, (sx, sy), (gx, gy)):
         return _finish(mask, [[(sx, sy), (gx, gy)]], (gx, gy), params, {"iterations": 0, "nodes": 2})
     bk = _Buckets(mask, max(1, int(params.step_px // 3)))
-    smp = _Sampler(rng)
     table = offset_table(int(math.ceil(params.step_px)))
-    ta = _Tree(bk, (sx, sy), (gx, gy), params.max_bucket_failures)
-    tb = _Tree(bk, (gx, gy), (sx, sy), params.max_bucket_failures) if params.bidirectional else None
-    trees = [ta] if tb is None else [ta, tb]
+    trees = [_Tree(bk, (sx, sy), (gx, gy), params.max_bucket_failures)]
+    if params.bidirectional:
+        trees.append(_Tree(bk, (gx, gy), (sx, sy), params.max_bucket_failures))
+    hit, joins, it, exhausted = _search(mask, table, trees, bk, _Sampler(rng), params, (gx, gy))
+    nodes = sum(len(t.xs) for t in trees)
+    if hit >= 0:
+        stats = {"iterations": it, "nodes": nodes}
+        return _finish(mask, [trees[0].branch(hit)[::-1] + [(gx, gy)]], (gx, gy), params, stats)
+    if joins:
+        stats = {"iterations": it, "nodes": nodes, "joins": len(joins), "tree_cost_px": min(joins)[0]}
+        return _finish(mask, _candidate_routes(trees, joins, params), (gx, gy), params, stats)
+    reason = "road component exhausted" if exhausted else "iteration budget spent"
+    return PlanResult.unreachable(goal=(gx, gy), planner="rrt", reason=reason, nodes=nodes)
+
+
+def _search(mask, table: OffsetTable, trees: list[_Tree], bk: _Buckets, smp: _Sampler, p: RrtParams,
+            goal: tuple[int, int]) -> tuple[int, list[tuple[float, int, int, int]], int, bool]:
+    """Grow the trees alternately.
+
+    Returns ``(hit, joins, iterations, exhausted)``: ``hit`` is the single tree's node that
+    sees the goal (-1 otherwise); ``joins`` the ``(cost, tree, node, other node)`` junctions
+    of the two trees; ``exhausted`` whether every frontier ran empty.
+    """
+    gx, gy = goal
     exhausted = [False] * len(trees)
-    joins: list[tuple[float, int, int, int]] = []  # (cost, tree index, node, other node)
-    stop_at = params.max_iters
-    it = 0
+    joins: list[tuple[float, int, int, int]] = []
+    stop_at, it = p.max_iters, 0
     while it < stop_at:
         it += 1
         ti = it % len(trees)
         if exhausted[ti]:
             ti = 1 - ti
         tree = trees[ti]
-        k = _grow(mask, table, tree, bk, smp, params)
+        k = _grow(mask, table, tree, bk, smp, p)
         if k == -2:
             exhausted[ti] = True
             if all(exhausted):
@@ -379,24 +398,16 @@ def plan_rrt(
         if k < 0:
             continue
         x, y = tree.xs[k], tree.ys[k]
-        if tb is None:
-            if math.hypot(x - gx, y - gy) <= params.goal_tol_px and segment_free(mask, (x, y), (gx, gy)):
-                stats = {"iterations": it, "nodes": len(ta.xs)}
-                return _finish(mask, [tree.branch(k)[::-1] + [(gx, gy)]], (gx, gy), params, stats)
+        if len(trees) == 1:
+            if math.hypot(x - gx, y - gy) <= p.goal_tol_px and segment_free(mask, (x, y), (gx, gy)):
+                return k, joins, it, False
             continue
-        other = trees[1 - ti]
-        j, c = _best_free(mask, table, other, x, y, params.neighbours, params.step_px)
+        j, c = _best_free(mask, table, trees[1 - ti], x, y, p.neighbours, p.step_px)
         if j >= 0:
-            if not joins:
-                stop_at = min(params.max_iters, int(it * (1.0 + params.extra_growth)) + 1)
+            if not joins:  # keep growing a while to find cheaper junctions
+                stop_at = min(p.max_iters, int(it * (1.0 + p.extra_growth)) + 1)
             joins.append((c + tree.cost[k], ti, k, j))
-    if joins:
-        stats = {"iterations": it, "nodes": sum(len(t.xs) for t in trees), "joins": len(joins),
-                 "tree_cost_px": min(joins)[0]}
-        return _finish(mask, _candidate_routes(trees, joins, params), (gx, gy), params, stats)
-    reason = "road component exhausted" if all(exhausted) else "iteration budget spent"
-    return PlanResult.unreachable(goal=(gx, gy), planner="rrt", reason=reason,
-                                  nodes=sum(len(t.xs) for t in trees))
+    return -1, joins, it, all(exhausted)
 
 
 def _candidate_routes(trees: list[_Tree], joins: list[tuple[float, int, int, int]],
