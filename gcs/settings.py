@@ -177,6 +177,38 @@ class Settings:
         except SettingsError as exc:
             raise SettingsError(exc.field, exc.message, source) from None
 
+    @classmethod
+    def for_world(cls, world_dir: str | os.PathLike[str], **overrides: Any) -> Settings:
+        """Settings for a ``python -m sitl world`` folder (INTERFACES.md §4).
+
+        ``rover_start_lonlat`` / ``rover_goal_lonlat`` come from ``world.json`` and
+        ``prior_roads`` is its ``prior_roads.geojson``; ``overrides`` win.
+
+        Raises
+        ------
+        SettingsError
+            No readable ``world.json`` or a missing / invalid start or goal.
+        """
+        wdir = pathlib.Path(world_dir)
+        source = str(wdir / "world.json")
+        try:
+            meta = json.loads((wdir / "world.json").read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise SettingsError("world", f"cannot read: {exc.strerror or exc}", source) from None
+        except json.JSONDecodeError as exc:
+            raise SettingsError("world", f"invalid JSON at line {exc.lineno}: {exc.msg}", source) from None
+        values: dict[str, Any] = {}
+        for key, name in (("rover_start", "rover_start_lonlat"), ("rover_goal", "rover_goal_lonlat")):
+            pt = meta.get(key)
+            if not isinstance(pt, dict) or "lat_deg" not in pt or "lon_deg" not in pt:
+                raise SettingsError(name, f"world.json has no '{key}': {{lat_deg, lon_deg}}", source)
+            values[name] = (pt["lon_deg"], pt["lat_deg"])
+        prior = wdir / "prior_roads.geojson"
+        if prior.is_file():
+            values["prior_roads"] = prior
+        values.update(overrides)
+        return cls.from_mapping(values, source=source)
+
     def replace(self, **changes: Any) -> Settings:
         """A copy with some settings changed (validated)."""
         return dataclasses.replace(self, **changes)

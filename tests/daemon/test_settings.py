@@ -57,3 +57,16 @@ def test_load_settings_resolves_paths_relative_to_the_file(tmp_path):
     with pytest.raises(SettingsError) as info:
         load_settings(tmp_path / "missing.json")
     assert info.value.field == "file"
+
+
+def test_settings_for_a_sitl_world(tmp_path):
+    from sitl.world import generate_world
+
+    meta = generate_world(tmp_path / "w", seed=0, size_m=(300, 200), gsd_m=0.5)
+    s = Settings.for_world(tmp_path / "w", api_port=0, images_dir=str(tmp_path / "imgs"))
+    assert s.rover_start_lonlat == (meta["rover_start"]["lon_deg"], meta["rover_start"]["lat_deg"])
+    assert s.rover_goal_lonlat == (meta["rover_goal"]["lon_deg"], meta["rover_goal"]["lat_deg"])
+    assert s.prior_roads == tmp_path / "w" / "prior_roads.geojson" and s.api_port == 0
+    with pytest.raises(SettingsError) as info:
+        Settings.for_world(tmp_path / "nowhere")
+    assert info.value.field == "world" and "world.json" in str(info.value)
