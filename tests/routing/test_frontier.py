@@ -124,3 +124,24 @@ def test_map_growth_moves_the_target_then_goal_becomes_exact():
     r3, changed = rp.update(m, (50, 12), known=known)
     assert changed and r3.status is PlanStatus.EXACT and r3.goal == (92.0, 30.0)
     assert_on_road(m, r3.path)
+
+
+@pytest.mark.parametrize("width", [0.0, 3.0, 6.0])
+def test_incremental_clearance_equals_full_recompute(width):
+    from gcs.routing.maps import organic
+
+    rng = np.random.default_rng(1)
+    road = organic(200, rng=3)
+    known = np.zeros_like(road)
+    known[:, :90] = True
+    rp = Replanner((190, 100), params=RouteParams(planner="astar", vehicle_width_px=width), rng=0)
+    ys, xs = np.nonzero(road & known)
+    rp.update(road & known, (float(xs[0]), float(ys[0])), known=known)
+    for step in range(3):
+        known[:, : 90 + 40 * (step + 1)] = True      # the map grows
+        cur = road & known
+        y0, x0 = rng.integers(20, 180, 2)
+        cur[y0 : y0 + 6, x0 : x0 + 6] = False         # and a blockage appears
+        rp._update_drivable(cur, known)
+        rp._road, rp._known = cur, known.copy()
+        assert np.array_equal(rp._drivable, drivable_area(cur, known, width))

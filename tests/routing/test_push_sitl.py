@@ -158,3 +158,20 @@ async def test_partial_map_route_updated_while_driving_reaches_goal(town):
 def _dist(v, georef, target_px) -> float:
     x, y = georef.lonlat_to_pixel(v.state.lon_deg, v.state.lat_deg)
     return float(np.hypot(x - target_px[0], y - target_px[1]))
+
+
+@pytest.mark.timeout(60)
+async def test_guided_goto_option(town):
+    m, s, g = town
+    georef = _georef_with_pixel_at_home(s)
+    res = plan_route(m, s, g, params=RouteParams(vehicle_width_px=4), rng=0)
+    target = path_to_lonlat(res.array[1:2], georef)[0]  # first vertex after the start: in sight
+    home = f"{HOME[1]:.7f},{HOME[0]:.7f},584,0"
+    with start_sitl("rover", speedup=SPEEDUP, extra=["--gps-warmup", "0", f"--home={home}"]) as sim:
+        link, v = await _rover(sim.url)
+        async with link:
+            pusher = RoutePusher(v, params=PushParams(force_arm=True))
+            await pusher.goto(target)
+            d = await pusher.wait_reached(target, radius_m=3.0, timeout_s=40)
+            assert v.state.mode == "GUIDED"
+    assert d <= 3.0 and distance_m(HOME, target) > 5.0
