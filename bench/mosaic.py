@@ -4,18 +4,20 @@ Usage::
 
     python bench/mosaic.py [--frames-per-line 18] [--lines 3] [--gps-noise-m 2] [--seed 0] [--no-stitcher]
 
-A 640x480 sequence with exact truth is rendered from a real aerial tile set
-(``../shared/data/roads_eth_cil``, see ``tests/imagery/synth.py``): a
-lawnmower of ``lines`` lines, 10 m between frames, 60 m above ground, 2 deg
-attitude wobble (tags within 0.2 deg), ``gps_noise_m`` white GPS noise per axis.
-The same frames then go, in this process, through:
+A 640x480 sequence with exact truth is flown over engineer C's simulated world
+(``--world sitl``, default: ``sitl.world.generate_world`` 400x300 m +
+``sitl.render.render_sequence``, a 3-line lawnmower, 10 m between frames, 60 m
+above ground, 2 deg attitude noise, ``gps_noise_m`` GPS noise in the EXIF) or over
+a mosaic of real aerial tiles (``--world tiles``, ``../shared/data/roads_eth_cil``,
+see ``tests/imagery/synth.py``). The same frames then go, in this process, through:
 
 * ``ours``: :class:`gcs.imagery.pipeline.MosaicPipeline` (read + geotag + decode +
   nadir + predict + ORB guided match + MAGSAC + warp into the travelling window);
 * ``thesis``: SIFT re-detected on the whole 1920x1080 travelling window every
   frame, ratio-test matched to the new (nadir-corrected) frame, MAGSAC homography;
-* ``stitcher``: ``cv2.Stitcher_create(cv2.Stitcher_SCANS).stitch(all frames)``
-  (time per frame = total / n; it gives no per-frame poses, so no drift).
+* ``stitcher``: ``cv2.Stitcher_create(cv2.Stitcher_SCANS).stitch(frames)`` on the first
+  ``--stitcher-frames`` frames (it matches all pairs, so it is run on a prefix; time per
+  frame = total / n; it gives no per-frame poses, so no drift).
 
 Per-frame times are CPU seconds of this thread (``time.thread_time``; the
 machine is shared, wall time is printed too). Drift = per-frame RMS error of
@@ -27,6 +29,7 @@ the fitted georeference at the true frame centres (metres).
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import statistics
 import sys
@@ -116,8 +119,8 @@ def run_thesis(shots: list[synth.Shot], res_m: float, origin: tuple[float, float
     return {"cpu": cpu, "wall": wall, "H": hs, "centres": centres, "lonlat": lonlat}
 
 
-def run_stitcher(shots: list[synth.Shot]) -> dict:
-    imgs = [cv2.imread(str(s.path)) for s in shots]
+def run_stitcher(shots: list[synth.Shot], n: int) -> dict:
+    imgs = [cv2.imread(str(s.path)) for s in shots[:n]]
     st = cv2.Stitcher_create(cv2.Stitcher_SCANS)
     t0, c0 = time.perf_counter(), time.thread_time()
     status, pano = st.stitch(imgs)
@@ -126,9 +129,9 @@ def run_stitcher(shots: list[synth.Shot]) -> dict:
     return {"cpu": [cpu], "wall": [wall], "status": int(status), "pano": None if pano is None else pano.shape}
 
 
-def _accuracy(run: dict, shots: list[synth.Shot], o: synth.Ortho, res_m: float, local) -> tuple[float, float, float]:
+def _accuracy(run: dict, shots: list[synth.Shot], gsd_m: float, res_m: float, local) -> tuple[float, float, float]:
     err = metrics.frame_errors_px(run["H"], [s.H_ortho_to_image for s in shots], (640, 480),
-                                  ortho_px_per_global_px=res_m / o.gsd_m)
+                                  ortho_px_per_global_px=res_m / gsd_m)
     c = np.asarray(run["centres"], float)
     lon, lat = zip(*run["lonlat"])
     e, n = local.to_xy(lon, lat)
@@ -140,36 +143,78 @@ def _accuracy(run: dict, shots: list[synth.Shot], o: synth.Ortho, res_m: float, 
     return float(err.max()), float(err.mean()), geo_rms
 
 
+def sitl_shots(tmp: pathlib.Path, *, lines: int, gps_noise_m: float, seed: int) -> tuple[list[synth.Shot], float]:
+    """Fly a lawnmower over a generated sitl world; return the shots with truth and the ortho GSD."""
+    from gcs.geo.crs import LocalFrame
+    from sitl.render import render_sequence
+    from sitl.world import generate_world
+
+    meta = generate_world(tmp / "world", seed=seed, size_m=(400.0, 300.0), gsd_m=0.1, blockages=1)
+    fr, h = LocalFrame(meta["epsg"]), np.asarray(meta["ortho_px_to_crs"], float)
+
+    def latlon(x_m: float, y_m: float) -> tuple[float, float]:
+        e, n, _ = h @ [x_m / meta["gsd_m"], y_m / meta["gsd_m"], 1.0]
+        lon, lat = fr.to_lonlat(e, n)
+        return float(lat), float(lon)
+
+    route = []
+    for i in range(lines):
+        y = 60.0 + 35.0 * i
+        route += [latlon(60, y), latlon(340, y)] if i % 2 == 0 else [latlon(340, y), latlon(60, y)]
+    paths = render_sequence(tmp / "world", route, tmp / "seq", spacing_m=10.0, altitude_m=60.0, seed=seed,
+                            gps_noise_m=gps_noise_m)
+    shots = []
+    for p in paths:
+        t = json.loads((p.parent.parent / "truth" / f"{p.stem}.json").read_text())
+        shots.append(synth.Shot(p, np.asarray(t["H_ortho_to_image"]), (t["easting_m"], t["northing_m"]),
+                                (0.0, 0.0), np.asarray(t["K"])))
+    return shots, float(meta["gsd_m"])
+
+
+def tile_shots(tmp: pathlib.Path, *, lines: int, per_line: int, gps_noise_m: float, seed: int) -> tuple[list[synth.Shot], float]:
+    """Render a lawnmower over real aerial tiles (tests/imagery/synth.py)."""
+    o = synth.make_ortho(TILES)
+    poses = synth.lawnmower(o, n_lines=lines, per_line=per_line)
+    return synth.render_sequence(o, tmp, poses, rng=np.random.default_rng(seed), gps_noise_m=gps_noise_m), o.gsd_m
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--world", choices=("sitl", "tiles"), default="sitl")
     ap.add_argument("--lines", type=int, default=3)
-    ap.add_argument("--frames-per-line", type=int, default=18)
+    ap.add_argument("--frames-per-line", type=int, default=18, help="tiles world only")
     ap.add_argument("--gps-noise-m", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--stitcher-frames", type=int, default=20)
     ap.add_argument("--no-stitcher", action="store_true")
     ap.add_argument("--no-thesis", action="store_true")
     args = ap.parse_args(argv)
-    if not TILES.is_dir():
+    if args.world == "tiles" and not TILES.is_dir():
         print(f"bench/mosaic.py: needs {TILES}", file=sys.stderr)
         return 2
     cv2.setNumThreads(1)
-    o = synth.make_ortho(TILES)
-    with tempfile.TemporaryDirectory() as tmp:
-        poses = synth.lawnmower(o, n_lines=args.lines, per_line=args.frames_per_line)
-        shots = synth.render_sequence(o, pathlib.Path(tmp), poses, rng=np.random.default_rng(args.seed),
-                                      gps_noise_m=args.gps_noise_m)
-        print(f"{len(shots)} frames 640x480, GPS noise {args.gps_noise_m} m/axis, one core", file=sys.stderr)
+    with tempfile.TemporaryDirectory() as tmp_s:
+        tmp = pathlib.Path(tmp_s)
+        if args.world == "sitl":
+            shots, gsd = sitl_shots(tmp, lines=args.lines, gps_noise_m=args.gps_noise_m, seed=args.seed)
+        else:
+            shots, gsd = tile_shots(tmp, lines=args.lines, per_line=args.frames_per_line,
+                                    gps_noise_m=args.gps_noise_m, seed=args.seed)
+        print(f"{len(shots)} frames 640x480 ({args.world} world), GPS noise {args.gps_noise_m} m, one core",
+              file=sys.stderr)
         ours = run_ours(shots)
-        rows = [("ours (ORB guided + MAGSAC)", ours, _accuracy(ours, shots, o, ours["res"], ours["local"]))]
+        rows = [("ours (ORB guided + MAGSAC)", ours, _accuracy(ours, shots, gsd, ours["res"], ours["local"]))]
         if not args.no_thesis:
             th = run_thesis(shots, ours["res"], ours["origin"], ours["local"])
-            rows.append(("thesis (SIFT on window)", th, _accuracy(th, shots, o, ours["res"], ours["local"])))
+            rows.append(("thesis (SIFT on window)", th, _accuracy(th, shots, gsd, ours["res"], ours["local"])))
         if not args.no_stitcher:
-            stt = run_stitcher(shots)
-            rows.append((f"cv2.Stitcher SCANS (status {stt['status']}, pano {stt['pano']})", stt, None))
+            n = min(args.stitcher_frames, len(shots))
+            stt = run_stitcher(shots, n)
+            rows.append((f"cv2.Stitcher SCANS, first {n} frames (status {stt['status']})", stt, None))
     base = statistics.median(ours["cpu"])
-    print(f"\nours: {ours['registered']}/{len(shots)} registered; times are CPU ms of this thread (wall in brackets)")
-    print(f"| method | median ms | p95 ms | x ours (median) | worst drift px | mean drift px | georef RMS m |")
+    print(f"\n{args.world} world, {len(shots)} frames; ours: {ours['registered']}/{len(shots)} registered; "
+          "times are CPU ms of this thread per frame (wall in brackets)")
+    print("| method | median ms | p95 ms | x ours (median) | worst drift px | mean drift px | georef RMS m |")
     print("|---|---|---|---|---|---|---|")
     for name, run, acc in rows:
         med, p95 = statistics.median(run["cpu"]), _pct(run["cpu"], 95)
