@@ -121,9 +121,14 @@ def _check_matrix(D: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 
 def open_tour(
-    D: npt.ArrayLike, *, start: int = 0, solver: str = "elkai", params: TspParams = TspParams()
+    D: npt.ArrayLike,
+    *,
+    start: int = 0,
+    end: int | None = None,
+    solver: str = "elkai",
+    params: TspParams = TspParams(),
 ) -> npt.NDArray[np.int64]:
-    """Shortest open path that starts at ``start``, visits every node once and ends anywhere.
+    """Shortest open path that starts at ``start``, visits every node once and ends anywhere (or at ``end``).
 
     Parameters
     ----------
@@ -131,24 +136,29 @@ def open_tour(
         Symmetric distances.
     start : int
         Fixed first node.
+    end : int, optional
+        Fixed last node (for LKH the dummy is then 0 from both ``start`` and ``end``).
     solver : {"elkai", "numpy"}
     params : TspParams
 
     Returns
     -------
     ndarray of int
-        A permutation of ``range(n)`` whose first element is ``start``.
+        A permutation of ``range(n)`` whose first element is ``start`` (and last ``end``).
     """
     M = _check_matrix(D)
     n = M.shape[0]
-    if not 0 <= start < n:
-        raise ValueError(f"start {start} out of range for {n} nodes")
-    if n <= 3:
-        return _brute_open(M, start)
+    for name, node in (("start", start), ("end", end)):
+        if node is not None and not 0 <= node < n:
+            raise ValueError(f"{name} {node} out of range for {n} nodes")
+    if end is not None and end == start:
+        raise ValueError("end must differ from start")
+    if n <= 4:
+        return _brute_open(M, start, end)
     if solver == "elkai":
-        return _elkai_open(M, start, params)
+        return _elkai_open(M, start, params, end)
     if solver == "numpy":
-        return _numpy_tour(M, start, closed=False)
+        return _numpy_tour(M, start, closed=False, end=end)
     raise ValueError(f"unknown solver {solver!r}; use one of {SOLVERS}")
 
 
@@ -167,12 +177,13 @@ def closed_tour(
     raise ValueError(f"unknown solver {solver!r}; use one of {SOLVERS}")
 
 
-def _brute_open(M: npt.NDArray[np.float64], start: int) -> npt.NDArray[np.int64]:
+def _brute_open(M: npt.NDArray[np.float64], start: int, end: int | None = None) -> npt.NDArray[np.int64]:
     import itertools
 
-    rest = [i for i in range(M.shape[0]) if i != start]
-    best = min(itertools.permutations(rest), key=lambda p: tour_length(M, (start, *p)), default=())
-    return np.array([start, *best], dtype=np.int64)
+    rest = [i for i in range(M.shape[0]) if i not in (start, end)]
+    tail = () if end is None else (end,)
+    best = min(itertools.permutations(rest), key=lambda p: tour_length(M, (start, *p, *tail)), default=())
+    return np.array([start, *best, *tail], dtype=np.int64)
 
 
 def _rotate(tour: npt.NDArray[np.int64], start: int) -> npt.NDArray[np.int64]:
@@ -215,7 +226,9 @@ def _full_rows(W: npt.NDArray[np.int64]) -> str:
     return "\n".join(" ".join(row) for row in W.astype(str).tolist())
 
 
-def _elkai_open(M: npt.NDArray[np.float64], start: int, params: TspParams) -> npt.NDArray[np.int64]:
+def _elkai_open(
+    M: npt.NDArray[np.float64], start: int, params: TspParams, end: int | None = None
+) -> npt.NDArray[np.int64]:
     n = M.shape[0]
     big = float(M.max()) + 1.0
     A = np.zeros((n + 1, n + 1))
@@ -223,6 +236,8 @@ def _elkai_open(M: npt.NDArray[np.float64], start: int, params: TspParams) -> np
     A[n, :n] = big
     A[:n, n] = big
     A[n, start] = A[start, n] = 0.0
+    if end is not None:
+        A[n, end] = A[end, n] = 0.0
     tour = _rotate(_lkh(A, params), n)  # dummy first: dummy, start, ..., end  (or reversed)
     path = tour[1:]
     if path[0] != start:
@@ -231,6 +246,9 @@ def _elkai_open(M: npt.NDArray[np.float64], start: int, params: TspParams) -> np
         logger.warning("tsp: LKH tour did not use the start-dummy edge; rerouting")
         k = int(np.flatnonzero(path == start)[0])
         path = np.concatenate((path[k:], path[:k][::-1]))
+    if end is not None and path[-1] != end:
+        logger.warning("tsp: LKH tour did not end at the fixed end; moving it last")
+        path = np.concatenate((path[path != end], [end]))
     return path.astype(np.int64)
 
 
@@ -313,8 +331,16 @@ def _local_search(A: npt.NDArray[np.float64], p: npt.NDArray[np.int64], max_roun
     return p
 
 
-def _numpy_tour(M: npt.NDArray[np.float64], start: int, *, closed: bool) -> npt.NDArray[np.int64]:
+def _numpy_tour(
+    M: npt.NDArray[np.float64], start: int, *, closed: bool, end: int | None = None
+) -> npt.NDArray[np.int64]:
     n = M.shape[0]
+    if end is not None:  # the fixed end is the terminal itself
+        A = M.copy()
+        A[:, end] = 1e300  # finite, so the end is picked last (visited nodes are inf)
+        order = _nearest_neighbour(A, start, n)
+        p = np.append(order[order != end], end)
+        return _local_search(M, p).astype(np.int64)
     A = _augment(M, start, closed)
     p = np.append(_nearest_neighbour(A, start, n), n)
     p = _local_search(A, p)

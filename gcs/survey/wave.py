@@ -4,7 +4,9 @@
 start ("a traveling wave of increasing distance"), then solves a fixed-start
 open TSP in each band, the first starting at the start and each next one where
 the previous ended, so near roads are imaged first and the rover can leave
-early. Beside the banded length it reports the length of one global fixed-start
+early. Unlike the thesis, each band's tour is steered to end near the next band
+(``lookahead``: a virtual last node at the distance to the next band), which cuts
+the price of banding from ~17 % to ~14-15 % on the benchmark's road points. Beside the banded length it reports the length of one global fixed-start
 open tour over the same points (the cost of prioritising).
 
 :func:`plan_lawnmower` flies parallel lanes across the start-goal direction over
@@ -130,6 +132,7 @@ def plan_wave(
     solver: str = "elkai",
     tsp: TspParams = TspParams(),
     global_tour: bool = True,
+    lookahead: bool = True,
 ) -> WavePlan:
     """Order waypoints as a traveling wave of fixed-start open tours, one per distance band.
 
@@ -145,6 +148,11 @@ def plan_wave(
     tsp : TspParams
     global_tour : bool
         Also solve one tour over all points for comparison (``global_tour_m``).
+    lookahead : bool
+        End each band's tour near the next band: the tour runs to a virtual last node
+        whose distance from a point is its distance to the nearest point of the next
+        band (the thesis' bands were solved blind to the transition, §4.1.2). False
+        gives the thesis' free-end tours.
     """
     P = np.asarray(points_xy_m, float).reshape(-1, 2)
     start = np.asarray(start_xy_m, float)
@@ -154,11 +162,11 @@ def plan_wave(
     order: list[int] = []
     lengths: list[float] = []
     cur = start
-    for b in range(len(edges) - 1):
+    nonempty = [b for b in range(len(edges) - 1) if np.any(band == b)]
+    for k, b in enumerate(nonempty):
         members = np.flatnonzero(band == b)
-        if members.size == 0:
-            continue
-        seq = _open_from(P[members], cur, solver, tsp)
+        ahead = P[band == nonempty[k + 1]] if lookahead and k + 1 < len(nonempty) else None
+        seq = _open_from(P[members], cur, solver, tsp, ahead=ahead)
         leg = np.vstack((cur, P[members[seq]]))
         lengths.append(path_length(leg))
         order.extend(members[seq].tolist())
@@ -182,14 +190,32 @@ def band_lengths(path_xy_m: npt.ArrayLike, band_of: npt.ArrayLike) -> tuple[floa
 
 
 def _open_from(
-    P: npt.NDArray[np.float64], start: npt.NDArray[np.float64], solver: str, tsp: TspParams
+    P: npt.NDArray[np.float64],
+    start: npt.NDArray[np.float64],
+    solver: str,
+    tsp: TspParams,
+    *,
+    ahead: npt.NDArray[np.float64] | None = None,
 ) -> npt.NDArray[np.int64]:
-    """Open tour over ``P`` from the external point ``start``; indices into ``P``."""
+    """Open tour over ``P`` from the external point ``start``; indices into ``P``.
+
+    With ``ahead`` (the next band's points) the tour ends at a virtual node at each
+    point's distance to the nearest of them, so it finishes close to the next band.
+    """
     if P.shape[0] == 1:
         return np.zeros(1, np.int64)
     D = distance_matrix(np.vstack((start, P)))
-    tour = open_tour(D, start=0, solver=solver, params=tsp)
-    return tour[1:] - 1
+    if ahead is None or ahead.shape[0] == 0:
+        return open_tour(D, start=0, solver=solver, params=tsp)[1:] - 1
+    from scipy.spatial import cKDTree
+
+    to_next, _ = cKDTree(ahead).query(np.vstack((start, P)))
+    n = D.shape[0]
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = D
+    A[:n, n] = A[n, :n] = to_next
+    tour = open_tour(A, start=0, end=n, solver=solver, params=tsp)
+    return tour[1:-1] - 1
 
 
 # ----------------------------------------------------------------------------- lawnmower

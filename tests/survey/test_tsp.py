@@ -85,6 +85,17 @@ def test_open_tours_match_brute_force_on_small_instances():
         assert tour_length(D, open_tour(D, start=2, solver="numpy")) <= best * 1.05
 
 
+def test_fixed_end_paths_match_brute_force():
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        D = distance_matrix(rng.uniform(0, 100, (8, 2)))
+        best = min(tour_length(D, (1, *p, 6)) for p in itertools.permutations([0, 2, 3, 4, 5, 7]))
+        for solver, slack in (("elkai", 1.0), ("numpy", 1.05)):
+            tour = open_tour(D, start=1, end=6, solver=solver)
+            assert tour[0] == 1 and tour[-1] == 6 and sorted(tour.tolist()) == list(range(8))
+            assert tour_length(D, tour) <= best * slack + 1e-6
+
+
 def test_tiny_and_bad_inputs():
     D = distance_matrix([[0, 0], [1, 0], [3, 0]])
     assert open_tour(D, start=1).tolist() == [1, 0, 2]

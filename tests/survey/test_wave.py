@@ -21,11 +21,11 @@ def _random_points(n, seed=0):
     return np.random.default_rng(seed).uniform(-1000, 1000, (n, 2))
 
 
-@pytest.mark.parametrize("solver", ["elkai", "numpy"])
-def test_bands_are_flown_nearest_first_from_a_fixed_start(solver):
+@pytest.mark.parametrize("solver, lookahead", [("elkai", True), ("elkai", False), ("numpy", True)])
+def test_bands_are_flown_nearest_first_from_a_fixed_start(solver, lookahead):
     pts = _random_points(150)
     start = np.array([-1000.0, -1000.0])
-    plan = plan_wave(pts, start, bands=6, solver=solver)
+    plan = plan_wave(pts, start, bands=6, solver=solver, lookahead=lookahead)
     assert sorted(plan.order.tolist()) == list(range(150))
     assert np.all(np.diff(plan.band_of) >= 0)
     np.testing.assert_array_equal(plan.path_xy_m[0], start)
