@@ -42,20 +42,22 @@ from gcs.routing.rrt import RrtParams, ThesisRrtParams, plan_rrt, plan_thesis_rr
 
 
 def _ompl(mask: np.ndarray, s, g, planner: str, seconds: float, seed: int):
-    from ompl import base as ob, geometric as og, util as ou
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
 
     ou.setLogLevel(ou.LOG_NONE)
     ou.RNG.setSeed(seed + 1)
     h, w = mask.shape
     space = ob.RealVectorStateSpace(2)
     b = ob.RealVectorBounds(2)
-    b.setLow(0, -0.49); b.setHigh(0, w - 0.51)  # noqa: E702
-    b.setLow(1, -0.49); b.setHigh(1, h - 0.51)  # noqa: E702
+    b.setLow(0, -0.49); b.setHigh(0, w - 0.51)
+    b.setLow(1, -0.49); b.setHigh(1, h - 0.51)
     space.setBounds(b)
     ss = og.SimpleSetup(space)
     ss.setStateValidityChecker(lambda st: bool(mask[int(st[1] + 0.5), int(st[0] + 0.5)]))
-    a = space.allocState(); a[0], a[1] = float(s[0]), float(s[1])  # noqa: E702
-    z = space.allocState(); z[0], z[1] = float(g[0]), float(g[1])  # noqa: E702
+    a = space.allocState(); a[0], a[1] = float(s[0]), float(s[1])
+    z = space.allocState(); z[0], z[1] = float(g[0]), float(g[1])
     ss.setStartAndGoalStates(a, z)
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(0.5 / max(h, w))
@@ -110,7 +112,7 @@ def bench_map(kind: str, size: int, seeds: int, ompl_s: float, planners: list[st
 
 def _summary(rows: list[tuple]) -> dict:
     ok = [r for r in rows if r[0]]
-    med = lambda xs: statistics.median(xs) if xs else float("nan")  # noqa: E731
+    med = lambda xs: statistics.median(xs) if xs else float("nan")
     return {
         "success": len(ok), "n": len(rows),
         "median_ms": med([r[1] for r in rows]),

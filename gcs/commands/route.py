@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["register", "run", "read_mask", "parse_xy"]
+__all__ = ["parse_xy", "read_mask", "register", "run"]
 
 logger = logging.getLogger(__name__)
 

@@ -17,4 +17,4 @@ Edge: :mod:`gcs.routing.push` converts pixel paths to lat/lon and drives a rover
 from gcs.routing.frontier import Replanner, RouteParams, plan_route
 from gcs.routing.result import PlanResult, PlanStatus
 
-__all__ = ["PlanResult", "PlanStatus", "RouteParams", "Replanner", "plan_route"]
+__all__ = ["PlanResult", "PlanStatus", "Replanner", "RouteParams", "plan_route"]

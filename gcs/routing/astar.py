@@ -45,14 +45,15 @@ class GridParams:
 
     neighbours: int = 8
     any_angle: bool = True
-    smooth: SmoothParams = SmoothParams(densify_px=2.0, pull_passes=20)
+    smooth: SmoothParams = dataclasses.field(
+        default_factory=lambda: SmoothParams(densify_px=2.0, pull_passes=20))
 
     def __post_init__(self) -> None:
         if self.neighbours not in (8, 16):
             raise ValueError(f"neighbours must be 8 or 16, got {self.neighbours}")
 
 
-def grid_graph(mask: npt.NDArray[np.bool_], neighbours: int = 8):  # noqa: ANN201 - scipy sparse
+def grid_graph(mask: npt.NDArray[np.bool_], neighbours: int = 8):
     """Sparse symmetric graph over road pixels; returns ``(graph, index_of_pixel, xs, ys)``.
 
     ``index_of_pixel`` is an ``int64`` raster (-1 off road) of node numbers.
@@ -114,6 +115,6 @@ def plan_grid(
         chain.append(int(pred[chain[-1]]))
     grid_path = np.c_[xs[chain[::-1]], ys[chain[::-1]]].astype(float)
     path = shortcut(mask, grid_path, params=params.smooth) if params.any_angle else grid_path
-    stats = {"grid_length_px": float(dist[t]), "nodes": int(len(xs)), "grid_vertices": len(chain),
+    stats = {"grid_length_px": float(dist[t]), "nodes": len(xs), "grid_vertices": len(chain),
              "raw_length_px": path_length_px(grid_path)}
     return PlanResult.from_path(status, path, goal=(gx, gy), planner=name, stats=stats)

@@ -19,8 +19,13 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "segment_cells", "segments_free", "segment_free", "path_free", "first_blocked_segment", "OffsetTable",
+    "OffsetTable",
+    "first_blocked_segment",
     "offset_table",
+    "path_free",
+    "segment_cells",
+    "segment_free",
+    "segments_free",
 ]
 
 

@@ -34,7 +34,7 @@ from gcs.routing.grid import as_road_mask, components, drivable_mask, snap_to_ro
 from gcs.routing.result import PlanResult, PlanStatus
 from gcs.routing.rrt import RrtParams, ThesisRrtParams, plan_rrt, plan_thesis_rrt
 
-__all__ = ["RouteParams", "Target", "drivable_area", "choose_target", "plan_route", "Replanner", "PLANNERS"]
+__all__ = ["PLANNERS", "Replanner", "RouteParams", "Target", "choose_target", "drivable_area", "plan_route"]
 
 PLANNERS = ("rrt", "astar", "thesis-rrt")
 
@@ -66,9 +66,9 @@ class RouteParams:
     goal_snap_px: float = 10.0
     fallback_to_grid: bool = True
     retarget_px: float = 10.0
-    rrt: RrtParams = RrtParams()
-    grid: GridParams = GridParams()
-    thesis: ThesisRrtParams = ThesisRrtParams()
+    rrt: RrtParams = dataclasses.field(default_factory=RrtParams)
+    grid: GridParams = dataclasses.field(default_factory=GridParams)
+    thesis: ThesisRrtParams = dataclasses.field(default_factory=ThesisRrtParams)
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -124,7 +124,7 @@ def choose_target(
     labels = components(drivable) if labels is None else labels
     comp = int(labels[s[1], s[0]])
     h, w = drivable.shape
-    gi = (int(round(goal[0])), int(round(goal[1])))
+    gi = (round(goal[0]), round(goal[1]))
     goal_known = 0 <= gi[0] < w and 0 <= gi[1] < h and (known is None or bool(known[gi[1], gi[0]]))
     g = snap_to_road(drivable, goal, max_px=goal_snap_px) if goal_known else None
     if g is not None and int(labels[g[1], g[0]]) == comp:
@@ -242,9 +242,9 @@ class Replanner:
         boxes = [b for b in (b1, b2) if b is not None]
         if not boxes:
             return 0.0
-        r0 = min(b[0] for b in boxes); r1 = max(b[1] for b in boxes)  # noqa: E702
-        c0 = min(b[2] for b in boxes); c1 = max(b[3] for b in boxes)  # noqa: E702
-        m = int(math.ceil(w / 2.0 + 2.0))  # pixels whose clearance can change
+        r0 = min(b[0] for b in boxes); r1 = max(b[1] for b in boxes)
+        c0 = min(b[2] for b in boxes); c1 = max(b[3] for b in boxes)
+        m = math.ceil(w / 2.0 + 2.0)  # pixels whose clearance can change
         h, wd = road.shape
         i0, i1, j0, j1 = max(0, r0 - m), min(h, r1 + m), max(0, c0 - m), min(wd, c1 + m)
         o0, o1, q0, q1 = max(0, i0 - m), min(h, i1 + m), max(0, j0 - m), min(wd, j1 + m)

@@ -10,10 +10,10 @@ from scipy import ndimage
 __all__ = [
     "as_road_mask",
     "clearance_px",
-    "drivable_mask",
     "components",
-    "snap_to_road",
+    "drivable_mask",
     "in_bounds",
+    "snap_to_road",
     "touches_unknown",
 ]
 
@@ -35,7 +35,7 @@ def as_road_mask(mask: npt.ArrayLike, *, name: str = "mask") -> npt.NDArray[np.b
 def in_bounds(mask: npt.NDArray[np.bool_], xy: tuple[float, float]) -> bool:
     """Whether pixel ``(x, y)`` (rounded) lies inside the raster."""
     h, w = mask.shape
-    x, y = int(round(xy[0])), int(round(xy[1]))
+    x, y = round(xy[0]), round(xy[1])
     return 0 <= x < w and 0 <= y < h
 
 

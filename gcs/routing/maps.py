@@ -11,6 +11,7 @@ Both keep only the largest 8-connected component, so any two road pixels are con
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import cv2
 import numpy as np
@@ -21,7 +22,7 @@ from scipy.spatial import Delaunay
 
 from gcs.routing.grid import components, drivable_mask
 
-__all__ = ["street_grid", "organic", "make_map", "pick_endpoints", "MAP_KINDS"]
+__all__ = ["MAP_KINDS", "make_map", "organic", "pick_endpoints", "street_grid"]
 
 MAP_KINDS = ("grid", "organic")
 
@@ -68,11 +69,11 @@ def street_grid(
     wx = rng.integers(width_px[0], width_px[1] + 1, len(xs))
     wy = rng.integers(width_px[0], width_px[1] + 1, len(ys))
     for i, x in enumerate(xs):  # vertical streets, segment by segment between cross streets
-        for y0, y1 in zip(ys[:-1], ys[1:]):
+        for y0, y1 in itertools.pairwise(ys):
             if rng.random() >= closed_frac:
                 cv2.line(canvas, (int(x), int(y0)), (int(x), int(y1)), 255, int(wx[i]))
     for j, y in enumerate(ys):
-        for x0, x1 in zip(xs[:-1], xs[1:]):
+        for x0, x1 in itertools.pairwise(xs):
             if rng.random() >= closed_frac:
                 cv2.line(canvas, (int(x0), int(y)), (int(x1), int(y)), 255, int(wy[j]))
     angle = float(rng.uniform(-max_angle_deg, max_angle_deg))
@@ -106,7 +107,7 @@ def organic(
     ((300, 300), True)
     """
     rng = np.random.default_rng(rng)
-    n = max(2, int(round(size_px / node_spacing_px)) + 1)
+    n = max(2, round(size_px / node_spacing_px) + 1)
     g = np.linspace(0, size_px, n)
     gx, gy = np.meshgrid(g, g)
     pts = np.c_[gx.ravel(), gy.ravel()] + rng.uniform(-0.4, 0.4, (n * n, 2)) * node_spacing_px

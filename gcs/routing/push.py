@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from autopilot_bridge.types import MavCmd, MavFrame, MissionItem
 
-__all__ = ["PushParams", "path_to_lonlat", "lonlat_to_px", "route_items", "RoutePusher", "distance_m"]
+__all__ = ["PushParams", "RoutePusher", "distance_m", "lonlat_to_px", "path_to_lonlat", "route_items"]
 
 logger = logging.getLogger(__name__)
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["PlanStatus", "PlanResult", "path_length_px"]
+__all__ = ["PlanResult", "PlanStatus", "path_length_px"]
 
 
 class PlanStatus(str, enum.Enum):
@@ -84,7 +84,7 @@ class PlanResult:
         planner: str,
         ms: float = 0.0,
         stats: dict[str, Any] | None = None,
-    ) -> "PlanResult":
+    ) -> PlanResult:
         """Build a result from an ``(N, 2)`` array, computing ``length_px``."""
         p = np.asarray(path, float).reshape(-1, 2)
         pts = tuple((float(x), float(y)) for x, y in p)
@@ -94,14 +94,14 @@ class PlanResult:
     @classmethod
     def unreachable(
         cls, *, goal: tuple[float, float], planner: str, ms: float = 0.0, reason: str = "", **stats: Any
-    ) -> "PlanResult":
+    ) -> PlanResult:
         """A result with no path; ``stats['reason']`` says why."""
         st = dict(stats)
         if reason:
             st["reason"] = reason
         return cls(PlanStatus.UNREACHABLE, (), math.inf, (float(goal[0]), float(goal[1])), planner, ms, st)
 
-    def with_(self, **changes: Any) -> "PlanResult":
+    def with_(self, **changes: Any) -> PlanResult:
         """A copy with some fields replaced."""
         return dataclasses.replace(self, **changes)
 

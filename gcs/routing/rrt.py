@@ -98,7 +98,7 @@ class RrtParams:
     rewire: bool = True
     route_candidates: int = 4
     candidate_cost_ratio: float = 1.15
-    smooth: SmoothParams | None = SmoothParams()
+    smooth: SmoothParams | None = dataclasses.field(default_factory=SmoothParams)
 
     def __post_init__(self) -> None:
         if not self.step_px >= 3:
@@ -355,7 +355,7 @@ def plan_rrt(
     if segment_free(mask, (sx, sy), (gx, gy)):
         return _finish(mask, [[(sx, sy), (gx, gy)]], (gx, gy), params, {"iterations": 0, "nodes": 2})
     bk = _Buckets(mask, max(1, int(params.step_px // 3)))
-    table = offset_table(int(math.ceil(params.step_px)))
+    table = offset_table(math.ceil(params.step_px))
     trees = [_Tree(bk, (sx, sy), (gx, gy), params.max_bucket_failures)]
     if params.bidirectional:
         trees.append(_Tree(bk, (gx, gy), (sx, sy), params.max_bucket_failures))
@@ -440,7 +440,7 @@ class ThesisRrtParams:
     step_px: float = 40.0
     goal_tol_px: float = 40.0
     max_iters: int = 20_000
-    smooth: SmoothParams | None = SmoothParams()
+    smooth: SmoothParams | None = dataclasses.field(default_factory=SmoothParams)
 
 
 def plan_thesis_rrt(

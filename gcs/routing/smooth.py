@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from gcs.routing.collision import segment_free, segments_free
 
-__all__ = ["SmoothParams", "densify", "shortcut", "thin", "pull_corners"]
+__all__ = ["SmoothParams", "densify", "pull_corners", "shortcut", "thin"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

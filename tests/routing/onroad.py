@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 
@@ -10,7 +12,7 @@ def offroad_samples(mask: np.ndarray, path, samples_per_px: int = 20) -> list[tu
     p = np.asarray(path, float).reshape(-1, 2)
     h, w = mask.shape
     bad: list[tuple[float, float]] = []
-    for a, b in zip(p[:-1], p[1:]):
+    for a, b in itertools.pairwise(p):
         n = max(2, int(np.ceil(np.hypot(*(b - a)) * samples_per_px)) + 1)
         t = np.linspace(0.0, 1.0, n)[:, None]
         q = a + t * (b - a)
@@ -32,4 +34,4 @@ def assert_on_road(mask: np.ndarray, path) -> None:
 
 def euclid_length(path) -> float:
     p = np.asarray(path, float).reshape(-1, 2)
-    return float(sum(np.hypot(*(b - a)) for a, b in zip(p[:-1], p[1:])))
+    return float(sum(np.hypot(*(b - a)) for a, b in itertools.pairwise(p)))

@@ -48,7 +48,7 @@ def test_json_route_on_road(files, capsys):
 
 
 def test_georef_lonlat_and_files(files, capsys):
-    d, m, g = files
+    d, _m, _g = files
     rc = main(["route", "--mask", str(d / "mask.png"), "--start", "8,12", "--goal", "10,67", "--planner",
                "astar", "--georef", str(d / "georef.json"), "--json",
                "--out", str(d / "route.waypoints"), "--out", str(d / "route.geojson")])

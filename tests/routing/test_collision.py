@@ -39,9 +39,8 @@ def _brute_free(mask, a, b) -> bool:
     hi = np.ceil(np.maximum(a, b) + 1).astype(int)
     for cy in range(lo[1], hi[1] + 1):
         for cx in range(lo[0], hi[0] + 1):
-            if _touches_cell(a, b, cx, cy):
-                if not (0 <= cx < w and 0 <= cy < h and mask[cy, cx]):
-                    return False
+            if _touches_cell(a, b, cx, cy) and not (0 <= cx < w and 0 <= cy < h and mask[cy, cx]):
+                return False
     return True
 
 

@@ -99,7 +99,7 @@ def test_blockage_appearing_forces_the_other_branch_and_unchanged_map_is_reused(
     first, changed = rp.update(m, (7, 30))
     assert changed and first.status is PlanStatus.EXACT
     assert max(y for _, y in first.path) <= 30  # takes the top branch
-    again, changed = rp.update(m, (7, 25))
+    _again, changed = rp.update(m, (7, 25))
     assert not changed and rp.last_stats["reused"] and rp.last_stats["drivable_recomputed_frac"] == 0.0
     blocked = m.copy()
     blocked[8:17, 48:53] = False  # debris across the top branch

@@ -11,7 +11,7 @@ from gcs.routing.grid import as_road_mask, components, drivable_mask, snap_to_ro
 def test_drivable_width_on_a_7px_road():
     m = np.zeros((11, 20), bool)
     m[2:9, :] = True  # rows 2..8, 7 px wide
-    rows = lambda d: np.flatnonzero(d.any(axis=1)).tolist()  # noqa: E731
+    rows = lambda d: np.flatnonzero(d.any(axis=1)).tolist()
     assert rows(drivable_mask(m, 0)) == list(range(2, 9))
     # a 3 px wide vehicle centre needs distance >= 2 to a non-road centre: rows 3..7
     assert rows(drivable_mask(m, 3)) == [3, 4, 5, 6, 7]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 
 import numpy as np
@@ -38,7 +39,7 @@ def _seg_dist(p, a, b) -> float:
 
 def _dist_to_path_px(p, path) -> float:
     path = np.asarray(path, float)
-    return min(_seg_dist(np.asarray(p), a, b) for a, b in zip(path[:-1], path[1:]))
+    return min(_seg_dist(np.asarray(p), a, b) for a, b in itertools.pairwise(path))
 
 
 async def _rover(url: str):

@@ -36,7 +36,7 @@ def test_shortcut_never_lengthens_and_stays_on_random_maps():
     ys, xs = np.nonzero(m)
     rng = np.random.default_rng(0)
     # a random walk along road pixels: consecutive 8-neighbours
-    from gcs.routing.astar import plan_grid, GridParams
+    from gcs.routing.astar import GridParams, plan_grid
     for _ in range(3):
         i, j = rng.integers(len(xs), size=2)
         res = plan_grid(m, (xs[i], ys[i]), (xs[j], ys[j]), params=GridParams(any_angle=False))
