@@ -102,8 +102,9 @@ class Runner:
     def _flush(self) -> None:
         for chan, msg in self.ap.drain():
             self.links.send(chan, msg, self.ap.sysid)
-        drops = [c.out_faults.drop_fraction for c in self.links.channels if c.out_faults.frames]
-        self.ap.fault_drop_pct = max(drops) if drops else 0.0
+        if self.cfg.faults.active:
+            drops = [c.in_faults.drop_fraction for c in self.links.channels if c.in_faults.frames]
+            self.ap.fault_drop_pct = max(drops) if drops else 0.0
 
     # ------------------------------------------------------------------ clock
     def _reanchor(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -120,6 +121,7 @@ class Runner:
         while self.sim_now + DT_S <= target + 1e-9:
             self.sim_now += DT_S
             self.ap.step(self.sim_now, DT_S)
+            self._flush()  # per step: keeps event and streamed messages in time order
             steps += 1
             if steps >= MAX_STEPS_PER_TICK:
                 self._reanchor(loop)  # cannot keep up: slow down instead of bursting
