@@ -87,6 +87,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-prune", action="store_true", help="keep every corridor point (no footprint pruning)")
     p.add_argument("--pattern", choices=("wave", "lawnmower", "auto"), default="wave",
                    help="wave (default), lawnmower, or auto (the shorter flight)")
+    p.add_argument("--highways", default="drivable", metavar="drivable|all|V1,V2",
+                   help="OSM highway=* values kept: drivable (default), all, or a comma list")
     p.add_argument("--solver", choices=("elkai", "numpy"), default="elkai", help="TSP solver (default elkai = LKH-3)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
@@ -108,6 +110,20 @@ def _camera(args: argparse.Namespace):
         return camera_by_name(args.camera or "sitl")
     except KeyError as exc:
         raise _UsageError(f"--camera: {exc.args[0]}") from None
+
+
+def _road_params(args: argparse.Namespace):
+    from gcs.survey.roadnet import DRIVABLE_HIGHWAYS, RoadParams
+
+    choice = (args.highways or "drivable").strip()
+    if choice == "drivable":
+        return RoadParams(highways=DRIVABLE_HIGHWAYS)
+    if choice == "all":
+        return RoadParams(highways=None)
+    values = frozenset(v.strip() for v in choice.split(",") if v.strip())
+    if not values:
+        raise _UsageError("--highways: give drivable, all or a comma-separated list of highway values")
+    return RoadParams(highways=values)
 
 
 def _params(args: argparse.Namespace):
@@ -157,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         params = _params(args)
         t0 = time.perf_counter()
         print(f"plan: reading {args.roads}", file=sys.stderr)
-        net = load_road_network(args.roads)
+        net = load_road_network(args.roads, params=_road_params(args))
         print(f"plan: {net.n_edges} road segments, {net.total_length_m / 1000:.1f} km; planning", file=sys.stderr)
         plan = plan_survey(net, net.to_xy(start_lon, start_lat), net.to_xy(goal_lon, goal_lat), geometry,
                            params=params)

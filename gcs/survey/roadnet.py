@@ -405,7 +405,12 @@ def read_osm_roads(path: str | pathlib.Path, *, params: RoadParams = RoadParams(
     except RuntimeError as exc:  # libosmium parse errors
         raise RoadNetworkError(f"cannot read OSM data: {exc}", path=source) from None
     if not lines:
-        kept = "any highway" if params.highways is None else "drivable highway"
+        if params.highways is None:
+            kept = "highway=*"
+        elif params.highways == DRIVABLE_HIGHWAYS:
+            kept = "drivable highway"
+        else:
+            kept = "highway=" + "|".join(sorted(params.highways))
         raise RoadNetworkError(f"no {kept} ways in the file (empty road network)", path=source)
     return _build(lines, source=source, tolerance_m=params.node_tolerance_m)
 

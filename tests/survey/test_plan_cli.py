@@ -103,6 +103,7 @@ def test_custom_camera_and_patterns(tmp_path, capsys):
     ([*OAKLAND, "--camera", "Leica"], "unknown camera"),
     ([*OAKLAND, "--overlap", "60"], "overlap"),
     ([*OAKLAND, "--focal-mm", "4.5"], "custom camera needs"),
+    ([*OAKLAND, "--highways", "motorway"], "no highway=motorway ways"),
 ])
 def test_errors_are_one_line_on_stderr(tmp_path, capsys, args, match):
     roads = shared_path("osm", "West-Oakland.osm.bz2")
