@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import pathlib
 import sys
@@ -31,50 +32,93 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from gcs.roads.classifier import FEATURE_NAMES, FeatureParams, RoadModel, compute_features, work_scale  # noqa: E402
 from gcs.roads.datasets import LabelledImage, eth_cil_ids, eth_cil_split, load_eth_cil  # noqa: E402
 from gcs.roads.detect import DetectParams, detect_roads  # noqa: E402
+from gcs.geo.georef import GeoReference  # noqa: E402
 from gcs.roads.metrics import Scores, score_masks, seed_from_mask  # noqa: E402
+from gcs.roads.vectorize import prior_lines_px  # noqa: E402
 
 
 #: Assumed ETH CIL ground sample distance (roads ~30 px wide, streets ~9 m).
 ETH_GSD_M = 0.3
 
 
-def world_crops(world_dir: pathlib.Path, n: int, size: tuple[int, int], rng: np.random.Generator) -> list[LabelledImage]:
-    """Random ``size`` (w, h) crops of a world's ortho with its road truth (crops holding road)."""
+@dataclasses.dataclass(frozen=True)
+class TrainImage:
+    """A training image: labelled pixels and, for synthetic worlds, the prior road raster."""
+
+    image: LabelledImage
+    prior: np.ndarray | None = None
+
+
+def _world_rasters(world_dir: pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[float, float]]]:
+    """ortho (BGR), truth (bool), prior raster (bool, full road width) and blockage centres (px)."""
     ortho = cv2.imread(str(world_dir / "ortho.png"), cv2.IMREAD_COLOR)
     truth = cv2.imread(str(world_dir / "roads_truth.png"), cv2.IMREAD_GRAYSCALE)
     if ortho is None or truth is None:
         raise SystemExit(f"{world_dir}: needs ortho.png and roads_truth.png")
-    w, h = size
-    out: list[LabelledImage] = []
+    meta = json.loads((world_dir / "world.json").read_text())
+    geo = GeoReference.from_matrix(int(meta["epsg"]), meta["ortho_px_to_crs"])
+    gsd = float(meta["gsd_m"])
+    prior = np.zeros(truth.shape, np.uint8)
+    for xy, width_m in prior_lines_px(json.loads((world_dir / "prior_roads.geojson").read_text()), geo):
+        cv2.polylines(prior, [np.round(xy).astype(np.int32).reshape(-1, 1, 2)], False, 1,
+                      thickness=max(1, int(round(width_m / gsd))))
+    centres = []
+    for f in json.loads((world_dir / "blockages.geojson").read_text()).get("features", []):
+        c = np.asarray(f["geometry"]["coordinates"], float).reshape(-1, 2)
+        x, y = geo.lonlat_to_pixel(c[:, 0], c[:, 1])
+        centres.append((float(np.mean(x)), float(np.mean(y))))
+    return ortho, truth >= 128, prior.astype(bool), centres
+
+
+def world_crops(world_dir: pathlib.Path, n: int, size: tuple[int, int], rng: np.random.Generator) -> list[TrainImage]:
+    """Crops of a world's ortho with its road truth and prior raster, resized to ``size`` (w, h).
+
+    Crops span 1.25, 1.5, 2 or 3 times ``size`` (frames of ~0.12-0.3 m/px from a 0.1 m ortho);
+    a third are centred on blockages. Half of the crops keep their prior raster.
+    """
+    ortho, truth, prior, centres = _world_rasters(world_dir)
+    out: list[TrainImage] = []
     tries = 0
     while len(out) < n and tries < 50 * n:
         tries += 1
-        x = int(rng.integers(0, ortho.shape[1] - w))
-        y = int(rng.integers(0, ortho.shape[0] - h))
-        m = truth[y : y + h, x : x + w] >= 128
+        f = float(rng.choice([1.25, 1.5, 2.0, 3.0]))
+        w, h = int(size[0] * f), int(size[1] * f)
+        if centres and len(out) % 3 == 0:
+            cx, cy = centres[int(rng.integers(len(centres)))]
+            x = int(np.clip(cx - w / 2 + rng.integers(-w // 4, w // 4 + 1), 0, ortho.shape[1] - w))
+            y = int(np.clip(cy - h / 2 + rng.integers(-h // 4, h // 4 + 1), 0, ortho.shape[0] - h))
+        else:
+            x = int(rng.integers(0, ortho.shape[1] - w))
+            y = int(rng.integers(0, ortho.shape[0] - h))
+        m = truth[y : y + h, x : x + w]
         if m.mean() < 0.02:
             continue
-        out.append(LabelledImage(f"{world_dir.name}_{x}_{y}", ortho[y : y + h, x : x + w].copy(), m))
+        img = cv2.resize(ortho[y : y + h, x : x + w], size, interpolation=cv2.INTER_AREA)
+        lab = cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+        pr = cv2.resize(prior[y : y + h, x : x + w].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+        out.append(TrainImage(LabelledImage(f"{world_dir.name}_{x}_{y}_{f}", img, lab), pr if len(out) % 2 == 0 else None))
     return out
 
 
 def samples(
-    data: list[LabelledImage], fp: FeatureParams, per_image: int, rng: np.random.Generator,
-    gsds: tuple[float, ...] = (ETH_GSD_M,),
+    data: list[TrainImage], fp: FeatureParams, per_image: int, rng: np.random.Generator,
+    gsds: tuple[float | None, ...] = (None,), eth_weight: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Feature rows and labels: each image with its max-distance seed, random road seeds, and no seed,
     at each of the assumed ground sample distances ``gsds`` (scale augmentation)."""
     xs, ys = [], []
-    for d, gsd in ((d, g) for d in data for g in gsds):
+    for t, gsd in ((t, g) for t in data for g in gsds):
+        d = t.image
         seed = seed_from_mask(d.mask)
         eroded = cv2.erode(d.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         pts = np.argwhere(eroded if eroded.any() else d.mask)
         rand_seeds = [(int(p[1]), int(p[0])) for p in pts[rng.choice(len(pts), size=min(3, len(pts)), replace=False)]]
         for seeds in ([seed] if seed else [], rand_seeds, []):
-            f = compute_features(d.image_bgr, seeds, fp, gsd_m=gsd)
+            f = compute_features(d.image_bgr, seeds, fp, gsd_m=gsd, prior_mask=t.prior)
             hs, ws = f.shape[:2]
             lab = cv2.resize(d.mask.astype(np.float32), (ws, hs), interpolation=cv2.INTER_AREA) >= 0.5
-            idx = rng.choice(hs * ws, size=min(per_image, hs * ws), replace=False)
+            n = int(per_image * (eth_weight if d.name.startswith("eth_") else 1.0))
+            idx = rng.choice(hs * ws, size=min(n, hs * ws), replace=False)
             xs.append(f.reshape(-1, f.shape[-1])[idx])
             ys.append(lab.ravel()[idx])
     return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
@@ -124,17 +168,20 @@ def train_mlp(
     return {"mean": mean, "std": std, **params}
 
 
-def tune_threshold(model: RoadModel, data: list[LabelledImage]) -> tuple[float, float]:
-    """The probability cut with the best mean IoU of the full detector on the TRAINING images."""
-    best = (0.5, -1.0)
-    for thr in np.arange(0.05, 0.55, 0.05):
-        params = DetectParams(mode="default", threshold=float(thr), gsd_m=ETH_GSD_M)
-        sc = [score_masks(detect_roads(d.image_bgr, [seed_from_mask(d.mask)], params=params, model=model).mask, d.mask)
-              for d in data]
-        miou = Scores.mean(sc).iou
-        print(f"threshold {thr:.2f}: train mean IoU {miou:.3f}", file=sys.stderr)
-        if miou > best[1]:
-            best = (float(thr), miou)
+def tune_threshold(model: RoadModel, data: list[TrainImage]) -> tuple[float, float, float]:
+    """``(threshold, link_threshold, mean IoU)`` of the full detector, best on the TRAINING images."""
+    best = (0.5, 0.5, -1.0)
+    for lo in (0.05, 0.1, 0.15, 0.2, 0.3):
+        for hi in (0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6):
+            if hi < lo:
+                continue
+            params = DetectParams(mode="default", threshold=hi, link_threshold=lo)
+            sc = [score_masks(detect_roads(t.image.image_bgr, [seed_from_mask(t.image.mask)], params=params,
+                                           model=model, prior_mask=t.prior).mask, t.image.mask) for t in data]
+            miou = Scores.mean(sc).iou
+            print(f"link {lo:.2f} threshold {hi:.2f}: train mean IoU {miou:.3f}", file=sys.stderr)
+            if miou > best[2]:
+                best = (hi, lo, miou)
     return best
 
 
@@ -148,27 +195,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--per-image", type=int, default=6000, help="pixels sampled per image and seed variant")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--gsd-aug", type=float, nargs="*", default=[ETH_GSD_M, 0.16],
-                    help="assumed ETH ground sample distances to extract features at (scale augmentation)")
+    ap.add_argument("--eth-weight", type=float, default=2.0, help="sample this many times more pixels per ETH tile")
+    ap.add_argument("--gsd-aug", type=float, nargs="*", default=[],
+                    help="ground sample distances (m/px) to extract features at, as scale augmentation "
+                         f"(ETH CIL is ~{ETH_GSD_M} m/px); default: none, the longer side scaled to work_px")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     train_ids, hold_ids = eth_cil_split(eth_cil_ids(args.eth))
     print(f"training on {len(train_ids)} ETH CIL tiles; {len(hold_ids)} held out: {' '.join(hold_ids)}", file=sys.stderr)
-    data = load_eth_cil(args.eth, train_ids)
+    data = [TrainImage(d) for d in load_eth_cil(args.eth, train_ids)]
     for wd in args.world:
         data += world_crops(wd, args.world_crops, (640, 480), rng)
     fp = FeatureParams()
-    x, y = samples(data, fp, args.per_image, rng, tuple(args.gsd_aug))
+    x, y = samples(data, fp, args.per_image, rng, tuple(args.gsd_aug) or (None,), args.eth_weight)
     print(f"{len(y)} samples, road share {y.mean():.3f}", file=sys.stderr)
     w = train_mlp(x, y, args.hidden, args.epochs, rng)
     model = RoadModel(mean=w["mean"], std=w["std"], w1=w["w1"], b1=w["b1"], w2=w["w2"], b2=float(w["b2"]),
                       threshold=0.5, feature_names=FEATURE_NAMES, version="v1", feature_params=fp)
-    thr, miou = tune_threshold(model, data)
-    model = dataclasses.replace(model, threshold=thr)
+    thr, lo, miou = tune_threshold(model, data)
+    model = dataclasses.replace(model, threshold=thr, link_threshold=lo)
     model.save(args.out)
-    print(f"wrote {args.out} ({args.out.stat().st_size} B): threshold {thr:.2f}, train mean IoU {miou:.3f}, "
+    print(f"wrote {args.out} ({args.out.stat().st_size} B): threshold {thr:.2f} link {lo:.2f}, train mean IoU {miou:.3f}, "
           f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
 

@@ -10,7 +10,11 @@ the default detector scores every pixel from local features:
   line mean against the local mean, and the minimum texture along a line;
 * seed colour: Lab distance of the 5x5 mean to the colour under the seed pixels
   (the road colour the rover's start and earlier road pixels show), with a flag
-  telling whether seeds were given.
+  telling whether seeds were given;
+* prior road: distance to the prior (OpenStreetMap-like) road raster projected
+  into the frame, clipped, with a flag telling whether a prior was given. The
+  model learns from the synthetic worlds that a prior road covered by debris,
+  water or trees is *not* passable road.
 
 Features are computed at a working scale (``work_px``: the longer side), then
 the probability is resized back. The model is a one-hidden-layer MLP whose
@@ -69,7 +73,11 @@ FEATURE_NAMES: tuple[str, ...] = (
     "line_contrast", "line_min_texture", "line_max_L", "line_min_L",
     "seed_dist", "has_seed",
     "L21", "sat",
+    "prior_dist", "has_prior",
 )
+
+#: Distance (working px) beyond which the prior-road distance feature saturates.
+PRIOR_CLIP_PX = 24.0
 
 
 @functools.lru_cache(maxsize=8)
@@ -147,6 +155,7 @@ def compute_features(
     params: FeatureParams | None = None,
     *,
     gsd_m: float | None = None,
+    prior_mask: npt.NDArray[np.bool_] | None = None,
 ) -> npt.NDArray[np.float32]:
     """Per-pixel features (h, w, F) of ``image_bgr`` at working scale.
 
@@ -158,6 +167,8 @@ def compute_features(
     params : FeatureParams
     gsd_m : float, optional
         Ground sample distance of the input (m/px); sets the working scale.
+    prior_mask : ndarray (H, W) bool, optional
+        Prior road network rasterised into the input image.
 
     Returns
     -------
@@ -188,12 +199,22 @@ def compute_features(
     else:
         seed_dist = np.sqrt(((lab5 - sc[None, None, :]) ** 2).sum(-1))
         has_seed = np.ones_like(big_l)
+    hs, ws = big_l.shape
+    if prior_mask is not None and np.any(prior_mask):
+        pm = cv2.resize(np.asarray(prior_mask, np.uint8), (ws, hs), interpolation=cv2.INTER_NEAREST)
+        prior_dist = np.minimum(cv2.distanceTransform((pm == 0).astype(np.uint8), cv2.DIST_L2, 3), PRIOR_CLIP_PX)
+        prior_dist = prior_dist.astype(np.float32) * np.float32(1.0 / PRIOR_CLIP_PX)
+        has_prior = np.ones_like(big_l)
+    else:
+        prior_dist = np.zeros_like(big_l)
+        has_prior = np.zeros_like(big_l)
     feats = [
         lab[..., 0], lab[..., 1], lab[..., 2], lab5[..., 0], lab5[..., 1], lab5[..., 2],
         std5, _local_std(big_l, l2, 11), _local_std(big_l, l2, 21), grad,
         contrast, min_tex, line_max, line_min,
         seed_dist, has_seed,
         l21, hsv_s,
+        prior_dist, has_prior,
     ]
     return np.stack(feats, -1).astype(np.float32, copy=False)
 
@@ -202,8 +223,9 @@ def compute_features(
 class RoadModel:
     """A one-hidden-layer MLP over standardised features.
 
-    ``logit = w2 . relu(W1 (f - mean) / std + b1) + b2``; ``threshold`` is the
-    probability cut chosen on the training tiles.
+    ``logit = w2 . relu(W1 (f - mean) / std + b1) + b2``; ``threshold`` (road) and
+    ``link_threshold`` (connection to the seeds, hysteresis) are the probability cuts
+    chosen on the training tiles.
     """
 
     mean: npt.NDArray[np.float32]
@@ -213,6 +235,7 @@ class RoadModel:
     w2: npt.NDArray[np.float32]
     b2: float
     threshold: float = 0.5
+    link_threshold: float = 0.5
     feature_names: tuple[str, ...] = FEATURE_NAMES
     version: str = "v1"
     feature_params: FeatureParams = dataclasses.field(default_factory=FeatureParams)
@@ -236,6 +259,7 @@ class RoadModel:
         np.savez_compressed(
             path, mean=self.mean, std=self.std, w1=self.w1, b1=self.b1, w2=self.w2,
             b2=np.float32(self.b2), threshold=np.float32(self.threshold),
+            link_threshold=np.float32(self.link_threshold),
             feature_names=np.array(self.feature_names), version=np.array(self.version),
             feature_params=np.array([fp.work_px, fp.line_len_px, fp.seed_patch_px], np.int32),
             work_gsd_m=np.float32(fp.work_gsd_m),
@@ -264,6 +288,7 @@ def _load_cached(path: str) -> RoadModel:
             mean=z["mean"].astype(np.float32), std=z["std"].astype(np.float32),
             w1=z["w1"].astype(np.float32), b1=z["b1"].astype(np.float32),
             w2=z["w2"].astype(np.float32), b2=float(z["b2"]), threshold=float(z["threshold"]),
+            link_threshold=float(z["link_threshold"]) if "link_threshold" in z else float(z["threshold"]),
             feature_names=names, version=str(z["version"]),
             feature_params=FeatureParams(work_px=int(fp[0]), line_len_px=int(fp[1]), seed_patch_px=int(fp[2]),
                                          work_gsd_m=float(z["work_gsd_m"])),

@@ -64,8 +64,9 @@ class DetectParams:
         Used by ``"kmeans"`` (``"thesis"`` overrides init/subsample/refit, see
         :meth:`effective_kmeans`).
     morph : MorphParams or None
-        Morphology chain; ``None`` picks the mode's default (the thesis chain for
-        the k-means modes, ``clean + open`` at working scale for ``"default"``).
+        Morphology chain; ``None`` picks the mode's default: the thesis chain for
+        ``"thesis"``, the same without the final dilate x3 for ``"kmeans"``, and
+        ``clean + open + fill holes <= 80 px`` at working scale for ``"default"``.
     connectivity : int
         4 or 8 for the connected components.
     seed_snap_px : int
@@ -75,12 +76,16 @@ class DetectParams:
         ``"kmeans"``: a cluster is a road cluster when it holds at least this share of
         the seed votes.
     prior_weight : float
-        ``"default"``: log-odds added on prior-road pixels.
+        ``"default"``: extra log-odds added on prior-road pixels (the model already
+        has the prior distance as a feature; 0 by default).
     prior_keep_overlap : float
-        A component not touching a seed is kept if at least this share of it lies on
-        the prior road (``inf`` disables).
+        A component not touching a seed is kept if its overlap with the prior road is at
+        least this share of the smaller of the two (``inf`` disables).
     threshold : float or None
-        ``"default"``: probability cut; ``None`` uses the model's.
+        ``"default"``: probability a road pixel must reach; ``None`` uses the model's.
+    link_threshold : float or None
+        ``"default"``: lower probability through which road pixels connect to the seeds
+        (hysteresis); ``None`` uses the model's.
     gsd_m : float or None
         ``"default"``: ground sample distance of the frames (m/px), which sets the
         working scale; ``None`` scales the longer side to the model's ``work_px``.
@@ -92,9 +97,10 @@ class DetectParams:
     connectivity: int = 8
     seed_snap_px: int = 6
     min_seed_share: float = 0.2
-    prior_weight: float = 1.0
-    prior_keep_overlap: float = 0.5
+    prior_weight: float = 0.0
+    prior_keep_overlap: float = 0.25
     threshold: float | None = None
+    link_threshold: float | None = None
     gsd_m: float | None = None
 
     def __post_init__(self) -> None:
@@ -116,7 +122,11 @@ class DetectParams:
         if self.morph is not None:
             return self.morph
         if self.mode == "default":
-            return MorphParams(clean=1, erode=0, spur=0, open=1, thicken=0, dilate=0)
+            return MorphParams(clean=1, erode=0, spur=0, open=1, thicken=0, dilate=0, fill_holes_px=80)
+        if self.mode == "kmeans":
+            # erode x2 then thicken x2 already restores the width; the thesis's extra
+            # dilate x3 widens every road by 3 px a side
+            return MorphParams(dilate=0)
         return MorphParams()
 
 
@@ -217,7 +227,8 @@ def select_components(
     if prior is not None and np.isfinite(prior_keep_overlap) and prior.any():
         area = np.bincount(lab.ravel(), minlength=n)
         on_prior = np.bincount(lab[prior], minlength=n)
-        keep |= on_prior >= prior_keep_overlap * np.maximum(area, 1)
+        # on the prior: a good share of the component, or of the prior, overlaps the other
+        keep |= (on_prior > 0) & (on_prior >= prior_keep_overlap * np.minimum(area, int(prior.sum())))
     keep[0] = False
     return keep[lab]
 
@@ -337,7 +348,7 @@ class RoadDetector:
         assert self._model is not None
         m = self._model
         h, w = img.shape[:2]
-        feats = compute_features(img, seeds, m.feature_params, gsd_m=self.params.gsd_m)
+        feats = compute_features(img, seeds, m.feature_params, gsd_m=self.params.gsd_m, prior_mask=prior)
         logit = m.logits(feats)
         hs, ws = logit.shape
         s = ws / w
@@ -345,15 +356,18 @@ class RoadDetector:
         if prior is not None:
             prior_s = cv2.resize(prior.astype(np.uint8), (ws, hs), interpolation=cv2.INTER_NEAREST).astype(bool)
             logit = logit + np.float32(self.params.prior_weight) * prior_s
-        prob_s = 1.0 / (1.0 + np.exp(-logit))
+        prob_s = 1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0)))
         thr = m.threshold if self.params.threshold is None else self.params.threshold
-        binary = apply_chain(prob_s >= thr, self._morph)
+        lo = m.link_threshold if self.params.link_threshold is None else self.params.link_threshold
+        binary = apply_chain(prob_s >= min(lo, thr), self._morph)
         seeds_s = [(min(ws - 1, int(x * s)), min(hs - 1, int(y * s))) for x, y in seeds]
         keep = select_components(
             binary, seeds_s, prior_s, connectivity=self.params.connectivity,
             snap_px=max(1, int(round(self.params.seed_snap_px * s))),
             prior_keep_overlap=self.params.prior_keep_overlap,
         )
+        if lo < thr:
+            keep &= apply_chain(prob_s >= thr, self._morph)
         if (hs, ws) != (h, w):
             mask = cv2.resize(keep.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5
             prob = cv2.resize(prob_s.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)

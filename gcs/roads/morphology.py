@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["MorphParams", "apply_chain", "clean", "spur", "thicken", "neighbour_count"]
+__all__ = ["MorphParams", "apply_chain", "clean", "spur", "thicken", "fill_holes", "neighbour_count"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.float32)
@@ -24,7 +24,11 @@ Mask = npt.NDArray[np.bool_]
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class MorphParams:
-    """Step counts of the chain (thesis defaults); ``kernel_px`` is the square structuring element."""
+    """Step counts of the chain (thesis defaults); ``kernel_px`` is the square structuring element.
+
+    ``fill_holes_px`` (not in the thesis; 0 = off) finally fills enclosed holes up to that area
+    (cars, road markings).
+    """
 
     clean: int = 1
     erode: int = 2
@@ -33,6 +37,7 @@ class MorphParams:
     thicken: int = 2
     dilate: int = 3
     kernel_px: int = 3
+    fill_holes_px: int = 0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -79,6 +84,18 @@ def thicken(mask: Mask, n: int = 1) -> Mask:
     return out
 
 
+def fill_holes(mask: Mask, max_area_px: int) -> Mask:
+    """Fill background regions (4-connected) up to ``max_area_px`` that do not touch the border."""
+    if max_area_px <= 0 or not mask.any():
+        return mask.copy()
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    h, w = mask.shape
+    x, y, bw, bh, area = (stats[:, i] for i in range(5))
+    inner = (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h) & (area <= max_area_px)
+    inner[0] = False
+    return mask | inner[lab]
+
+
 def apply_chain(mask: Mask, params: MorphParams | None = None) -> Mask:
     """Run ``clean, erode, spur, open, thicken, dilate`` with the counts in ``params``.
 
@@ -92,6 +109,8 @@ def apply_chain(mask: Mask, params: MorphParams | None = None) -> Mask:
     p = params or MorphParams()
     k = np.ones((p.kernel_px, p.kernel_px), np.uint8)
     out = np.asarray(mask, bool)
+    if out.size == 0:
+        return out.copy()
     if p.clean:
         out = clean(out)
     if p.erode:
@@ -104,4 +123,6 @@ def apply_chain(mask: Mask, params: MorphParams | None = None) -> Mask:
         out = thicken(out, p.thicken)
     if p.dilate:
         out = cv2.dilate(out.astype(np.uint8), k, iterations=p.dilate).astype(bool)
+    if p.fill_holes_px:
+        out = fill_holes(out, p.fill_holes_px)
     return out

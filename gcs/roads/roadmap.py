@@ -12,8 +12,9 @@ Seeds for a frame: the caller's (e.g. the rover start projected into the frame)
 plus confident road pixels already in the map, projected back into the frame
 (the thesis's "tracking road points between sequential images").
 
-``canvas`` (the mosaic raster's placement in global pixels) may be given as a
-tuple ``(x0, y0, width, height)``, a dict with those keys, or any object with
+``canvas`` (the mosaic raster's placement in global pixels) may be given as
+``(raster, (x0, y0))`` (what ``Mosaicker.canvas`` returns), a tuple
+``(x0, y0, width, height)``, a dict with those keys, or any object with
 ``x0``/``y0``/``width``/``height`` attributes, or ``offset`` (x0, y0) plus
 ``shape`` (h, w[, c]) or ``size`` (w, h).
 """
@@ -74,7 +75,7 @@ class RoadMapParams:
     road_logodds: float = 0.0
     border_px: int = 4
     tile_px: int = 512
-    map_seed_logodds: float = 1.2
+    map_seed_logodds: float = 0.5
     max_map_seeds: int = 64
     unseeded_min_area_frac: float = 0.02
 
@@ -109,7 +110,10 @@ class FrameRoads:
 
 def canvas_box(canvas: Any) -> tuple[int, int, int, int]:
     """``(x0, y0, width, height)`` in global pixels from the accepted canvas forms."""
-    if isinstance(canvas, (tuple, list)) and len(canvas) == 4:
+    if isinstance(canvas, (tuple, list)) and len(canvas) == 2 and hasattr(canvas[0], "shape"):
+        h, w = canvas[0].shape[:2]
+        x0, y0 = canvas[1][:2]
+    elif isinstance(canvas, (tuple, list)) and len(canvas) == 4:
         x0, y0, w, h = canvas
     elif isinstance(canvas, dict):
         x0, y0, w, h = canvas["x0"], canvas["y0"], canvas["width"], canvas["height"]

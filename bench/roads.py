@@ -1,0 +1,154 @@
+#!/usr/bin/env python3
+"""Road detection benchmark: speed at 640x480 on one core, accuracy against truth.
+
+Prints one table. Everything runs in this process: the thesis baseline on the same
+images as the k-means and default detectors, so ratios are like for like.
+
+* speed: per-frame ms of the k-means path between recalibrations and at
+  recalibration, the thesis mode, and the default detector (with and without a
+  prior raster), over rendered 640x480 frames of a synthetic world;
+* synthetic world (seed 3, never trained on): per-frame IoU / precision / recall
+  against the world truth with seeds from the truth and the prior raster, and the
+  fused global map (RoadMapper over the whole survey, rover-start seed + prior);
+* real masks: the 17 HELD-OUT ETH CIL tiles (tools/train_roads.py never reads them)
+  and the 2 DeepGlobe pairs, seed = max of the mask's distance transform.
+
+Usage: ``python bench/roads.py [--out-dir DIR] [--quick]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import statistics
+import sys
+import tempfile
+import time
+
+os.environ["OMP_NUM_THREADS"] = "1"
+os.environ["OPENBLAS_NUM_THREADS"] = "1"
+os.environ["MKL_NUM_THREADS"] = "1"
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from gcs.roads.datasets import eth_cil_ids, eth_cil_split, load_deepglobe, load_eth_cil  # noqa: E402
+from gcs.roads.detect import DetectParams, RoadDetector  # noqa: E402
+from gcs.roads.metrics import Scores, score_masks, seed_from_mask  # noqa: E402
+from gcs.roads.roadmap import RoadMapParams, RoadMapper  # noqa: E402
+from tests.roads.worldkit import frame_seed, fuse_survey, make_survey  # noqa: E402
+
+SHARED = REPO.parent / "shared" / "data"
+MODES = ("thesis", "kmeans", "default")
+
+
+def _ms(fn) -> float:  # noqa: ANN001
+    t0 = time.perf_counter()
+    fn()
+    return (time.perf_counter() - t0) * 1e3
+
+
+def speed_rows(frames, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN001
+    """Per-frame timings over the rendered frames (cycled to 40 frames)."""
+    seq = [frames[i % len(frames)] for i in range(40)]
+    det = RoadDetector(DetectParams(mode="kmeans"), rng=0)
+    between, recal = [], []
+    for f in seq:
+        t0 = time.perf_counter()
+        r = det.detect(f.image_bgr, [frame_seed(f) or (320, 240)])
+        (recal if r.recalibrated else between).append((time.perf_counter() - t0) * 1e3)
+    rows.append(("speed", "kmeans between recalibrations (ms/frame, median)", f"{statistics.median(between):.1f}  (target <= 10)"))
+    rows.append(("speed", "kmeans at recalibration (ms/frame, median)", f"{statistics.median(recal):.1f}  (target <= 50; n={len(recal)})"))
+    th = RoadDetector(DetectParams(mode="thesis"), rng=0)
+    t_th = [_ms(lambda f=f: th.detect(f.image_bgr, [frame_seed(f) or (320, 240)])) for f in seq[:8]]
+    rows.append(("speed", "thesis mode (ms/frame, median)", f"{statistics.median(t_th):.1f}"))
+    dd = RoadDetector(DetectParams(mode="default"), rng=0)
+    dd.detect(seq[0].image_bgr, [(320, 240)])  # warm-up (OpenCV lazy init)
+    t_d = [_ms(lambda f=f: dd.detect(f.image_bgr, [frame_seed(f) or (320, 240)])) for f in seq]
+    t_dp = [_ms(lambda f=f: dd.detect(f.image_bgr, [frame_seed(f) or (320, 240)], prior_mask=f.prior)) for f in seq]
+    rows.append(("speed", "default detector (ms/frame, median / p90)",
+                 f"{statistics.median(t_d):.1f} / {np.percentile(t_d, 90):.1f}  (target <= 50)"))
+    rows.append(("speed", "default detector + prior raster (ms/frame, median)", f"{statistics.median(t_dp):.1f}"))
+    rows.append(("speed", "ratio thesis / kmeans-between", f"{statistics.median(t_th) / statistics.median(between):.0f}x"))
+
+
+def _fmt(s: Scores) -> str:
+    return f"IoU {s.iou:.3f}  P {s.precision:.3f}  R {s.recall:.3f}"
+
+
+def world_rows(survey, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN001
+    for mode in MODES:
+        det = RoadDetector(DetectParams(mode=mode), rng=0)
+        for use_prior in (False, True):
+            sc = []
+            for f in survey.frames:
+                seed = frame_seed(f)
+                if seed is None:
+                    continue
+                r = det.detect(f.image_bgr, [seed], prior_mask=f.prior if use_prior else None)
+                sc.append(score_masks(r.mask, f.truth, f.footprint))
+            label = f"frames ({len(sc)}), {mode}" + (" + prior" if use_prior else "")
+            rows.append(("synthetic", label, _fmt(Scores.mean(sc))))
+    for mode in MODES:
+        road, seen = fuse_survey(survey, RoadMapper(RoadMapParams(detect=DetectParams(mode=mode)), rng=0))
+        rows.append(("synthetic", f"fused global map, {mode} (seen {seen.mean():.0%} of world)", _fmt(score_masks(road, survey.truth, seen))))
+    # blockages: prior road pixels that are not truth road, seen, and mapped as road
+    road, seen = fuse_survey(survey, RoadMapper(rng=0))
+    prior = np.zeros(survey.truth.shape, np.uint8)
+    for xy, wm in survey.prior_lines:
+        cv2.polylines(prior, [np.round(xy).astype(np.int32).reshape(-1, 1, 2)], False, 1, thickness=max(1, int(wm / survey.gsd_m)))
+    blocked = prior.astype(bool) & ~survey.truth & seen
+    if blocked.any():
+        rows.append(("synthetic", "blocked prior-road pixels mapped as road (default)", f"{(road & blocked).sum() / blocked.sum():.1%} of {int(blocked.sum())} px"))
+
+
+def real_rows(rows: list[tuple[str, str, str]]) -> None:
+    eth = SHARED / "roads_eth_cil"
+    dg = SHARED / "roads_deepglobe"
+    sets = []
+    if eth.is_dir():
+        _, hold = eth_cil_split(eth_cil_ids(eth))
+        sets.append((f"ETH CIL held-out ({len(hold)})", load_eth_cil(eth, hold), None))
+    if dg.is_dir():
+        sets.append(("DeepGlobe pairs (2)", load_deepglobe(dg), 0.5))
+    for name, data, gsd in sets:
+        means = {}
+        for mode in MODES:
+            sc = [score_masks(RoadDetector(DetectParams(mode=mode, gsd_m=gsd), rng=0).detect(d.image_bgr, [seed_from_mask(d.mask)]).mask, d.mask)
+                  for d in data]
+            means[mode] = Scores.mean(sc)
+            rows.append(("real", f"{name}, {mode}", _fmt(means[mode])))
+        if means["thesis"].iou > 0:
+            rows.append(("real", f"{name}: default / thesis IoU", f"{means['default'].iou / means['thesis'].iou:.2f}x  (target >= 2.5x)"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out-dir", type=pathlib.Path, default=None, help="keep the world and frames here")
+    ap.add_argument("--size-m", type=float, nargs=2, default=(320.0, 240.0), help="synthetic world size (m)")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    rows: list[tuple[str, str, str]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = args.out_dir or pathlib.Path(tmp)
+        print(f"rendering a {args.size_m[0]:.0f}x{args.size_m[1]:.0f} m world (seed 3) ...", file=sys.stderr)
+        survey = make_survey(out, seed=3, size_m=tuple(args.size_m), passes=3)
+        print(f"{len(survey.frames)} frames; timing ...", file=sys.stderr)
+        speed_rows(survey.frames, rows)
+        print("synthetic accuracy ...", file=sys.stderr)
+        world_rows(survey, rows)
+    print("real masks ...", file=sys.stderr)
+    real_rows(rows)
+    w1 = max(len(r[1]) for r in rows)
+    print(f"{'group':<10} {'measure':<{w1}} value")
+    for g, m, v in rows:
+        print(f"{g:<10} {m:<{w1}} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
