@@ -96,14 +96,28 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         bind_host=args.bind)
 
 
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """Let ``--home -35.36,149.16,584,353`` work as with arducopter (argparse would see an option)."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in ("--home", "--wind") and i + 1 < len(argv) and argv[i + 1][:1] == "-":
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit code."""
-    argv = sys.argv[1:] if argv is None else argv
+    argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in WORLD_COMMANDS:
         from sitl.world_cli import main as world_main
 
         return int(world_main(argv))
-    args = _parser().parse_args(argv)
+    args = _parser().parse_args(_join_negative_values(argv))
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
     from sitl.params import ParamFileError
     from sitl.runner import run_sitl
