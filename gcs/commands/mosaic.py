@@ -94,9 +94,8 @@ def _progress(i: int, n: int, outcome: Any, t0: float) -> None:
     else:
         r = outcome.result
         what = f"{r.status} ({r.inliers} inliers)" + (f" - {r.error}" if r.error else "")
-    bar = "#" * int(20 * i / max(n, 1))
-    total = f"/{n}" if n else ""
-    print(f"\r[{bar:<20}] {i}{total} {outcome.file}: {what} ({time.monotonic() - t0:.1f}s)", file=sys.stderr)
+    bar = f"[{'#' * int(20 * i / n):<20}] {i}/{n}" if n else f"[live] {i}"
+    print(f"{bar} {outcome.file}: {what} ({time.monotonic() - t0:.1f}s)", file=sys.stderr)
 
 
 def _prior_lines(path: pathlib.Path) -> list[tuple[Any, float]]:

@@ -475,6 +475,9 @@ class Mosaicker:
                     hm, n_in, n_m, names = self._register(hyp, feats, nadir_pts, size)
                     status, err, pred = "registered", None, hyp
                     break
+                except cv2.error as exc:  # degenerate point sets: treat as a failed registration
+                    errors.append((f"OpenCV: {str(exc).strip().splitlines()[-1]}", 0, 0, ()))
+                    continue
                 except _RegFailed as exc:
                     errors.append(exc.args)
                     measured = exc.args[4] if len(exc.args) > 4 else None

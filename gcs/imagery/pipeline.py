@@ -160,15 +160,20 @@ class MosaicPipeline:
             res = self.mosaicker.add(Frame(name, img, tag, cam))
         except (GeotagError, ValueError) as exc:
             field = exc.field if isinstance(exc, GeotagError) else "image"
-            rej = Rejected(name, field, exc.message if isinstance(exc, GeotagError) else str(exc))
-            self.rejected.append(rej)
-            logger.warning("imagery: rejected %s: %s: %s", name, rej.field, rej.reason)
-            return rej
+            return self._reject(Rejected(name, field, exc.message if isinstance(exc, GeotagError) else str(exc)))
+        except Exception as exc:  # noqa: BLE001 - a bug on one frame must not end the flight's mosaic
+            logger.exception("imagery: internal error on %s", name)
+            return self._reject(Rejected(name, "internal", f"{type(exc).__name__}: {exc}"))
         placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res)
         self.placed.append(placed)
         if self.road_mapper is not None:
             self._roads(img, res)
         return placed
+
+    def _reject(self, rej: Rejected) -> Rejected:
+        self.rejected.append(rej)
+        logger.warning("imagery: rejected %s: %s: %s", rej.file, rej.field, rej.reason)
+        return rej
 
     def _downscale(self, img: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.uint8], float]:
         m = self.params.max_side_px
