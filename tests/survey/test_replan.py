@@ -72,3 +72,23 @@ def test_mapped_area_is_left_out_and_the_wave_starts_at_the_rover(ladder):
     assert not np.any(shapely.contains_xy(mapped, ll[:, 0], ll[:, 1]))
     np.testing.assert_allclose(plan.start_xy_m, ladder.to_xy(*rover), atol=0.5)
     assert np.all(np.diff(plan.band_of) >= 0)
+
+
+def test_world_blockages_push_the_path_off_the_blocked_road(world_roads):
+    from shapely.geometry import shape
+
+    from gcs.survey.roadnet import load_road_network
+
+    path, meta = world_roads
+    net = load_road_network(path)
+    blocks = [shape(f["geometry"]) for f in json.loads((path.parent / "blockages.geojson").read_text())["features"]]
+    start = (meta["rover_start"]["lon_deg"], meta["rover_start"]["lat_deg"])
+    goal = (meta["rover_goal"]["lon_deg"], meta["rover_goal"]["lat_deg"])
+    plan = replan_survey(net, current_lonlat=start, goal_lonlat=goal, geometry=GEO, blocked_lonlat=blocks)
+    assert plan.blocked_edges > 0 and plan.corridor.connected
+    # the world's own routes (world.json): prior graph shortest path, and the truth once blocked
+    assert plan.corridor.path_length_m > meta["rover_route"]["graph_prior_m"] * 1.05
+    from gcs.survey.replan import project_geometry
+
+    blocked_xy = project_geometry(net, shapely.union_all(blocks))
+    assert shapely.distance(shapely.LineString(plan.corridor.path_xy_m), blocked_xy) > 10.0

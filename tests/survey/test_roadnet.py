@@ -44,14 +44,6 @@ def test_highway_filter_drops_footways():
     assert len(set(walk.road_id)) == 7
 
 
-@pytest.fixture(scope="module")
-def world_roads(tmp_path_factory):
-    world = pytest.importorskip("sitl.world")
-    out = tmp_path_factory.mktemp("world")
-    meta = world.generate_world(out, seed=3, size_m=(400.0, 300.0), gsd_m=0.5, blockages=1)
-    return out / "prior_roads.geojson", meta
-
-
 def test_sitl_world_prior_roads_load_and_connect_start_to_goal(world_roads):
     path, meta = world_roads
     net = load_road_network(path)
