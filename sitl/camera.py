@@ -57,7 +57,7 @@ class CaptureEvent:
 def event_time_utc(time_usec: int) -> dt.datetime:
     """UTC time of an event: UNIX-epoch µs as ArduPilot sends, else µs after 2026-01-01 (boot time)."""
     if time_usec >= 10**15:  # after 2001-09-09: a real epoch time
-        return dt.datetime.fromtimestamp(time_usec / 1e6, tz=dt.timezone.utc)
+        return dt.datetime.fromtimestamp(time_usec / 1e6, tz=dt.UTC)
     return BASE_TIME + dt.timedelta(microseconds=int(max(0, time_usec)))
 
 

@@ -22,7 +22,7 @@ from typing import Any
 from sitl.camera import CaptureEvent, TriggeredCamera
 from sitl.camera_model import CameraModel
 
-__all__ = ["follow", "event_from_feedback"]
+__all__ = ["event_from_feedback", "follow"]
 
 logger = logging.getLogger(__name__)
 

@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from sitl.world_geo import Georef, transformer, true_north_basis
 
-__all__ = ["CameraModel", "rotation_world_body", "ground_homography", "CAM_FROM_BODY"]
+__all__ = ["CAM_FROM_BODY", "CameraModel", "ground_homography", "rotation_world_body"]
 
 F64 = npt.NDArray[np.float64]
 
@@ -65,7 +65,7 @@ class CameraModel:
         return self.focal_mm * self.height_px / self.sensor_h_mm
 
     @property
-    def K(self) -> F64:  # noqa: N802 - the usual name
+    def K(self) -> F64:
         """3x3 intrinsic matrix (pixel centres at integer coordinates)."""
         return np.array([[self.fx_px, 0.0, (self.width_px - 1) / 2],
                          [0.0, self.fy_px, (self.height_px - 1) / 2], [0.0, 0.0, 1.0]])

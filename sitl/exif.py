@@ -15,13 +15,12 @@ import dataclasses
 import datetime as dt
 import io
 import struct
-from fractions import Fraction
 
 import piexif
 
 from sitl.camera_model import CameraModel
 
-__all__ = ["GeoTag", "build_exif", "build_xmp", "write_geotags", "XMP_NS"]
+__all__ = ["XMP_NS", "GeoTag", "build_exif", "build_xmp", "write_geotags"]
 
 XMP_NS = b"http://ns.adobe.com/xap/1.0/\x00"
 
@@ -62,7 +61,7 @@ def _dms(value_deg: float) -> tuple[tuple[int, int], ...]:
 def build_exif(tag: GeoTag) -> bytes:
     """Return the EXIF APP1 payload (``Exif\\0\\0`` + TIFF) for a geotag."""
     cam = tag.camera
-    t = tag.time_utc.astimezone(dt.timezone.utc)
+    t = tag.time_utc.astimezone(dt.UTC)
     stamp = t.strftime("%Y:%m:%d %H:%M:%S")
     ppx, ppy = cam.pixels_per_mm
     zeroth = {
@@ -104,7 +103,7 @@ def build_exif(tag: GeoTag) -> bytes:
 def build_xmp(tag: GeoTag) -> bytes:
     """Return a DJI-style XMP packet (UTF-8, without the APP1 header)."""
     cam = tag.camera
-    day = tag.time_utc.astimezone(dt.timezone.utc).strftime("%Y-%m-%d")
+    day = tag.time_utc.astimezone(dt.UTC).strftime("%Y-%m-%d")
 
     def f(v: float) -> str:
         return f"{v:+.2f}"

@@ -27,13 +27,20 @@ from sitl.camera_model import CameraModel, ground_homography
 from sitl.world import World
 from sitl.world_geo import transformer, true_north_basis
 
-__all__ = ["RenderParams", "render_frame", "render_view", "render_sequence", "load_route",
-           "sample_route", "RoutePose"]
+__all__ = [
+    "RenderParams",
+    "RoutePose",
+    "load_route",
+    "render_frame",
+    "render_sequence",
+    "render_view",
+    "sample_route",
+]
 
 logger = logging.getLogger(__name__)
 
 F64 = npt.NDArray[np.float64]
-BASE_TIME = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+BASE_TIME = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -37,7 +37,7 @@ from sitl.world_paint import OCC_GSD_M, paint_world
 from sitl.world_roads import Blockage, NetworkParams, RoadNetwork, choose_blockages, make_network
 from sitl.world_route import RoverRoute, choose_rover_route
 
-__all__ = ["World", "WorldError", "generate_world", "load_world", "DEFAULT_ORIGIN", "DEFAULT_GROUND_ALT_M"]
+__all__ = ["DEFAULT_GROUND_ALT_M", "DEFAULT_ORIGIN", "World", "WorldError", "generate_world", "load_world"]
 
 logger = logging.getLogger(__name__)
 
@@ -129,24 +129,26 @@ def _lo_masks(net: RoadNetwork, blocks: list[Blockage], truth: npt.NDArray[np.ui
     return truth_lo, prior > 0
 
 
-def _write_rasters(out: pathlib.Path, img: np.ndarray, truth: np.ndarray, geo: Georef) -> None:
+def _write_geotiff(path: pathlib.Path, img: np.ndarray, geo: Georef) -> None:
     import rasterio
     from rasterio.transform import Affine
 
-    h, w = truth.shape
+    h, w = img.shape[:2]
     gt = geo.affine_gdal()
-    profile = dict(driver="GTiff", width=w, height=h, count=3, dtype="uint8",
-                   crs=f"EPSG:{geo.epsg}", transform=Affine(gt[1], gt[2], gt[0], gt[4], gt[5], gt[3]),
-                   tiled=True, blockxsize=512, blockysize=512, interleave="pixel",
-                   photometric="RGB")
-    with rasterio.open(out / "ortho.tif", "w", **profile) as dst:
+    profile = {"driver": "GTiff", "width": w, "height": h, "count": 3, "dtype": "uint8",
+               "crs": f"EPSG:{geo.epsg}", "transform": Affine(gt[1], gt[2], gt[0], gt[4], gt[5], gt[3]),
+               "tiled": True, "blockxsize": 512, "blockysize": 512, "interleave": "pixel",
+               "photometric": "RGB"}
+    with rasterio.open(path, "w", **profile) as dst:
         step = 2048
         for y in range(0, h, step):
             hh = min(step, h - y)
             block = np.ascontiguousarray(img[y:y + hh].transpose(2, 0, 1))
             dst.write(block, window=rasterio.windows.Window(0, y, w, hh))
-    if not cv2.imwrite(str(out / "roads_truth.png"), truth, [cv2.IMWRITE_PNG_COMPRESSION, 3]):
-        raise OSError(f"could not write {out / 'roads_truth.png'}")
+
+
+def _write_pngs(out: pathlib.Path, img: np.ndarray) -> None:
+    h, w = img.shape[:2]
     bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     ok = cv2.imwrite(str(out / "ortho.png"), bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1,
                                                     cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY])
@@ -156,6 +158,19 @@ def _write_rasters(out: pathlib.Path, img: np.ndarray, truth: np.ndarray, geo: G
     ok = ok and cv2.imwrite(str(out / "preview.jpg"), small, [cv2.IMWRITE_JPEG_QUALITY, 85])
     if not ok:
         raise OSError(f"could not write ortho.png / preview.jpg in {out}")
+
+
+def _write_rasters(out: pathlib.Path, img: np.ndarray, truth: np.ndarray, geo: Georef) -> None:
+    """Write ortho.tif, ortho.png (+ preview.jpg) and roads_truth.png; the two big ones overlap
+    (GDAL and libpng release the GIL, so the writes share the disk wait)."""
+    import concurrent.futures
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="world-write") as pool:
+        jobs = [pool.submit(_write_geotiff, out / "ortho.tif", img, geo), pool.submit(_write_pngs, out, img)]
+        if not cv2.imwrite(str(out / "roads_truth.png"), truth, [cv2.IMWRITE_PNG_COMPRESSION, 3]):
+            raise OSError(f"could not write {out / 'roads_truth.png'}")
+        for job in jobs:
+            job.result()
 
 
 def _route_json(route: RoverRoute, geo: Georef, blocks: list[Blockage]) -> dict[str, Any]:
@@ -219,6 +234,7 @@ def generate_world(
     t0 = time.perf_counter()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    (out / "world.json").unlink(missing_ok=True)  # written last: its presence marks a complete world
     size_px = (int(round(size_m[0] / gsd_m)), int(round(size_m[1] / gsd_m)))
     size_m = (size_px[0] * gsd_m, size_px[1] * gsd_m)
     geo = _georef(origin, size_px, gsd_m)

@@ -19,7 +19,7 @@ from pyproj import CRS, Transformer
 from pyproj.aoi import AreaOfInterest
 from pyproj.database import query_utm_crs_info
 
-__all__ = ["Georef", "utm_epsg", "transformer", "true_north_basis"]
+__all__ = ["Georef", "transformer", "true_north_basis", "utm_epsg"]
 
 
 def utm_epsg(lon_deg: float, lat_deg: float) -> int:
@@ -76,13 +76,13 @@ class Georef:
     px_to_crs: tuple[tuple[float, float, float], ...]
 
     @classmethod
-    def north_up(cls, epsg: int, *, west_m: float, north_m: float, gsd_m: float) -> "Georef":
+    def north_up(cls, epsg: int, *, west_m: float, north_m: float, gsd_m: float) -> Georef:
         """North-up raster whose top-left pixel *corner* is at ``(west_m, north_m)``."""
         m = ((gsd_m, 0.0, west_m + gsd_m / 2), (0.0, -gsd_m, north_m - gsd_m / 2), (0.0, 0.0, 1.0))
         return cls(epsg, m)
 
     @classmethod
-    def from_matrix(cls, epsg: int, m: npt.ArrayLike) -> "Georef":
+    def from_matrix(cls, epsg: int, m: npt.ArrayLike) -> Georef:
         """Build from any 3x3 array-like."""
         a = np.asarray(m, float)
         if a.shape != (3, 3) or not np.all(np.isfinite(a)) or abs(np.linalg.det(a)) < 1e-18:

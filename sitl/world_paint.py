@@ -17,9 +17,9 @@ import numpy.typing as npt
 
 from sitl.world_roads import (
     Blockage,
-    blob_polygon,
     Road,
     RoadNetwork,
+    blob_polygon,
     offset_polyline,
     point_at,
     polyline_length_m,

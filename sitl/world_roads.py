@@ -21,19 +21,19 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 __all__ = [
+    "Blockage",
     "NetworkParams",
     "Road",
     "RoadNetwork",
-    "Blockage",
-    "make_network",
+    "blob_polygon",
     "choose_blockages",
+    "make_network",
+    "offset_polyline",
+    "point_at",
     "polyline_length_m",
     "resample_polyline",
-    "offset_polyline",
-    "trim_polyline",
-    "blob_polygon",
-    "point_at",
     "road_graph",
+    "trim_polyline",
 ]
 
 FloatArr = npt.NDArray[np.float64]

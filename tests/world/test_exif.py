@@ -20,7 +20,7 @@ from tests.conftest import shared_path
 
 DJI = "{http://www.dji.com/drone-dji/1.0/}"
 RDF = "{http://www.w3.org/1999/02/22-rdf-syntax-ns#}"
-T0 = dt.datetime(2026, 3, 4, 5, 6, 7, 890000, tzinfo=dt.timezone.utc)
+T0 = dt.datetime(2026, 3, 4, 5, 6, 7, 890000, tzinfo=dt.UTC)
 
 
 def _deg(tag, ref):

@@ -57,7 +57,7 @@ class _Peer(threading.Thread):
         conn.settimeout(0.05)
         mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         parser = mavlink2.MAVLink(None)
-        send = lambda m: conn.sendall(m.pack(mav))  # noqa: E731
+        send = lambda m: conn.sendall(m.pack(mav))
         hb = mavlink2.MAVLink_heartbeat_message(2, 3, 217, 3, 4, 3)  # quadrotor, ArduPilot, AUTO, armed
         deadline = time.monotonic() + 10
         while not self.got_from_client and time.monotonic() < deadline:  # wait for the follower to talk
@@ -208,6 +208,12 @@ def test_triggered_survey_on_sitl_copter_gives_an_image_per_feedback(small_world
                     break
             else:
                 pytest.fail(f"mission did not reach RTL; {len(feedback)} shots\n{sim.log()[-2000:]}")
+            quiet_until = time.monotonic() + 2.0  # the last shot (seq 5) may come after MISSION_CURRENT 6
+            while time.monotonic() < quiet_until:
+                msg = mav.recv_match(type="CAMERA_FEEDBACK", blocking=True, timeout=0.2)
+                if msg is not None:
+                    feedback.append((msg.img_idx, msg.lat / 1e7, msg.lng / 1e7))
+                    quiet_until = time.monotonic() + 2.0
             want = {f"IMG_{i:05d}.jpg" for i, _, _ in feedback}
             deadline = time.monotonic() + 20
             while time.monotonic() < deadline and {p.name for p in (tmp_path / "images").glob("*.jpg")} < want:

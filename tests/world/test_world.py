@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import collections
 import json
 import math
 
@@ -73,7 +72,7 @@ def test_same_seed_gives_the_same_world_and_another_seed_does_not(tmp_path):
     kw = dict(size_m=(200.0, 150.0), gsd_m=0.5, blockages=2)
     a = generate_world(tmp_path / "a", seed=11, **kw)
     b = generate_world(tmp_path / "b", seed=11, **kw)
-    c = generate_world(tmp_path / "c", seed=12, **kw)
+    generate_world(tmp_path / "c", seed=12, **kw)
     assert a == b
     wa, wb, wc = (load_world(tmp_path / k) for k in "abc")
     assert np.array_equal(wa.ortho, wb.ortho) and np.array_equal(wa.roads_truth, wb.roads_truth)
