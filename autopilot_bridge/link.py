@@ -185,6 +185,8 @@ class MavLink:
         self.closed = False
         self.sent = 0
         self.received = 0
+        #: Smoothed round-trip time learned by the mission transfers (``None`` until one ran).
+        self.rtt_hint_s: float | None = None
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> "MavLink":

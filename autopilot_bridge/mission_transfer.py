@@ -17,9 +17,9 @@ with resends) and compares with :func:`~autopilot_bridge.types.items_equal`.
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -42,6 +42,7 @@ __all__ = [
     "ClearMachine",
     "UploadReport",
     "MISSION_MESSAGES",
+    "ardupilot_item_matches",
     "run_machine",
     "upload",
     "download",
@@ -88,9 +89,9 @@ class TransferParams:
     handshake_retry_s: float = 0.12
     window: int = 12
     download_window: int = 32
-    min_retry_s: float = 0.04
+    min_retry_s: float = 0.02
     max_retry_s: float = 0.4
-    initial_rtt_s: float = 0.05
+    initial_rtt_s: float = 0.03
     dup_suppress_s: float = 0.02
     stall_timeout_s: float = 10.0
     max_restarts: int = 3
@@ -153,7 +154,10 @@ class _Machine:
         if self.done:
             return []
         if msg is None:
-            return self._out(self._tick(now))
+            out = self._tick(now)
+            if not self.done and self.deadline <= now:
+                self.deadline = now + 1e-3      # float round-off must never stall the timer
+            return self._out(out)
         if not _is_for_us(msg, self.mission_type):
             return []
         self.stats["received"] += 1
@@ -211,6 +215,11 @@ class UploadMachine(_Machine):
         self._nack_holdoff = 0.0
         self.ack_result: MissionResult | None = None
         self.maybe_complete = False
+        self._error_since: float | None = None
+        self._suspect: int | None = None
+
+    def _error_hold(self) -> float:
+        return max(0.3, 4 * self.rtt.rto)
 
     # -- outgoing -------------------------------------------------------------------------
     def _count_msg(self) -> Message:
@@ -234,8 +243,15 @@ class UploadMachine(_Machine):
         self.sent_hi = max(self.sent_hi, seq)
         return self._msgs[seq]
 
-    def _window_from(self, seq: int, now: float) -> list[Message]:
+    def _hi(self, seq: int) -> int:
+        """Last seq to stream after ``seq`` (stop-and-wait from a suspect item on)."""
         hi = min(self.n - 1, seq + self.p.window)
+        if self._suspect is not None:
+            hi = min(hi, self._suspect - 1) if seq < self._suspect else seq
+        return max(hi, seq)
+
+    def _window_from(self, seq: int, now: float) -> list[Message]:
+        hi = self._hi(seq)
         self._last_resend = now
         self._arm(now)
         return [self._item(s, now) for s in range(seq, hi + 1)]
@@ -243,6 +259,8 @@ class UploadMachine(_Machine):
     def _arm(self, now: float) -> None:
         base = max(self._last_progress, self._last_resend)
         self.deadline = min(base + self.rtt.rto, self._last_progress + self.p.stall_timeout_s)
+        if self._error_since is not None:
+            self.deadline = min(self.deadline, self._error_since + self._error_hold())
 
     def start(self, now: float) -> list[Message]:
         """Send the first MISSION_COUNT."""
@@ -270,6 +288,7 @@ class UploadMachine(_Machine):
         if seq < self.awaited:
             return []                       # stale (reordered/duplicated) request
         if seq > self.awaited:
+            self._error_since = None
             prev = seq - 1
             if prev in self._first_sent and prev not in self._resent:
                 self.rtt.sample(now - self._first_sent[prev])
@@ -279,7 +298,7 @@ class UploadMachine(_Machine):
         suppress = min(self.rtt.rto, max(self.p.dup_suppress_s, 1.5 * self.rtt.srtt))
         if now - self._last_sent.get(seq, -1e9) >= suppress:
             out.append(self._item(seq, now))
-        hi = min(self.n - 1, seq + self.p.window)
+        hi = self._hi(seq)
         out.extend(self._item(s, now) for s in range(max(self.sent_hi + 1, seq + 1), hi + 1))
         self._arm(now)
         return out
@@ -297,11 +316,12 @@ class UploadMachine(_Machine):
         self._resent.clear()
         self._count_sends = 0
         self._last_progress = now
+        self._error_since = None
         return self._send_count(now)
 
     def _on_ack(self, result: MissionResult | int, now: float) -> list[Message]:
         if result == MissionResult.ACCEPTED:
-            if self.phase == "items" or self.n == 0:
+            if (self.phase == "items" and self.sent_hi == self.n - 1) or self.n == 0:
                 self.ack_result = MissionResult.ACCEPTED
                 return self._finish()
             return []                       # stale ACK of an earlier operation
@@ -315,14 +335,23 @@ class UploadMachine(_Machine):
         if result == MissionResult.OPERATION_CANCELLED:
             return self._restart(now, MissionResult.OPERATION_CANCELLED)
         if result == MissionResult.ERROR:
-            if self.phase == "count":
-                return []                   # stray answer to an earlier item
-            if self.awaited == self.n - 1 and self.sent_hi == self.n - 1:
-                self.ack_result, self.maybe_complete = MissionResult.ERROR, True
-                return self._finish()
+            # ERROR answers items sent while the vehicle is not receiving: either it stopped
+            # (lost cancel / lost final ACK) or the ERROR is a late answer to stray items of an
+            # earlier transfer. Only the first kind is followed by silence, so wait and see.
+            if self.phase == "items" and self._error_since is None:
+                self._error_since = now
+                self.deadline = min(self.deadline, now + self._error_hold())
+            return []
+        phase = "count" if self.phase == "count" else "upload"
+        if phase == "upload" and self._suspect is None and self.p.window > 0:
+            # Streaming ahead makes the rejected item ambiguous (awaited..sent_hi): upload
+            # again, stop-and-wait from the first suspect, so the answer names the item.
+            self._suspect = max(self.awaited, 0)
+            logger.info("upload: %s near item %d; re-checking item by item", result,
+                        self._suspect)
+            self.stats["restarts"] -= 1         # not a vehicle-side restart
             return self._restart(now, MissionResult.ERROR)
         self.ack_result = result if isinstance(result, MissionResult) else None
-        phase = "count" if self.phase == "count" else "upload"
         item = None if phase == "count" else max(self.awaited, 0)
         return self._finish(MissionTransferError(result, phase, item))
 
@@ -339,6 +368,12 @@ class UploadMachine(_Machine):
             out = self._send_count(now)
             self.deadline = min(self.deadline, self._last_progress + self.p.stall_timeout_s)
             return out
+        if self._error_since is not None and now >= self._error_since + self._error_hold() - 1e-9:
+            self._error_since = None
+            if self.awaited == self.n - 1 and self.sent_hi == self.n - 1:
+                self.ack_result, self.maybe_complete = MissionResult.ERROR, True
+                return self._finish()       # final ACK probably lost: the read-back decides
+            return self._restart(now, MissionResult.ERROR)
         self.stats["timer_resends"] = self.stats.get("timer_resends", 0) + 1
         return self._window_from(self.awaited, now)
 
@@ -525,6 +560,9 @@ async def run_machine(link: "MavLink", machine: _Machine) -> None:
     Raises the machine's error, if any.
     """
     clock = link.clock
+    hint = getattr(link, "rtt_hint_s", None)    # RTT learned by earlier transfers on this link
+    if hint is not None and machine.rtt.samples == 0:
+        machine.rtt.srtt, machine.rtt.rttvar = hint, hint / 2
     async with link.subscribe(MISSION_MESSAGES, sysid=machine.ts, maxsize=5000) as sub:
         for m in machine.start(clock.monotonic()):  # type: ignore[attr-defined]
             await link.send(m)
@@ -538,6 +576,8 @@ async def run_machine(link: "MavLink", machine: _Machine) -> None:
                 out += machine.step(None, clock.monotonic())
             for m in out:
                 await link.send(m)
+    if machine.rtt.samples:
+        link.rtt_hint_s = machine.rtt.srtt
     if machine.error is not None:
         raise machine.error
 
@@ -571,10 +611,54 @@ class UploadReport:
     ack: MissionResult | None
 
 
+#: Commands whose x/y/z ArduPilot keeps (``AP_Mission::stored_in_location``); every other
+#: command reads back with x = y = z = 0 (DIGICAM 202/203 keep theirs as integers).
+AP_LOCATION_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 189, 191, 201,
+                                  84, 85, 94, 5000, 5001, 5002, 5003, 5004, 5100})
+_AP_PLAIN_FRAME = {5: 0, 6: 3, 11: 10}
+
+
+def _param_as_stored(sent: float, got: float) -> bool:
+    """Could ``got`` be what ArduPilot stored for ``sent``?
+
+    ``AP_Mission`` keeps only the params a command uses, many as 8/16-bit integers
+    (NAV_WAYPOINT keeps param1 only, as uint16); dropped params read back as 0.
+    """
+    if math.isclose(sent, got, rel_tol=1e-4, abs_tol=1e-4) or got == 0.0:
+        return True
+    return math.isfinite(sent) and got == float(int(sent))
+
+
+def ardupilot_item_matches(sent: MissionItem, got: MissionItem) -> bool:
+    """Does the read-back ``got`` show that ``sent`` was stored, given AP_Mission's storage?
+
+    Stricter checks (seq, command, position within 1.5e-7 deg, altitude within the 1 cm that
+    AP_Mission keeps, frame up to the _INT variants) for what ArduPilot stores exactly;
+    params as :func:`_param_as_stored`; x/y/z and frame are not compared for commands that
+    ArduPilot does not store a location for.
+    """
+    if sent.seq != got.seq or sent.command != got.command:
+        return False
+    if sent.seq == 0 and sent.mission_type == MissionType.MISSION:
+        return True                                 # home: the vehicle's own position
+    params = zip((sent.param1, sent.param2, sent.param3, sent.param4),
+                 (got.param1, got.param2, got.param3, got.param4))
+    if not all(_param_as_stored(a, b) for a, b in params):
+        return False
+    if sent.command not in AP_LOCATION_COMMANDS:
+        return True
+    if _AP_PLAIN_FRAME.get(sent.frame, sent.frame) != _AP_PLAIN_FRAME.get(got.frame, got.frame):
+        return False
+    return (abs(sent.x - got.x) <= 1.5e-7 and abs(sent.y - got.y) <= 1.5e-7
+            and abs(sent.z - got.z) <= 0.0105)
+
+
 def _first_mismatch(sent: Sequence[MissionItem], got: Sequence[MissionItem],
-                    compare_home: bool) -> int | None:
+                    compare_home: bool, ardupilot: bool = True) -> int | None:
     for a, b in zip(sent, got):
-        if not items_equal(a, b, compare_home=compare_home):
+        if items_equal(a, b, compare_home=compare_home):
+            continue
+        if not (ardupilot and ardupilot_item_matches(a, b)):
             return a.seq
     if len(sent) != len(got):
         return min(len(sent), len(got))
@@ -584,7 +668,7 @@ def _first_mismatch(sent: Sequence[MissionItem], got: Sequence[MissionItem],
 async def upload(link: "MavLink", target_system: int, items: Sequence[MissionItem], *,
                  target_component: int = 1, mission_type: int = MissionType.MISSION,
                  params: TransferParams = TransferParams(), verify: bool = True,
-                 attempts: int = 2) -> UploadReport:
+                 attempts: int = 2, ardupilot: bool = True) -> UploadReport:
     """Upload ``items`` and verify them by download.
 
     Parameters
@@ -603,6 +687,9 @@ async def upload(link: "MavLink", target_system: int, items: Sequence[MissionIte
         Read the mission back and compare (default; only skip it for diagnostics).
     attempts : int
         Whole uploads to try when the read-back differs.
+    ardupilot : bool
+        The vehicle runs ArduPilot: accept a read-back that differs only as AP_Mission's
+        storage changes items (:func:`ardupilot_item_matches`); otherwise compare exactly.
 
     Returns
     -------
@@ -635,7 +722,7 @@ async def upload(link: "MavLink", target_system: int, items: Sequence[MissionIte
                                 up.ack_result)
         got = await download(link, target_system, target_component=target_component,
                              mission_type=mission_type, params=params)
-        bad = _first_mismatch(up.items, got, compare_home)
+        bad = _first_mismatch(up.items, got, compare_home, ardupilot)
         t_end = time.monotonic()
         if bad is None:
             logger.info("upload: %d items verified in %.2f s (%s)", len(items), t_end - t0,

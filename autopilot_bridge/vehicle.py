@@ -69,6 +69,7 @@ class Vehicle:
     def __init__(self, link: "MavLink", sysid: int, compid: int, mav_type: int):
         self.link, self.sysid, self.compid = link, sysid, compid
         self.mav_type = mav_type
+        self.autopilot = 3                  # MAV_AUTOPILOT of the last HEARTBEAT (3 ArduPilot)
         self.kind = kind_of_mav_type(mav_type)
         self._tm = TelemetryTracker(sysid, mav_type)
         self._hb_event = asyncio.Event()
@@ -81,6 +82,7 @@ class Vehicle:
         self._tm.update(msg, self.link.clock.monotonic())
         if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.compid:
             self.kind = self._tm.fields["kind"]
+            self.autopilot = int(msg.autopilot)
             self._hb_event.set()
 
     @property
@@ -248,7 +250,7 @@ class Vehicle:
         """Upload items (seq 0 = home placeholder for MISSION) and verify by download."""
         return await mt.upload(self.link, self.sysid, items, target_component=self.compid,
                                mission_type=mission_type, params=self.transfer_params,
-                               verify=verify)
+                               verify=verify, ardupilot=self.autopilot == 3)
 
     async def download_mission(self, *, mission_type: int = MissionType.MISSION
                                ) -> list[MissionItem]:

@@ -4,7 +4,9 @@ For 100 and 500 items at 0, 10 and 30 % loss in both directions (sitl's ``--loss
 with the bridge (streaming window, own resend timers, verify by download), then read the
 mission back once more and compare item by item ("intact"). A naive client (answers each
 MISSION_REQUEST once, no own timers, no window: what the pymavlink loop of protocol.md §8
-does) runs in the same process on the same vehicles as the baseline, capped at ``--cap`` s.
+does) runs in the same process on the same vehicles as the baseline (its own items, the
+mission cleared before every run), capped at ``--cap`` s; the ratio compares upload times
+(the naive client does not verify).
 
     python bench/mission_transfer.py                 # full table
     python bench/mission_transfer.py --sizes 100 --losses 0,0.3 --no-baseline
@@ -31,14 +33,14 @@ NAIVE = TransferParams(window=0, handshake_retry_s=1e3, min_retry_s=1e3, max_ret
                        stall_timeout_s=12.0)
 
 
-def make_items(n: int, home: tuple[float, float]) -> list[MissionItem]:
+def make_items(n: int, home: tuple[float, float], alt0_m: float = 20.0) -> list[MissionItem]:
     """Home placeholder + waypoints around ``home`` (lat, lon)."""
     lat0, lon0 = home
     items = [MissionItem(seq=0, command=16, frame=0, x=lat0, y=lon0, z=584.0)]
     for k in range(1, n):
         items.append(MissionItem(seq=k, command=16, frame=3, param1=float(k % 4),
                                  x=lat0 + 1e-5 * (k % 50), y=lon0 + 1e-5 * (k // 50),
-                                 z=20.0 + k % 30))
+                                 z=alt0_m + k % 30))
     return items
 
 
@@ -46,6 +48,8 @@ async def _run_once(url: str, items, params: TransferParams, cap_s: float) -> di
     row: dict = {}
     async with await connect(url) as link:
         v = await link.wait_vehicle(timeout=15)
+        await mt.clear(link, v.sysid)              # nothing of an earlier run may look intact
+        await asyncio.sleep(0.3)                   # let late answers of earlier runs drain
         t0 = time.monotonic()
         try:
             async with asyncio.timeout(cap_s):
@@ -82,7 +86,8 @@ def bench(sizes, losses, *, speedup: float, baseline: bool, cap_s: float, seed: 
                 rows.append(r)
                 print(_fmt(r), file=sys.stderr, flush=True)
                 if baseline:
-                    b = asyncio.run(_run_once(sim.url, items, NAIVE, cap_s=cap_s))
+                    other = make_items(n, (-35.363261, 149.165230), alt0_m=55.0)
+                    b = asyncio.run(_run_once(sim.url, other, NAIVE, cap_s=cap_s))
                     b.update(n=n, loss=loss, client="naive")
                     rows.append(b)
                     print(_fmt(b), file=sys.stderr, flush=True)
@@ -104,7 +109,7 @@ def main(argv=None) -> int:
     ap.add_argument("--losses", default="0,0.1,0.3")
     ap.add_argument("--speedup", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--cap", type=float, default=40.0, help="time cap of the naive baseline, s")
+    ap.add_argument("--cap", type=float, default=30.0, help="time cap of the naive baseline, s")
     ap.add_argument("--no-baseline", action="store_true")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",")]
@@ -116,7 +121,8 @@ def main(argv=None) -> int:
     print(header, file=sys.stderr)
     rows = bench(sizes, losses, speedup=a.speedup, baseline=not a.no_baseline, cap_s=a.cap,
                  seed=a.seed)
-    print("\n| client | items | loss | upload s | verify s | total s | resent | intact | vs naive |")
+    print("\n| client | items | loss | upload s | verify s | total s | resent | intact | "
+          "naive upload s / bridge upload s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         ratio = ""
@@ -124,9 +130,9 @@ def main(argv=None) -> int:
             nv = next((b for b in rows if b["client"] == "naive" and b["n"] == r["n"]
                        and b["loss"] == r["loss"]), None)
             if nv is not None:
-                nt = nv.get("total_s", float("nan"))
-                ratio = (f"{nt / r['total_s']:.1f}x faster" if nt == nt and r["total_s"] > 0
-                         else f"naive failed ({nv.get('error', 'not intact')})")
+                nt = nv.get("upload_s", float("nan"))
+                ratio = (f"{nt / r['upload_s']:.1f}" if nt == nt and r["upload_s"] > 0
+                         else f"naive: {nv.get('error', 'failed')}")
         cells = [r["client"], r["n"], f"{100 * r['loss']:.0f} %",
                  *(f"{r.get(k, float('nan')):.2f}" for k in ("upload_s", "verify_s", "total_s")),
                  r.get("retransmits", "-"), "yes" if r["intact"] else "NO", ratio]

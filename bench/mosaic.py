@@ -42,13 +42,13 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gcs.imagery.exif import parse_geotag  # noqa: E402
-from gcs.imagery.camera import intrinsics_for  # noqa: E402
-from gcs.imagery.georef_fit import fit_georeference  # noqa: E402
-from gcs.imagery.nadir import apply_h, nadir_homography, nadir_to_global  # noqa: E402
-from gcs.imagery.pipeline import MosaicPipeline, PipelineParams  # noqa: E402
-from gcs.imagery.window import TravellingWindow  # noqa: E402
-from tests.imagery import metrics, synth  # noqa: E402
+from gcs.imagery.camera import intrinsics_for
+from gcs.imagery.exif import parse_geotag
+from gcs.imagery.georef_fit import fit_georeference
+from gcs.imagery.nadir import apply_h, nadir_homography, nadir_to_global
+from gcs.imagery.pipeline import MosaicPipeline, PipelineParams
+from gcs.imagery.window import TravellingWindow
+from tests.imagery import metrics, synth
 
 TILES = REPO.parent / "shared" / "data" / "roads_eth_cil" / "images"
 

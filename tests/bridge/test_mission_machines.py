@@ -282,3 +282,42 @@ def test_clear_accepted_through_loss_and_refused_while_running():
     cl2 = ClearMachine(target_system=1)
     simulate(cl2, server)
     assert cl2.error.result == MissionResult.ERROR and cl2.error.phase == "clear"
+
+
+def test_upload_stale_error_from_earlier_transfer_does_not_restart():
+    up = UploadMachine(make_items(30), target_system=1, params=TransferParams(window=2))
+    up.start(0.0)
+    up.step(_req(0), 0.01)
+    assert up.step(_ack(MissionResult.ERROR), 0.02) == []       # late answer to stray items
+    up.step(_req(1), 0.05)                                       # ... and the vehicle goes on
+    up.step(None, 2.0)
+    assert up.stats["restarts"] == 0 and not up.done
+
+
+def test_upload_error_then_silence_restarts():
+    up = UploadMachine(make_items(30), target_system=1, params=TransferParams(window=2))
+    up.start(0.0)
+    up.step(_req(0), 0.01)
+    up.step(_ack(MissionResult.ERROR), 0.02)
+    now = 0.02
+    while up.phase != "count" and now < 5:
+        now = up.deadline
+        up.step(None, now)
+    assert up.stats["restarts"] == 1 and now < 1.0
+
+
+def test_upload_stale_accepted_before_last_item_is_ignored():
+    up = UploadMachine(make_items(30), target_system=1)
+    up.start(0.0)
+    up.step(_req(0), 0.01)
+    up.step(_ack(MissionResult.ACCEPTED), 0.02)
+    assert not up.done
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_upload_names_the_rejected_item_even_through_loss(seed):
+    server = ApMissionServer()
+    server.reject_seq = 23
+    up = UploadMachine(make_items(60), target_system=1)
+    simulate(up, server, loss=0.2, rng=seed)
+    assert up.error.result == MissionResult.INVALID_PARAM1 and up.error.item_seq == 23
