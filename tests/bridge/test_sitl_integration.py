@@ -130,3 +130,19 @@ async def test_telemetry_snapshot_and_message_interval():
             await v.takeoff(alt_m=10)
             await v.disarm(force=True)
             assert not v.state.armed
+
+
+async def test_items_ardupilot_stores_lossily_still_verify():
+    """param2 = 0.5 on waypoints and DO items in frame 2: AP_Mission drops/changes them."""
+    with start_sitl("rover", speedup=10) as rov:
+        async with await connect(rov.url) as link:
+            v = await link.wait_vehicle(timeout=10)
+            items = make_items(40, ap_exact=False)
+            rep = await v.upload_mission(items)
+            assert rep.attempts == 1
+            got = await v.download_mission()
+            assert any(not items_equal(a, b) for a, b in zip(items, got))   # it was lossy
+            for a, b in zip(items[1:], got[1:]):
+                assert (a.command, a.param1) == (b.command, b.param1)
+                if a.command == 16:
+                    assert abs(a.x - b.x) < 2e-7 and abs(a.y - b.y) < 2e-7
