@@ -19,7 +19,7 @@ import numpy.typing as npt
 
 from gcs.imagery.exif import GeoTag
 
-__all__ = ["Camera", "CameraProfile", "PROFILES", "intrinsics_for", "parse_camera_arg"]
+__all__ = ["PROFILES", "Camera", "CameraProfile", "intrinsics_for", "parse_camera_arg"]
 
 logger = logging.getLogger(__name__)
 
@@ -48,11 +48,11 @@ class Camera:
             raise ValueError(f"camera: focal lengths and size must be positive, got {self}")
 
     @property
-    def K(self) -> npt.NDArray[np.float64]:  # noqa: N802 - the conventional name
+    def K(self) -> npt.NDArray[np.float64]:
         """The 3x3 intrinsic matrix."""
         return np.array([[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]])
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """Intrinsics of the image resized by ``factor`` (pixel-centre convention)."""
         f = float(factor)
         return dataclasses.replace(
@@ -65,7 +65,7 @@ class Camera:
             height_px=max(1, round(self.height_px * f)),
         )
 
-    def for_size(self, width_px: int, height_px: int) -> "Camera":
+    def for_size(self, width_px: int, height_px: int) -> Camera:
         """Rescale to another image width (same field of view)."""
         if width_px == self.width_px and height_px == self.height_px:
             return self

@@ -23,7 +23,7 @@ from typing import Any
 
 import piexif
 
-__all__ = ["GeoTag", "GeotagError", "parse_geotag", "check_jpeg", "GeotagLimits"]
+__all__ = ["GeoTag", "GeotagError", "GeotagLimits", "check_jpeg", "parse_geotag"]
 
 logger = logging.getLogger(__name__)
 
@@ -107,7 +107,7 @@ class GeoTag:
             return (r, p + 90.0, y)
         return self.flight_rpy_deg
 
-    def with_updates(self, **changes: Any) -> "GeoTag":
+    def with_updates(self, **changes: Any) -> GeoTag:
         """Return a copy with some fields replaced."""
         return dataclasses.replace(self, **changes)
 
@@ -183,7 +183,7 @@ def _gps_time(gps: dict[int, Any]) -> float | None:
         return None
     try:
         h, m, s = (_rat(x) for x in gps[g.GPSTimeStamp])
-        day = _dt.datetime.strptime(_text(gps[g.GPSDateStamp]), "%Y:%m:%d").replace(tzinfo=_dt.timezone.utc)
+        day = _dt.datetime.strptime(_text(gps[g.GPSDateStamp]), "%Y:%m:%d").replace(tzinfo=_dt.UTC)
     except (TypeError, ValueError, ZeroDivisionError):
         return None
     return day.timestamp() + h * 3600.0 + m * 60.0 + s
@@ -199,7 +199,7 @@ def _exif_time(exif: dict[int, Any]) -> float | None:
         return None
     sub = _text(exif.get(e.SubSecTimeOriginal, b""))
     frac = float("0." + sub) if sub.isdigit() else 0.0
-    return t.replace(tzinfo=_dt.timezone.utc).timestamp() + frac
+    return t.replace(tzinfo=_dt.UTC).timestamp() + frac
 
 
 def _opt_rat(d: dict[int, Any], key: int) -> float | None:

@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
-__all__ = ["FeatureParams", "Features", "detect", "match_ratio", "match_guided"]
+__all__ = ["FeatureParams", "Features", "detect", "match_guided", "match_ratio"]
 
 _BF = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=False)
 
@@ -50,7 +50,7 @@ class Features:
     def __len__(self) -> int:
         return int(self.pts_px.shape[0])
 
-    def subset(self, idx: npt.ArrayLike) -> "Features":
+    def subset(self, idx: npt.ArrayLike) -> Features:
         """Return the features at ``idx``."""
         i = np.asarray(idx)
         return Features(self.pts_px[i], self.desc[i])

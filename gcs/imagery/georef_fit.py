@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from gcs.geo.georef import GeoReference
 
-__all__ = ["GeorefFitParams", "GeorefFit", "fit_georeference"]
+__all__ = ["GeorefFit", "GeorefFitParams", "fit_georeference"]
 
 logger = logging.getLogger(__name__)
 

@@ -28,7 +28,7 @@ from collections.abc import AsyncIterator, Callable, Iterable
 from gcs.imagery.exif import GeoTag
 from gcs.imagery.pipeline import CameraFeedback, MosaicPipeline, Placed, Rejected
 
-__all__ = ["image_files", "FeedbackBook", "quarantine", "run_batch", "FolderWatcher", "WatchParams", "img_idx_from_name"]
+__all__ = ["FeedbackBook", "FolderWatcher", "WatchParams", "image_files", "img_idx_from_name", "quarantine", "run_batch"]
 
 logger = logging.getLogger(__name__)
 

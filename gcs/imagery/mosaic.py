@@ -45,7 +45,7 @@ from gcs.imagery.features import FeatureParams, Features, detect, match_guided, 
 from gcs.imagery.nadir import apply_h, nadir_homography, nadir_to_global
 from gcs.imagery.window import TravellingWindow, footprint_bbox
 
-__all__ = ["MosaicParams", "Frame", "FrameResult", "Mosaicker", "PlacedFrame"]
+__all__ = ["Frame", "FrameResult", "MosaicParams", "Mosaicker", "PlacedFrame"]
 
 logger = logging.getLogger(__name__)
 
@@ -58,7 +58,7 @@ class MosaicParams:
 
     res_m_px: float | None = None
     window_px: tuple[int, int] = (1920, 1080)
-    features: FeatureParams = FeatureParams()
+    features: FeatureParams = dataclasses.field(default_factory=FeatureParams)
     max_neighbours: int = 5
     coarse_features: int = 300
     gate_m: float = 15.0
@@ -118,7 +118,7 @@ class FrameResult:
     yaw_source: str = "exif"
 
     @property
-    def H_raw_to_global(self) -> Mat:  # noqa: N802
+    def H_raw_to_global(self) -> Mat:
         """File pixels -> global px."""
         return self.H_img_to_global @ self.H_nadir
 
@@ -172,7 +172,7 @@ def _umeyama(src: Mat, dst: Mat) -> Mat:
     return m
 
 
-def _local_similarity(H: Mat, x: float, y: float) -> tuple[float, float]:  # noqa: N803
+def _local_similarity(H: Mat, x: float, y: float) -> tuple[float, float]:
     """Return (scale, rotation deg) of ``H`` around ``(x, y)``."""
     p = apply_h(H, [[x, y], [x + 1.0, y], [x, y + 1.0]])
     jx, jy = p[1] - p[0], p[2] - p[0]
@@ -180,7 +180,7 @@ def _local_similarity(H: Mat, x: float, y: float) -> tuple[float, float]:  # noq
     return scale, math.degrees(math.atan2(jx[1], jx[0]))
 
 
-def _shape_dev(H: Mat, w: int, h: int) -> float:  # noqa: N803
+def _shape_dev(H: Mat, w: int, h: int) -> float:
     """Corner misfit of ``H`` against its best similarity, relative to the mapped diagonal."""
     src = np.array([[0, 0], [w, 0], [w, h], [0, h], [w / 2, h / 2]], np.float32)
     dst = apply_h(H, src).astype(np.float32)
@@ -425,7 +425,7 @@ class Mosaicker:
         self._sanity(h_f, pred, size, n_in, len(qg), names)
         return h_f, n_in, len(qg), names
 
-    def _sanity(self, H: Mat, pred: _Prediction, size: tuple[int, int], n_in: int, n_m: int, names: tuple[str, ...]) -> None:  # noqa: N803
+    def _sanity(self, H: Mat, pred: _Prediction, size: tuple[int, int], n_in: int, n_m: int, names: tuple[str, ...]) -> None:
         p = self.params
         w, h = size
         cx, cy = w / 2.0, h / 2.0

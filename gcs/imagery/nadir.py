@@ -19,7 +19,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["rot_x", "rot_y", "rot_z", "R_BODY_CAM", "nadir_homography", "nadir_to_global", "apply_h"]
+__all__ = ["R_BODY_CAM", "apply_h", "nadir_homography", "nadir_to_global", "rot_x", "rot_y", "rot_z"]
 
 #: Camera axes in body coordinates (columns: image x, image y, optical axis).
 R_BODY_CAM = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
@@ -43,7 +43,7 @@ def rot_z(deg: float) -> npt.NDArray[np.float64]:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def nadir_homography(K: npt.ArrayLike, roll_deg: float, pitch_deg: float) -> npt.NDArray[np.float64]:  # noqa: N803
+def nadir_homography(K: npt.ArrayLike, roll_deg: float, pitch_deg: float) -> npt.NDArray[np.float64]:
     """Return the image -> nadir-image homography that removes roll and pitch.
 
     Examples
@@ -62,7 +62,7 @@ def nadir_homography(K: npt.ArrayLike, roll_deg: float, pitch_deg: float) -> npt
 
 
 def nadir_to_global(
-    K: npt.ArrayLike,  # noqa: N803
+    K: npt.ArrayLike,
     *,
     yaw_deg: float,
     alt_agl_m: float,
@@ -96,7 +96,7 @@ def nadir_to_global(
     return to_px @ to_ne @ to_body
 
 
-def apply_h(H: npt.ArrayLike, pts: npt.ArrayLike) -> npt.NDArray[np.float64]:  # noqa: N803
+def apply_h(H: npt.ArrayLike, pts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Apply a 3x3 homography to ``(N, 2)`` points."""
     h = np.asarray(H, float)
     p = np.asarray(pts, float).reshape(-1, 2)

@@ -93,7 +93,7 @@ def write_mosaic_outputs(
         canvas = (-g2m[0, 2], -g2m[1, 2], mosaic.shape[1], mosaic.shape[0])
         try:
             summary["roads"] = _roads_outputs(pipe, out_dir, canvas, fit.georef, mosaic, scale, roads_kwargs or {})
-        except Exception as exc:  # noqa: BLE001 - keep the mosaic even if the road step fails
+        except Exception as exc:
             logger.exception("imagery: road outputs failed")
             summary["roads_error"] = f"{type(exc).__name__}: {exc}"
     return summary

@@ -30,7 +30,7 @@ from gcs.imagery.mosaic import Frame, FrameResult, Mosaicker, MosaicParams
 from gcs.imagery.nadir import apply_h
 from gcs.imagery.window import render_frames
 
-__all__ = ["PipelineParams", "CameraFeedback", "Rejected", "Placed", "MosaicPipeline", "merge_feedback"]
+__all__ = ["CameraFeedback", "MosaicPipeline", "PipelineParams", "Placed", "Rejected", "merge_feedback"]
 
 logger = logging.getLogger(__name__)
 
@@ -39,11 +39,11 @@ logger = logging.getLogger(__name__)
 class PipelineParams:
     """Pipeline knobs: mosaic, georeference fit, camera override, input downscale."""
 
-    mosaic: MosaicParams = MosaicParams()
-    georef: GeorefFitParams = GeorefFitParams()
+    mosaic: MosaicParams = dataclasses.field(default_factory=MosaicParams)
+    georef: GeorefFitParams = dataclasses.field(default_factory=GeorefFitParams)
     camera: Camera | CameraProfile | None = None
     max_side_px: int | None = None
-    limits: GeotagLimits = GeotagLimits()
+    limits: GeotagLimits = dataclasses.field(default_factory=GeotagLimits)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,7 +161,7 @@ class MosaicPipeline:
         except (GeotagError, ValueError) as exc:
             field = exc.field if isinstance(exc, GeotagError) else "image"
             return self._reject(Rejected(name, field, exc.message if isinstance(exc, GeotagError) else str(exc)))
-        except Exception as exc:  # noqa: BLE001 - a bug on one frame must not end the flight's mosaic
+        except Exception as exc:
             logger.exception("imagery: internal error on %s", name)
             return self._reject(Rejected(name, "internal", f"{type(exc).__name__}: {exc}"))
         placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res)

@@ -24,10 +24,10 @@ import numpy.typing as npt
 
 from gcs.imagery.nadir import apply_h
 
-__all__ = ["TravellingWindow", "render_frames", "footprint_bbox", "paste"]
+__all__ = ["TravellingWindow", "footprint_bbox", "paste", "render_frames"]
 
 
-def footprint_bbox(H: npt.ArrayLike, width_px: int, height_px: int) -> tuple[float, float, float, float]:  # noqa: N803
+def footprint_bbox(H: npt.ArrayLike, width_px: int, height_px: int) -> tuple[float, float, float, float]:
     """Return ``(x0, y0, x1, y1)`` of an image's corners mapped by ``H``."""
     c = apply_h(H, [[-0.5, -0.5], [width_px - 0.5, -0.5], [width_px - 0.5, height_px - 0.5], [-0.5, height_px - 0.5]])
     return float(c[:, 0].min()), float(c[:, 1].min()), float(c[:, 0].max()), float(c[:, 1].max())
@@ -46,7 +46,7 @@ def paste(
     canvas: npt.NDArray[np.uint8],
     filled: npt.NDArray[np.bool_],
     image_bgr: npt.NDArray[np.uint8],
-    H_img_to_canvas: npt.ArrayLike,  # noqa: N803
+    H_img_to_canvas: npt.ArrayLike,
     *,
     feather_px: int = 24,
 ) -> tuple[int, int, int, int] | None:
@@ -110,8 +110,8 @@ class TravellingWindow:
             self.offset_px = (cx - w // 2, cy - h // 2)
             return
         ox, oy = self.offset_px
-        nx = bx1 - w if bx1 > ox + w else (bx0 if bx0 < ox else ox)
-        ny = by1 - h if by1 > oy + h else (by0 if by0 < oy else oy)
+        nx = bx1 - w if bx1 > ox + w else (min(ox, bx0))
+        ny = by1 - h if by1 > oy + h else (min(oy, by0))
         if (nx, ny) != (ox, oy):
             self._shift(nx - ox, ny - oy)
             self.offset_px = (nx, ny)
@@ -128,7 +128,7 @@ class TravellingWindow:
         self.canvas, self.filled = new_c, new_f
         self.shifts += 1
 
-    def add(self, image_bgr: npt.NDArray[np.uint8], H_img_to_global: npt.ArrayLike) -> None:  # noqa: N803
+    def add(self, image_bgr: npt.NDArray[np.uint8], H_img_to_global: npt.ArrayLike) -> None:
         """Shift the window if needed so the frame fits, then paste it."""
         h_img, w_img = image_bgr.shape[:2]
         self._fit(footprint_bbox(H_img_to_global, w_img, h_img))
@@ -165,6 +165,6 @@ def render_frames(
     canvas = np.zeros((h, w, 3), np.uint8)
     filled = np.zeros((h, w), bool)
     to_out = np.array([[scale, 0.0, -x0 * scale], [0.0, scale, -y0 * scale], [0.0, 0.0, 1.0]])
-    for image, H in frames:  # noqa: N806
+    for image, H in frames:
         paste(canvas, filled, image, to_out @ H, feather_px=max(2, round(feather_px * scale)))
     return canvas

@@ -11,13 +11,11 @@ under test reads.
 from __future__ import annotations
 
 import dataclasses
-import math
 import pathlib
 
 import cv2
 import numpy as np
 import piexif
-
 from scipy.spatial.transform import Rotation
 
 from gcs.geo.crs import LocalFrame
@@ -64,7 +62,7 @@ def _dms(v: float):
     d = int(v)
     m = int((v - d) * 60)
     s = (v - d - m / 60) * 3600
-    return ((d, 1), (m, 1), (int(round(s * 1e6)), 1_000_000))
+    return ((d, 1), (m, 1), (round(s * 1e6), 1_000_000))
 
 
 def exif_bytes(lat, lon, alt_msl, *, img_idx=1, f_mm=4.0, px_per_mm=125.0, w=640, h=480, t_s=1_700_000_000.0):
@@ -75,8 +73,8 @@ def exif_bytes(lat, lon, alt_msl, *, img_idx=1, f_mm=4.0, px_per_mm=125.0, w=640
         piexif.GPSIFD.GPSLongitudeRef: b"E" if lon >= 0 else b"W",
         piexif.GPSIFD.GPSLongitude: _dms(lon),
         piexif.GPSIFD.GPSAltitudeRef: 0,
-        piexif.GPSIFD.GPSAltitude: (int(round(alt_msl * 100)), 100),
-        piexif.GPSIFD.GPSTimeStamp: ((tt.tm_hour, 1), (tt.tm_min, 1), (int(round((tt.tm_sec + t_s % 1) * 1000)), 1000)),
+        piexif.GPSIFD.GPSAltitude: (round(alt_msl * 100), 100),
+        piexif.GPSIFD.GPSTimeStamp: ((tt.tm_hour, 1), (tt.tm_min, 1), (round((tt.tm_sec + t_s % 1) * 1000), 1000)),
         piexif.GPSIFD.GPSDateStamp: __import__("time").strftime("%Y:%m:%d", tt).encode(),
     }
     exif = {
@@ -153,7 +151,7 @@ def render_sequence(o: Ortho, out_dir: pathlib.Path, poses, *, rng, alt_agl_m=60
         rpy = (float(rng.normal(0, att_sigma_deg)), float(rng.normal(0, att_sigma_deg)), yaw + float(rng.normal(0, att_sigma_deg)))
         H = h_ortho_to_image(o, K, en, alt_agl_m, rpy)
         img = cv2.warpPerspective(o.image, H, (w, h), flags=cv2.INTER_LINEAR)
-        ok, jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        _, jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
         ex_en = (en[0] + float(rng.normal(0, gps_noise_m)), en[1] + float(rng.normal(0, gps_noise_m)))
         lon, lat = o.frame.to_lonlat(*ex_en)
         tag_rpy = [v + float(rng.normal(0, att_tag_noise_deg)) for v in rpy]

@@ -101,7 +101,7 @@ def test_cli_writes_road_outputs_when_the_road_mapper_exists(run_dir) -> None:
 
 def test_cli_bad_folder_is_one_line_and_exit_2(tmp_path) -> None:
     p = subprocess.run([sys.executable, "-m", "gcs", "mosaic", str(tmp_path / "nope"), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, cwd=REPO, timeout=60)
+                       capture_output=True, text=True, cwd=REPO, timeout=60, check=False)
     assert p.returncode == 2 and p.stderr.strip().count("\n") == 0 and "not a folder" in p.stderr
 
 

@@ -28,7 +28,7 @@ def _jpeg(*, exif: bytes | None = None, xmp: bytes | None = None) -> bytes:
 
 
 def _good(**kw) -> bytes:
-    args = dict(lat=46.8426, lon=-91.994, alt_msl=260.0)
+    args = {"lat": 46.8426, "lon": -91.994, "alt_msl": 260.0}
     args.update({k: kw.pop(k) for k in list(kw) if k in args})
     return _jpeg(exif=synth.exif_bytes(args["lat"], args["lon"], args["alt_msl"], img_idx=7),
                  xmp=kw.get("xmp", synth.xmp_packet(args["alt_msl"], 60.0, 1.5, -2.0, 123.0)))
@@ -36,7 +36,8 @@ def _good(**kw) -> bytes:
 
 def test_brighton_geotags_match_the_exifread_metadata() -> None:
     folder = shared_path("aerial_brighton_beach")
-    rows = list(csv.DictReader(open(folder / "metadata.csv")))
+    with open(folder / "metadata.csv") as fh:
+        rows = list(csv.DictReader(fh))
     assert len(rows) == 18
     for row in rows:
         tag = parse_geotag((folder / "images" / row["file"]).read_bytes(), source=row["file"])

@@ -6,11 +6,21 @@ import asyncio
 import pathlib
 
 import piexif
-import pytest
 
-from gcs.imagery.ingest import FeedbackBook, FolderWatcher, WatchParams, img_idx_from_name, process_file
+from gcs.imagery.ingest import (
+    FeedbackBook,
+    FolderWatcher,
+    WatchParams,
+    img_idx_from_name,
+    process_file,
+)
 from gcs.imagery.pipeline import CameraFeedback, MosaicPipeline, Placed, Rejected
 from tests.imagery import synth
+
+
+def _append(path: pathlib.Path, data: bytes) -> None:
+    with open(path, "ab") as fh:
+        fh.write(data)
 
 
 async def test_watcher_picks_up_files_written_while_it_runs(sequence, tmp_path: pathlib.Path) -> None:
@@ -28,11 +38,10 @@ async def test_watcher_picks_up_files_written_while_it_runs(sequence, tmp_path: 
         for s in sequence[:4]:
             data = s.path.read_bytes()
             target = folder / s.path.name
-            with open(target, "wb") as fh:  # written in two parts, like a slow transfer
-                fh.write(data[: len(data) // 2])
-                fh.flush()
-                await asyncio.sleep(0.2)
-                fh.write(data[len(data) // 2 :])
+            # written in two parts, like a slow transfer
+            await asyncio.to_thread(target.write_bytes, data[: len(data) // 2])
+            await asyncio.sleep(0.2)
+            await asyncio.to_thread(_append, target, data[len(data) // 2 :])
             await asyncio.sleep(0.15)
         stop.set()
 

@@ -54,7 +54,7 @@ def test_travelling_window_stays_bounded_and_holds_the_newest_frame(clean) -> No
     assert canvas.shape == (900, 1200, 3) and clean.mosaicker.window.shifts > 0
     x, y = clean.placed[-1].result.centre_global_px
     assert clean.mosaicker.window.filled[int(y - oy), int(x - ox)]
-    x0, y0, x1, y1 = clean.mosaicker.extent_px()
+    x0, _, x1, _ = clean.mosaicker.extent_px()
     assert (x1 - x0) > 1200  # the map outgrew the window, which cropped the oldest frames
 
 
