@@ -73,7 +73,8 @@ def run_ours(shots: list[synth.Shot]) -> dict:
             "local": pipe.mosaicker.local, "origin": pipe.mosaicker.origin_en_m, "registered": n_reg}
 
 
-def _thesis_frame(sift: cv2.SIFT, win: TravellingWindow, img: np.ndarray, h_pred: np.ndarray) -> np.ndarray:
+def _thesis_frame(sift: cv2.SIFT, win: TravellingWindow, img: np.ndarray, h_pred: np.ndarray,
+                  model: str = "homography") -> np.ndarray:
     """Place one frame the thesis way; returns H (nadir image -> global px)."""
     ox, oy = win.offset_px
     gray_w = cv2.cvtColor(win.canvas, cv2.COLOR_BGR2GRAY)
@@ -87,13 +88,18 @@ def _thesis_frame(sift: cv2.SIFT, win: TravellingWindow, img: np.ndarray, h_pred
         return h_pred
     src = np.float32([kf[m.queryIdx].pt for m in good])
     dst = np.float32([kw[m.trainIdx].pt for m in good]) + np.float32([ox, oy])
-    h, mask = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, 3.0)
+    if model == "homography":
+        h, mask = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, 3.0)
+    else:
+        a, mask = cv2.estimateAffine2D(src, dst, method=cv2.USAC_MAGSAC, ransacReprojThreshold=3.0)
+        h = None if a is None else np.vstack([a, [0.0, 0.0, 1.0]])
     if h is None or mask.sum() < 8:
         return h_pred
     return h
 
 
-def run_thesis(shots: list[synth.Shot], res_m: float, origin: tuple[float, float], local) -> dict:
+def run_thesis(shots: list[synth.Shot], res_m: float, origin: tuple[float, float], local,
+               model: str = "homography") -> dict:
     sift = cv2.SIFT_create()
     win = TravellingWindow((1920, 1080))
     cpu, wall, hs, centres, lonlat = [], [], [], [], []
@@ -109,7 +115,7 @@ def run_thesis(shots: list[synth.Shot], res_m: float, origin: tuple[float, float
         e, n = local.to_xy(tag.lon_deg, tag.lat_deg)
         h_pred = nadir_to_global(cam.K, yaw_deg=y, alt_agl_m=tag.alt_rel_m, east_m=float(e), north_m=float(n),
                                  origin_en_m=origin, res_m_px=res_m)
-        h = h_pred if i == 0 else _thesis_frame(sift, win, nadir, h_pred)
+        h = h_pred if i == 0 else _thesis_frame(sift, win, nadir, h_pred, model)
         win.add(nadir, h)
         cpu.append((time.thread_time() - c0) * 1e3)
         wall.append((time.perf_counter() - t0) * 1e3)
