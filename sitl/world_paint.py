@@ -425,7 +425,7 @@ def _try_house(cv: Canvas, r: Road, p: FloatArr, hd: float, side: float,
         return 0
     _occ_mark(cv, _rect(c, hd2, front + 2, depth + 2))
     lawn = tuple(int(v) for v in np.clip(pal.grass * rng.uniform(0.88, 1.1) + rng.normal(0, 4, 3), 0, 255))
-    if rng.random() < 0.6:
+    if rng.random() < 0.4:  # watered lawns (greener than the dry land around)
         cv.poly(yard, lawn)
     if rng.random() < 0.55:
         a = p + normal * (r.width_m / 2 - 0.3)
