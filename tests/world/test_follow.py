@@ -231,3 +231,20 @@ def test_triggered_survey_on_sitl_copter_gives_an_image_per_feedback(small_world
     for idx, lat, lon in feedback:
         truth = json.loads((tmp_path / "truth" / f"IMG_{idx:05d}.json").read_text())
         assert (truth["lat_deg"], truth["lon_deg"]) == pytest.approx((lat, lon), abs=2e-7)
+
+
+def test_feedback_without_position_or_attitude_uses_the_latest_telemetry():
+    from types import SimpleNamespace as NS
+
+    from sitl.camera_follow import event_from_feedback
+
+    fb = NS(img_idx=4, time_usec=5, lat=0, lng=0, alt_msl=0.0, alt_rel=0.0, roll=0.0, pitch=0.0, yaw=0.0)
+    pos = NS(lat=-353632610, lon=1491652300, alt=634_000, relative_alt=50_000)
+    att = NS(roll=0.1, pitch=-0.05, yaw=-1.5707963)
+    ev = event_from_feedback(fb, pos, att)
+    assert (ev.lat_deg, ev.lon_deg, ev.alt_msl_m, ev.alt_rel_m) == pytest.approx((LAT0, LON0, 634.0, 50.0))
+    assert (ev.roll_deg, ev.pitch_deg, ev.yaw_deg) == pytest.approx((5.7296, -2.8648, 270.0), abs=1e-3)
+    full = NS(img_idx=5, time_usec=5, lat=-353632000, lng=1491652000, alt_msl=600.0, alt_rel=16.0,
+              roll=1.0, pitch=2.0, yaw=359.5)
+    ev = event_from_feedback(full, pos, att)
+    assert (ev.lat_deg, ev.alt_rel_m, ev.roll_deg, ev.yaw_deg) == pytest.approx((-35.3632, 16.0, 1.0, 359.5))
