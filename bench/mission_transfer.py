@@ -91,6 +91,8 @@ def bench(sizes, losses, *, speedup: float, baseline: bool, cap_s: float, seed: 
                     b.update(n=n, loss=loss, client="naive")
                     rows.append(b)
                     print(_fmt(b), file=sys.stderr, flush=True)
+                    if "error" in b:            # vehicle still receiving: let its 8 s cancel run
+                        time.sleep(9.0 / speedup)
     return rows
 
 
