@@ -19,14 +19,14 @@ from pymavlink.dialects.v20 import ardupilotmega as _mav
 from autopilot_bridge.types import MissionItem, MissionType
 
 __all__ = [
+    "MAV_AUTOPILOT_INVALID",
+    "MAV_TYPE_GCS",
     "MavCodec",
     "Message",
+    "item_to_msg",
     "message",
     "msg_id",
-    "item_to_msg",
     "msg_to_item",
-    "MAV_TYPE_GCS",
-    "MAV_AUTOPILOT_INVALID",
 ]
 
 logger = logging.getLogger(__name__)
@@ -102,9 +102,9 @@ class MavCodec:
 def item_to_msg(item: MissionItem, target_system: int, target_component: int) -> Message:
     """Convert a :class:`MissionItem` into a MISSION_ITEM_INT message (degE7 for global frames)."""
     if item.is_global:
-        x, y = int(round(item.x * 1e7)), int(round(item.y * 1e7))
+        x, y = round(item.x * 1e7), round(item.y * 1e7)
     else:
-        x, y = int(round(item.x)), int(round(item.y))
+        x, y = round(item.x), round(item.y)
     return _mav.MAVLink_mission_item_int_message(
         target_system, target_component, item.seq, item.frame, item.command, item.current,
         item.autocontinue, item.param1, item.param2, item.param3, item.param4, x, y, item.z,

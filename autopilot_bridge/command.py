@@ -81,7 +81,7 @@ class CommandMachine:
             return message("COMMAND_INT", target_system=self.ts, target_component=self.tc,
                            frame=self.frame, command=self.command, current=0, autocontinue=0,
                            param1=p[0], param2=p[1], param3=p[2], param4=p[3],
-                           x=int(round(p[4] * scale)), y=int(round(p[5] * scale)), z=p[6])
+                           x=round(p[4] * scale), y=round(p[5] * scale), z=p[6])
         return message("COMMAND_LONG", target_system=self.ts, target_component=self.tc,
                        command=self.command, confirmation=min(self.attempts - 1, 255),
                        param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4],
@@ -125,7 +125,7 @@ class CommandMachine:
         return self._finish(CommandError(self.command, int(msg.result)))
 
 
-async def send_command(link: "MavLink", target_system: int, command: int,
+async def send_command(link: MavLink, target_system: int, command: int,
                        params: Sequence[float] = (), *, target_component: int = 1,
                        use_int: bool = False, frame: int = 0, retries: int = 3,
                        timeout_s: float = 1.0) -> Message:

@@ -25,17 +25,17 @@ from autopilot_bridge.types import MavCmd, MavResult, MissionResult
 
 __all__ = [
     "BridgeError",
-    "LinkError",
-    "LinkClosed",
-    "LinkTimeout",
-    "ProtocolError",
     "CommandError",
     "CommandTimeout",
-    "ParamError",
-    "ModeError",
+    "LinkClosed",
+    "LinkError",
+    "LinkTimeout",
     "MissionTransferError",
     "MissionTransferTimeout",
     "MissionVerifyError",
+    "ModeError",
+    "ParamError",
+    "ProtocolError",
 ]
 
 

@@ -17,7 +17,7 @@ import collections
 import contextlib
 import logging
 from collections.abc import AsyncIterator, Iterable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Self
 
 from autopilot_bridge.clock import SYSTEM_CLOCK, Clock
 from autopilot_bridge.codec import (
@@ -34,7 +34,7 @@ from autopilot_bridge.transport import Transport, open_transport
 if TYPE_CHECKING:  # pragma: no cover
     from autopilot_bridge.vehicle import Vehicle
 
-__all__ = ["MavLink", "Subscription", "SourceStats", "connect"]
+__all__ = ["MavLink", "SourceStats", "Subscription", "connect"]
 
 logger = logging.getLogger(__name__)
 
@@ -80,7 +80,7 @@ class Subscription:
     once the link closes.
     """
 
-    def __init__(self, link: "MavLink", types: frozenset[str] | None, sysid: int | None,
+    def __init__(self, link: MavLink, types: frozenset[str] | None, sysid: int | None,
                  maxsize: int):
         self.link, self.types, self.sysid = link, types, sysid
         self.queue: asyncio.Queue[object] = asyncio.Queue(maxsize)
@@ -132,7 +132,7 @@ class Subscription:
         """Stop receiving."""
         self.link._unsubscribe(self)
 
-    async def __aenter__(self) -> "Subscription":
+    async def __aenter__(self) -> Self:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -189,7 +189,7 @@ class MavLink:
         self.rtt_hint_s: float | None = None
 
     # -- lifecycle ------------------------------------------------------------------------
-    async def start(self) -> "MavLink":
+    async def start(self) -> MavLink:
         """Start the reader (and heartbeat) tasks."""
         self._tasks.append(asyncio.create_task(self._reader(), name=f"{self.name}.reader"))
         if self.heartbeat_interval_s:
@@ -213,7 +213,7 @@ class MavLink:
             s.put(_CLOSED)
         self._vehicle_event.set()
 
-    async def __aenter__(self) -> "MavLink":
+    async def __aenter__(self) -> Self:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -227,7 +227,7 @@ class MavLink:
                 for msg in self.codec.feed(data):
                     try:
                         self._dispatch(msg)
-                    except Exception:  # noqa: BLE001 - one bad message must not kill the link
+                    except Exception:
                         logger.exception("%s: error handling %s", self.name, msg.get_type())
         except LinkClosed:
             logger.info("%s: transport closed", self.name)
@@ -296,7 +296,7 @@ class MavLink:
         self.sent += 1
 
     # -- vehicles -------------------------------------------------------------------------
-    async def wait_vehicle(self, sysid: int | None = None, *, timeout: float = 15.0) -> "Vehicle":
+    async def wait_vehicle(self, sysid: int | None = None, *, timeout: float = 15.0) -> Vehicle:
         """Return the first vehicle (or the one with ``sysid``) that sends a HEARTBEAT.
 
         Raises
@@ -304,7 +304,7 @@ class MavLink:
         LinkTimeout
             No such vehicle within ``timeout`` seconds.
         """
-        async def _wait() -> "Vehicle":
+        async def _wait() -> Vehicle:
             while True:
                 if sysid is None and self.vehicles:
                     return next(iter(self.vehicles.values()))

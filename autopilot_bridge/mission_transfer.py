@@ -36,17 +36,17 @@ if TYPE_CHECKING:  # pragma: no cover
     from autopilot_bridge.link import MavLink
 
 __all__ = [
+    "MISSION_MESSAGES",
+    "ClearMachine",
+    "DownloadMachine",
     "TransferParams",
     "UploadMachine",
-    "DownloadMachine",
-    "ClearMachine",
     "UploadReport",
-    "MISSION_MESSAGES",
     "ardupilot_item_matches",
+    "clear",
+    "download",
     "run_machine",
     "upload",
-    "download",
-    "clear",
 ]
 
 logger = logging.getLogger(__name__)
@@ -554,7 +554,7 @@ class ClearMachine(_Machine):
 # async driver
 # ---------------------------------------------------------------------------------------
 
-async def run_machine(link: "MavLink", machine: _Machine) -> None:
+async def run_machine(link: MavLink, machine: _Machine) -> None:
     """Drive a machine with the link's messages from its target and the wall clock.
 
     Raises the machine's error, if any.
@@ -665,7 +665,7 @@ def _first_mismatch(sent: Sequence[MissionItem], got: Sequence[MissionItem],
     return None
 
 
-async def upload(link: "MavLink", target_system: int, items: Sequence[MissionItem], *,
+async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem], *,
                  target_component: int = 1, mission_type: int = MissionType.MISSION,
                  params: TransferParams = TransferParams(), verify: bool = True,
                  attempts: int = 2, ardupilot: bool = True) -> UploadReport:
@@ -713,7 +713,7 @@ async def upload(link: "MavLink", target_system: int, items: Sequence[MissionIte
                            params=params)
         try:
             await run_machine(link, up)
-        except MissionTransferError as exc:
+        except MissionTransferError:
             if not up.maybe_complete:
                 raise
         t_up = time.monotonic()
@@ -736,7 +736,7 @@ async def upload(link: "MavLink", target_system: int, items: Sequence[MissionIte
     raise last
 
 
-async def download(link: "MavLink", target_system: int, *, target_component: int = 1,
+async def download(link: MavLink, target_system: int, *, target_component: int = 1,
                    mission_type: int = MissionType.MISSION,
                    params: TransferParams = TransferParams()) -> list[MissionItem]:
     """Download the vehicle's mission (or fence/rally) items, seq 0..n-1."""
@@ -746,7 +746,7 @@ async def download(link: "MavLink", target_system: int, *, target_component: int
     return m.items
 
 
-async def clear(link: "MavLink", target_system: int, *, target_component: int = 1,
+async def clear(link: MavLink, target_system: int, *, target_component: int = 1,
                 mission_type: int = MissionType.MISSION,
                 params: TransferParams = TransferParams(), timeout_s: float = 5.0) -> None:
     """Clear the vehicle's items with MISSION_CLEAR_ALL (confirmed by MISSION_ACK)."""

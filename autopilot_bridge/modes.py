@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["COPTER_MODES", "ROVER_MODES", "modes_for", "mode_number", "mode_name"]
+__all__ = ["COPTER_MODES", "ROVER_MODES", "mode_name", "mode_number", "modes_for"]
 
 #: ArduCopter ``Mode::Number``. Copter has no HOLD: use LOITER or BRAKE.
 COPTER_MODES: dict[str, int] = {

@@ -8,7 +8,7 @@ import math
 from autopilot_bridge.codec import Message
 from autopilot_bridge.modes import mode_name
 
-__all__ = ["VehicleState", "TelemetryTracker", "kind_of_mav_type"]
+__all__ = ["TelemetryTracker", "VehicleState", "kind_of_mav_type"]
 
 _COPTER_TYPES = {2, 3, 4, 13, 14, 15, 29, 35}
 _ROVER_TYPES = {10, 11}

@@ -23,10 +23,10 @@ from autopilot_bridge.errors import LinkClosed, LinkError
 from autopilot_bridge.url import Endpoint, parse_url
 
 __all__ = [
-    "Transport",
-    "TcpClientTransport",
-    "UdpTransport",
     "SerialTransport",
+    "TcpClientTransport",
+    "Transport",
+    "UdpTransport",
     "open_transport",
 ]
 
@@ -123,7 +123,7 @@ class TcpClientTransport:
             w.write(data)
             if w.transport.get_write_buffer_size() > 256_000:
                 await asyncio.wait_for(w.drain(), timeout=2.0)
-        except (OSError, asyncio.TimeoutError) as exc:
+        except (TimeoutError, OSError) as exc:
             logger.warning("tcp: send failed (%s); reconnecting", exc)
             self._drop()
 
@@ -133,7 +133,7 @@ class TcpClientTransport:
             if self._reader is None:
                 try:
                     await self._connect_once()
-                except (OSError, asyncio.TimeoutError):
+                except (TimeoutError, OSError):
                     if not self.reconnect:
                         raise LinkClosed(f"tcp:{self.host}:{self.port}: connection lost") from None
                     await asyncio.sleep(self.retry_interval_s)
@@ -163,7 +163,7 @@ class TcpClientTransport:
 
 
 class _DatagramQueue(asyncio.DatagramProtocol):
-    def __init__(self, owner: "UdpTransport"):
+    def __init__(self, owner: UdpTransport):
         self.owner = owner
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:

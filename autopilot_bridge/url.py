@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 
-__all__ = ["Endpoint", "parse_url", "URL_KINDS"]
+__all__ = ["URL_KINDS", "Endpoint", "parse_url"]
 
 #: Connection kinds :func:`parse_url` understands.
 URL_KINDS = ("tcp", "udpin", "udpout", "serial")
@@ -95,7 +95,7 @@ def parse_url(url: str) -> Endpoint:
     if not sep:
         raise ValueError(f"connection string {url!r}: expected SCHEME:..., schemes: "
                          "tcp, udpin, udp, udpout, serial")
-    rest = rest[2:] if rest.startswith("//") else rest
+    rest = rest.removeprefix("//")
     if scheme == "udp":
         scheme = "udpin"
     if scheme in ("tcp", "udpin", "udpout"):

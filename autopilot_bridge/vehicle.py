@@ -30,8 +30,13 @@ from autopilot_bridge.types import MavCmd, MavFrame, MavResult, MissionItem, Mis
 if TYPE_CHECKING:  # pragma: no cover
     from autopilot_bridge.link import MavLink
 
-__all__ = ["Vehicle", "FORCE_ARM_MAGIC", "FORCE_DISARM_MAGIC", "POSITION_ONLY_MASK",
-           "STREAM_OF_MESSAGE"]
+__all__ = [
+    "FORCE_ARM_MAGIC",
+    "FORCE_DISARM_MAGIC",
+    "POSITION_ONLY_MASK",
+    "STREAM_OF_MESSAGE",
+    "Vehicle",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -66,7 +71,7 @@ class Vehicle:
         Timers used for mission transfers.
     """
 
-    def __init__(self, link: "MavLink", sysid: int, compid: int, mav_type: int):
+    def __init__(self, link: MavLink, sysid: int, compid: int, mav_type: int):
         self.link, self.sysid, self.compid = link, sysid, compid
         self.mav_type = mav_type
         self.autopilot = 3                  # MAV_AUTOPILOT of the last HEARTBEAT (3 ArduPilot)
@@ -196,8 +201,8 @@ class Vehicle:
         await self.link.send(message(
             "SET_POSITION_TARGET_GLOBAL_INT", time_boot_ms=0, target_system=self.sysid,
             target_component=self.compid, coordinate_frame=int(frame),
-            type_mask=POSITION_ONLY_MASK, lat_int=int(round(lat_deg * 1e7)),
-            lon_int=int(round(lon_deg * 1e7)), alt=float(alt_m)))
+            type_mask=POSITION_ONLY_MASK, lat_int=round(lat_deg * 1e7),
+            lon_int=round(lon_deg * 1e7), alt=float(alt_m)))
 
     # -- message rates --------------------------------------------------------------------
     async def set_message_rate(self, name: str, rate_hz: float) -> str:
@@ -215,7 +220,7 @@ class Vehicle:
             logger.info("SET_MESSAGE_INTERVAL %s: %s; using REQUEST_DATA_STREAM", name, exc)
         await self.link.send(message(
             "REQUEST_DATA_STREAM", target_system=self.sysid, target_component=self.compid,
-            req_stream_id=STREAM_OF_MESSAGE.get(name, 0), req_message_rate=int(round(rate_hz)),
+            req_stream_id=STREAM_OF_MESSAGE.get(name, 0), req_message_rate=round(rate_hz),
             start_stop=1 if rate_hz > 0 else 0))
         return "stream"
 

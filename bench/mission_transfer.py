@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import pathlib
 import sys
 import time
@@ -23,10 +24,10 @@ import time
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from autopilot_bridge import MissionTransferError, TransferParams, connect, items_equal  # noqa: E402
-from autopilot_bridge import mission_transfer as mt  # noqa: E402
-from autopilot_bridge.types import MissionItem  # noqa: E402
-from tests.helpers.sitl_proc import start_sitl  # noqa: E402
+from autopilot_bridge import MissionTransferError, TransferParams, connect, items_equal
+from autopilot_bridge import mission_transfer as mt
+from autopilot_bridge.types import MissionItem
+from tests.helpers.sitl_proc import start_sitl
 
 NAIVE = TransferParams(window=0, handshake_retry_s=1e3, min_retry_s=1e3, max_retry_s=1e3,
                        dup_suppress_s=0.0, fast_retransmit=False, max_restarts=0,
@@ -98,7 +99,7 @@ def bench(sizes, losses, *, speedup: float, baseline: bool, cap_s: float, seed: 
 
 def _fmt(r: dict) -> str:
     def f(x):
-        return "   -  " if x != x else f"{x:6.2f}"
+        return "   -  " if math.isnan(x) else f"{x:6.2f}"
     err = r.get("error", "")
     return (f"{r['client']:6s} {r['n']:5d} {100 * r['loss']:5.0f} % {f(r.get('upload_s', float('nan')))}"
             f" {f(r.get('verify_s', float('nan')))} {f(r.get('total_s', float('nan')))}"
@@ -133,7 +134,7 @@ def main(argv=None) -> int:
                        and b["loss"] == r["loss"]), None)
             if nv is not None:
                 nt = nv.get("upload_s", float("nan"))
-                ratio = (f"{nt / r['upload_s']:.1f}" if nt == nt and r["upload_s"] > 0
+                ratio = (f"{nt / r['upload_s']:.1f}" if not math.isnan(nt) and r["upload_s"] > 0
                          else f"naive: {nv.get('error', 'failed')}")
         cells = [r["client"], r["n"], f"{100 * r['loss']:.0f} %",
                  *(f"{r.get(k, float('nan')):.2f}" for k in ("upload_s", "verify_s", "total_s")),

@@ -22,7 +22,7 @@ from typing import Any
 from autopilot_bridge import BridgeError, MissionTransferError, MissionType, connect
 from autopilot_bridge.errors import LinkTimeout, MissionTransferTimeout, MissionVerifyError
 
-__all__ = ["register", "run", "add_connection_args", "with_vehicle", "fail"]
+__all__ = ["add_connection_args", "fail", "register", "run", "with_vehicle"]
 
 logger = logging.getLogger(__name__)
 

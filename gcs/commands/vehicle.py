@@ -25,8 +25,8 @@ def _fmt(state) -> str:
         f"position  {pos}",
         f"GPS       fix type {s.gps_fix_type}, {s.satellites} satellites",
         f"mission   {mission}",
-        f"battery   {batt}   heartbeat age {s.last_heartbeat_age_s:.1f} s   "
-        f"link loss {s.link_loss_pct:.1f} %",
+        (f"battery   {batt}   heartbeat age {s.last_heartbeat_age_s:.1f} s   "
+         f"link loss {s.link_loss_pct:.1f} %"),
     ])
 
 

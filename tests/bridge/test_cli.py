@@ -11,7 +11,6 @@ import pytest
 
 from autopilot_bridge.missionfile import load_mission, save_mission
 from autopilot_bridge.types import MissionItem, items_equal
-
 from tests.bridge.conftest import make_items
 from tests.conftest import REPO, shared_path
 from tests.helpers.sitl_proc import start_sitl
@@ -19,7 +18,7 @@ from tests.helpers.sitl_proc import start_sitl
 
 def gcs(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "gcs", *args], cwd=REPO, capture_output=True,
-                          text=True, timeout=timeout)
+                          text=True, timeout=timeout, check=False)
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ from autopilot_bridge.command import CommandMachine
 from autopilot_bridge.errors import CommandError, CommandTimeout, LinkTimeout, ParamError
 from autopilot_bridge.params import ParamMachine
 from autopilot_bridge.types import MavCmd, MavResult
-
 from tests.bridge.test_mission_machines import _src
 
 

@@ -22,7 +22,6 @@ from autopilot_bridge.codec import MavCodec, message
 from autopilot_bridge.faults import FaultyTransport, split_frames
 from autopilot_bridge.link import SourceStats
 from autopilot_bridge.transport import UdpTransport
-
 from tests.bridge.ap_peer import PeerVehicle
 from tests.bridge.conftest import make_items
 

@@ -13,7 +13,6 @@ from autopilot_bridge.mission_transfer import (
     UploadMachine,
 )
 from autopilot_bridge.types import MissionResult, items_equal
-
 from tests.bridge.ap_peer import HOME, ApMissionServer, simulate
 from tests.bridge.conftest import make_items
 
@@ -253,7 +252,7 @@ def test_download_denied_during_upload():
 def test_download_restarts_when_count_changes():
     dl = DownloadMachine(target_system=1, params=TransferParams(download_window=2))
     dl.start(0.0)
-    count = lambda n: _src(message("MISSION_COUNT", target_system=255, count=n))  # noqa: E731
+    count = lambda n: _src(message("MISSION_COUNT", target_system=255, count=n))
     assert [m.seq for m in dl.step(count(5), 0.01)] == [0, 1]
     assert dl.step(count(5), 0.02) == []
     assert [m.seq for m in dl.step(count(3), 0.03)] == [0, 1]

@@ -16,7 +16,6 @@ from autopilot_bridge import (
     items_equal,
 )
 from autopilot_bridge.types import MissionItem
-
 from tests.bridge.conftest import make_items
 from tests.helpers.sitl_proc import start_sitl
 
