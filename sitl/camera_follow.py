@@ -13,8 +13,10 @@ pymavlink's ``mavutil`` directly. It:
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import pathlib
+import sys
 import threading
 import time
 from typing import Any
@@ -48,9 +50,10 @@ def event_from_feedback(fb: Any, position: Any | None = None, attitude: Any | No
 def _connect(link: str, timeout_s: float):
     from pymavlink import mavutil
 
-    conn = mavutil.mavlink_connection(link, source_system=255,
-                                      source_component=mavutil.mavlink.MAV_COMP_ID_CAMERA,
-                                      dialect="ardupilotmega", autoreconnect=True)
+    with contextlib.redirect_stdout(sys.stderr):  # pymavlink prints its connect retries
+        conn = mavutil.mavlink_connection(link, source_system=255,
+                                          source_component=mavutil.mavlink.MAV_COMP_ID_CAMERA,
+                                          dialect="ardupilotmega", autoreconnect=True)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         _heartbeat(conn)

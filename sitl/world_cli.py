@@ -89,6 +89,8 @@ def _add_camera(sub) -> None:
     p.add_argument("--count", type=int, default=0, help="stop after N images (0 = run until killed)")
     p.add_argument("--timeout", type=float, default=0.0,
                    help="stop after S seconds without a message (0 = never)")
+    p.add_argument("--connect-timeout", type=float, default=30.0,
+                   help="give up if no autopilot HEARTBEAT arrives within S seconds (30)")
     p.set_defaults(func=_run_camera)
 
 
@@ -142,7 +144,8 @@ def _run_camera(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     print(f"sitl camera: following CAMERA_FEEDBACK on {args.link} into {args.images}", file=sys.stderr)
     n = follow(args.world, args.link, args.images, truth_dir=args.truth, seed=args.seed,
-               count=args.count, idle_timeout_s=args.timeout, stop=stop)
+               count=args.count, idle_timeout_s=args.timeout, connect_timeout_s=args.connect_timeout,
+               stop=stop)
     print(json.dumps({"images": n, "images_dir": str(args.images)}))
     return 0
 
