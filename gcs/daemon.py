@@ -814,13 +814,23 @@ class Daemon:
         self.store.update_pipeline(route_status="uploaded")
         self.store.note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
         if self.settings.drive_rover:
-            if not rover.state.armed:
-                await rover.arm()
-            if rover.state.mode == "AUTO":
-                await rover.set_current(1)
-            else:
-                await rover.set_mode("AUTO")
+            await self._start_rover(rover)
             self.store.update_pipeline(route_status="driving")
+
+    async def _start_rover(self, rover) -> None:
+        """Drive the new route from item 1.
+
+        ArduPilot does not restart a finished mission on MISSION_SET_CURRENT alone
+        (AP_Mission only records the index while the mission is stopped), so an
+        AUTO rover goes through HOLD and back to AUTO, which resumes at the new
+        current item.
+        """
+        if not rover.state.armed:
+            await rover.arm()
+        if rover.state.mode == "AUTO":
+            await rover.set_current(1)
+            await rover.set_mode("HOLD")
+        await rover.set_mode("AUTO")
 
     def _request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None:
         """Goal unreachable on the map: survey again from the rover, skipping the mapped area (once per map)."""
