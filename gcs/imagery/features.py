@@ -108,7 +108,10 @@ def match_ratio(
     *,
     ratio: float = 0.8,
 ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-    """Brute-force Hamming matches passing the ratio test; returns ``(q_idx, t_idx)``."""
+    """Brute-force Hamming matches passing the ratio test; returns ``(q_idx, t_idx)``.
+
+    Not one-to-one: ORB finds the same corner at two pyramid levels, and both matches are right.
+    """
     if len(q_desc) == 0 or len(t_desc) < 2:
         return np.zeros(0, np.intp), np.zeros(0, np.intp)
     pairs = _BF.knnMatch(q_desc, t_desc, k=2)

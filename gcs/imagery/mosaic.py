@@ -346,8 +346,12 @@ class Mosaicker:
         ix = np.clip(np.minimum(b[:, 2], bbox[2]) - np.maximum(b[:, 0], bbox[0]), 0, None)
         iy = np.clip(np.minimum(b[:, 3], bbox[3]) - np.maximum(b[:, 1], bbox[1]), 0, None)
         area = ix * iy
-        order = [i for i in np.argsort(-area, kind="stable") if area[i] > 0 and len(self.frames[i].pos) > 0]
-        return [self.frames[i] for i in order[: self.params.max_neighbours]]
+        # a frame with almost no features (water, blur) is no reference for anything
+        order = [i for i in np.argsort(-area, kind="stable")
+                 if area[i] > 0 and len(self.frames[i].pos) >= self.params.min_inliers]
+        # frames placed only from their geotag (off by the GPS error) are used when nothing better overlaps
+        trusted = [i for i in order if i == 0 or self.frames[i].result.status == "registered"]
+        return [self.frames[i] for i in (trusted or order)[: self.params.max_neighbours]]
 
     def _coarse(self, nb: PlacedFrame, q_pred: Mat, desc: npt.NDArray[np.uint8], bbox: tuple[float, ...], gate_px: float,
                 n_query: int | None) -> tuple[Mat, Mat]:
@@ -412,9 +416,10 @@ class Mosaicker:
         for nb, n_query in tries:
             qi, dst = self._coarse(nb, q_pred, feats.desc, bbox, gate_px, n_query)
             h_c, inl = self._fit(nadir_pts[qi], dst, p.coarse_thresh_px)
-            if h_c is not None and inl.sum() >= need:
+            # count distinct reference points: many queries on one train feature fit anything
+            if h_c is not None and len(np.unique(np.round(dst[inl]), axis=0)) >= need:
                 break
-        if h_c is None or inl.sum() < need:
+        if h_c is None or len(np.unique(np.round(dst[inl]), axis=0)) < need:
             raise _RegFailed(f"coarse match: {int(inl.sum())} inliers of {len(qi)} ratio-test matches", int(inl.sum()), len(qi), names)
         qg, dg = self._guided(nbrs, apply_h(h_c, nadir_pts), feats.desc)
         # without attitude the frame's tilt is still in it: let a homography take it up

@@ -86,6 +86,20 @@ def test_blank_frame_is_placed_from_its_geotag_and_the_run_goes_on(sequence, ort
     assert err[5] < 60.0 and np.delete(err, 5).max() < 3.0
 
 
+def test_blurred_frame_is_registered_exactly_or_flagged(sequence, ortho) -> None:
+    import cv2
+
+    shots = sequence[:8]
+    datas = [None] * len(shots)
+    img = cv2.imread(str(shots[4].path))
+    datas[4] = synth.replace_pixels(shots[4].path.read_bytes(), cv2.GaussianBlur(img, (0, 0), 6.0))
+    pipe = _run(shots, datas)
+    r = pipe.placed[4].result
+    err = _errors(pipe, shots, ortho, skip=(4,))
+    assert (r.status == "registered" and err[4] < 3.0) or (r.status == "geotag" and r.error)
+    assert all(p.result.status == "registered" for p in pipe.placed[5:]) and np.delete(err, 4).max() < 3.0
+
+
 def test_wrong_geotag_is_never_silently_skewed(sequence, ortho) -> None:
     shots = sequence[:10]
     datas = [None] * len(shots)
