@@ -132,7 +132,11 @@ class Stages(Protocol):
         """Yield a :class:`FrameOutcome` per new image in ``folder`` until ``stop``."""
 
     def write_outputs(self, out_dir: pathlib.Path) -> tuple[dict[str, pathlib.Path], float, RoadSnapshot | None]:
-        """Write mosaic/roads outputs; return ``({artifact: path}, road_km, snapshot)``."""
+        """Write mosaic/roads outputs; return ``({artifact: path}, road_km, snapshot)``.
+
+        Called from a worker thread while ``watch_images`` may be placing a frame in
+        another one: implementations serialise the two (DefaultStages holds a lock).
+        """
 
     def plan_route(self, snapshot: RoadSnapshot, start_lonlat: tuple[float, float],
                    goal_lonlat: tuple[float, float]) -> RoutePlan:
@@ -201,6 +205,21 @@ def _finite_lonlat(status: VehicleStatus | None) -> tuple[float, float] | None:
 # --------------------------------------------------------------------------------------------
 
 
+class _LockedPipe:
+    """A MosaicPipeline whose ``process`` holds a lock, so outputs can be written from another thread."""
+
+    def __init__(self, pipe: Any, lock: Any):
+        self._pipe = pipe
+        self._lock = lock
+
+    def process(self, *args: Any, **kwargs: Any) -> Any:
+        with self._lock:
+            return self._pipe.process(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pipe, name)
+
+
 class DefaultStages:
     """The real pipeline: ``gcs.survey`` planner, ``gcs.imagery`` mosaic, ``gcs.roads`` map, grid A* routing.
 
@@ -216,6 +235,9 @@ class DefaultStages:
         self._images_dir: pathlib.Path | None = None
         self._feedback = None
         self._watcher = None
+        import threading
+
+        self._lock = threading.Lock()  # frame placement (worker thread) vs outputs (another worker thread)
         #: Why road detection is off (None when it works); the daemon publishes it.
         self.road_error: str | None = None
 
@@ -315,7 +337,8 @@ class DefaultStages:
         self._images_dir = folder
         if self._watcher is None:  # kept across restarts of the imagery task: no file is placed twice
             quarantine = self.settings.out_dir / "quarantine"
-            self._watcher = FolderWatcher(folder, self._pipeline(), feedback=self._feedback_book(),
+            self._watcher = FolderWatcher(folder, _LockedPipe(self._pipeline(), self._lock),
+                                          feedback=self._feedback_book(),
                                           quarantine_dir=quarantine,
                                           params=WatchParams(poll_s=self.settings.poll_interval_s))
         async for outcome in self._watcher.events(stop):
@@ -339,6 +362,10 @@ class DefaultStages:
         """:func:`gcs.imagery.outputs.write_mosaic_outputs` plus a road snapshot for routing."""
         from gcs.imagery.outputs import write_mosaic_outputs
 
+        with self._lock:
+            return self._write_outputs_locked(out_dir, write_mosaic_outputs)
+
+    def _write_outputs_locked(self, out_dir, write_mosaic_outputs):
         pipe = self._pipeline()
         summary = write_mosaic_outputs(out_dir, pipe, self._load)
         files = {name: out_dir / name for name in ("mosaic.png", "roads.png", "roads.geojson")
@@ -433,6 +460,8 @@ class Daemon:
         self._server = None
         self._server_task: asyncio.Task | None = None
         self._last_route_status: str | None = None
+        self._unwritten = 0
+        self._outputs_due = asyncio.Event()
 
     # -- life cycle ------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -460,6 +489,7 @@ class Daemon:
                     self._survey_request.put_nowait((s.rover_start_lonlat, ()))
                 if s.images_dir is not None:
                     tg.create_task(self._guard("imagery", self._imagery_task))
+                    tg.create_task(self._guard("outputs", self._outputs_task))
                 if s.rover_goal_lonlat is not None:
                     tg.create_task(self._guard("route", self._route_task))
                 tg.create_task(self._stopper())
@@ -710,7 +740,6 @@ class Daemon:
     async def _imagery_task(self) -> None:
         s = self.settings
         s.images_dir.mkdir(parents=True, exist_ok=True)
-        pending = 0
         road_error_seen = None
         async for outcome in self.stages.watch_images(s.images_dir, self._stop):
             road_error = getattr(self.stages, "road_error", None)
@@ -719,12 +748,36 @@ class Daemon:
                 self._error(road_error)
             self._count_frame(outcome)
             if outcome.status != "rejected":
-                pending += 1
-            if pending >= s.outputs_every_frames:
-                await self._write_outputs()
-                pending = 0
-        if pending:
+                self._unwritten += 1
+                if self._unwritten >= s.outputs_every_frames:
+                    self._outputs_due.set()
+
+    async def _outputs_task(self) -> None:
+        """Write outputs every ``outputs_every_frames`` new frames, at most every
+        ``outputs_min_interval_s`` (a full re-render grows with the map), and when
+        frames stop arriving."""
+        s = self.settings
+        loop = asyncio.get_running_loop()
+        last = -math.inf
+        while not self._stop.is_set():
+            due = asyncio.ensure_future(self._outputs_due.wait())
+            stop = asyncio.ensure_future(self._stop.wait())
+            await asyncio.wait({due, stop}, timeout=s.outputs_min_interval_s, return_when=asyncio.FIRST_COMPLETED)
+            due.cancel()
+            stop.cancel()
+            if self._stop.is_set():
+                return
+            if self._unwritten == 0:
+                self._outputs_due.clear()
+                continue
+            wait = last + s.outputs_min_interval_s - loop.time()
+            if wait > 0 and await self._sleep(wait):
+                return
+            self._outputs_due.clear()
+            n = self._unwritten
             await self._write_outputs()
+            self._unwritten -= n
+            last = loop.time()
 
     def _count_frame(self, outcome: FrameOutcome) -> None:
         if outcome.status == "rejected":

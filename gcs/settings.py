@@ -82,6 +82,8 @@ class Settings:
         How often vehicle status is published.
     outputs_every_frames : int
         Rewrite mosaic/roads outputs (and replan the route) after this many new frames.
+    outputs_min_interval_s : float
+        ... but not more often than this (and this long after the last frame when frames stop).
     replan_min_interval_s : float
         Minimum time between two route replans.
     connect_timeout_s, retry_delay_s : float
@@ -114,6 +116,7 @@ class Settings:
     poll_interval_s: float = 0.5
     telemetry_interval_s: float = 0.5
     outputs_every_frames: int = 5
+    outputs_min_interval_s: float = 5.0
     replan_min_interval_s: float = 5.0
     connect_timeout_s: float = 15.0
     retry_delay_s: float = 2.0
@@ -133,7 +136,7 @@ class Settings:
             raise SettingsError("max_side_px", f"must be >= 16 or null, got {self.max_side_px}")
         if self.route_planner not in ("rrt", "astar", "thesis-rrt"):
             raise SettingsError("route_planner", f"expected rrt, astar or thesis-rrt, got {self.route_planner!r}")
-        positive = ("route_snap_m", "survey_alt_m", "survey_speed_m_s", "poll_interval_s",
+        positive = ("outputs_min_interval_s", "route_snap_m", "survey_alt_m", "survey_speed_m_s", "poll_interval_s",
                     "telemetry_interval_s", "connect_timeout_s")
         for name in positive:
             if not getattr(self, name) > 0:

@@ -146,7 +146,7 @@ async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
     (tmp_path / "images" / "IMG_00098.jpg").write_bytes(shots[0].path.read_bytes()[:4000])  # truncated
     (tmp_path / "images" / "IMG_00099.jpg").write_bytes(b"not a jpeg at all")
     settings = Settings(out_dir=tmp_path / "out", images_dir=tmp_path / "images", copter_url=None, rover_url=None,
-                        api_port=0, outputs_every_frames=6, poll_interval_s=0.1)
+                        api_port=0, outputs_every_frames=6, outputs_min_interval_s=0.5, poll_interval_s=0.1)
     daemon = Daemon(settings)
     task = asyncio.create_task(daemon.run())
     try:
