@@ -22,6 +22,7 @@ import time
 from typing import Any
 
 from sitl.camera import CaptureEvent, TriggeredCamera
+from sitl.camera_fly import GROUND_TYPES, WplItem, start_mission, throttle_up
 from sitl.camera_model import CameraModel
 
 __all__ = ["event_from_feedback", "follow"]
@@ -60,7 +61,7 @@ def _connect(link: str, timeout_s: float):
         hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
         if hb is not None and hb.type not in (mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_TYPE_CAMERA) \
                 and hb.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:
-            return conn, hb.get_srcSystem(), hb.get_srcComponent()
+            return conn, hb.get_srcSystem(), hb.get_srcComponent(), hb.type
     conn.close()
     raise RuntimeError(f"no autopilot HEARTBEAT on {link} within {timeout_s:.0f} s")
 
@@ -91,6 +92,7 @@ def follow(
     connect_timeout_s: float = 30.0,
     camera: CameraModel | None = None,
     stop: threading.Event | None = None,
+    mission: list[WplItem] | None = None,
 ) -> int:
     """Write a geotagged image per CAMERA_FEEDBACK until stopped; return the number written.
 
@@ -114,6 +116,9 @@ def follow(
         The camera model.
     stop : threading.Event, optional
         Set it to stop the loop.
+    mission : list of WplItem, optional
+        Upload this mission, arm and start AUTO first; the run then ends 2 s after the vehicle
+        disarms (landed at the end of the mission).
 
     Raises
     ------
@@ -121,12 +126,13 @@ def follow(
         When no autopilot is heard within ``connect_timeout_s``.
     """
     cam = TriggeredCamera(world_dir, images_dir, seed=seed, camera=camera, truth_dir=truth_dir)
-    conn, sysid, compid = _connect(link, connect_timeout_s)
+    conn, sysid, compid, vtype = _connect(link, connect_timeout_s)
     logger.info("camera: following system %d on %s, writing to %s", sysid, link, images_dir)
     _request_context(conn, sysid, compid)
     ctx: dict[str, Any] = {}
     seen: set[int] = set()
     written = 0
+    flight = _Flight(conn, sysid, compid, vtype, mission) if mission else None
     last_rx = last_hb = time.monotonic()
     try:
         while not (stop is not None and stop.is_set()) and not (count and written >= count):
@@ -134,14 +140,23 @@ def follow(
             if now - last_hb >= 1.0:
                 _heartbeat(conn)
                 last_hb = now
+                if flight is not None:
+                    flight.tick()
             if idle_timeout_s and now - last_rx > idle_timeout_s:
                 logger.info("camera: no message for %.1f s; stopping", idle_timeout_s)
                 break
-            msg = conn.recv_match(type=["CAMERA_FEEDBACK", *CONTEXT_TYPES], blocking=True, timeout=0.2)
+            if flight is not None and flight.done():
+                logger.info("camera: vehicle disarmed after the mission; stopping")
+                break
+            msg = conn.recv_match(type=["CAMERA_FEEDBACK", "HEARTBEAT", *CONTEXT_TYPES], blocking=True, timeout=0.2)
             if msg is None or msg.get_srcSystem() != sysid:
                 continue
             last_rx = time.monotonic()
             kind = msg.get_type()
+            if kind == "HEARTBEAT":
+                if flight is not None and msg.get_srcComponent() == compid:
+                    flight.heartbeat(msg)
+                continue
             if kind != "CAMERA_FEEDBACK":
                 ctx[kind] = msg
                 continue
@@ -154,5 +169,36 @@ def follow(
             written += 1
             logger.info("camera: %s at %.7f, %.7f, %.1f m rel", path.name, ev.lat_deg, ev.lon_deg, ev.alt_rel_m)
     finally:
+        if flight is not None:
+            flight.release()
         conn.close()
     return written
+
+
+class _Flight:
+    """Start a mission and tell when it is over (armed, then disarmed)."""
+
+    def __init__(self, conn: Any, sysid: int, compid: int, vtype: int, mission: list[WplItem]) -> None:
+        self.conn, self.sysid, self.compid = conn, sysid, compid
+        self.copter = vtype not in GROUND_TYPES
+        start_mission(conn, sysid, compid, vtype, mission)
+        self.armed_seen = False
+        self.disarmed_at: float | None = None
+        self.tick()
+
+    def tick(self) -> None:
+        if self.copter and self.disarmed_at is None:
+            throttle_up(self.conn, self.sysid, self.compid)
+
+    def heartbeat(self, hb: Any) -> None:
+        armed = bool(hb.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
+        self.armed_seen = self.armed_seen or armed
+        if self.armed_seen and not armed and self.disarmed_at is None:
+            self.disarmed_at = time.monotonic()
+
+    def done(self) -> bool:
+        return self.disarmed_at is not None and time.monotonic() - self.disarmed_at > 2.0
+
+    def release(self) -> None:
+        if self.copter:
+            self.conn.mav.rc_channels_override_send(self.sysid, self.compid, 0, 0, 0, 0, 0, 0, 0, 0)

@@ -7,7 +7,7 @@
     python -m sitl render --world DIR --route FILE.waypoints|FILE.geojson --out OUT
                           [--spacing-m 20] [--altitude-m 60] [--gps-noise-m 0] [--seed S]
     python -m sitl camera --world DIR --link tcp:127.0.0.1:5762 --images OUT [--truth DIR]
-                          [--count N] [--timeout S]
+                          [--mission FILE.waypoints] [--count N] [--timeout S]
 
 Errors exit non-zero with one line on stderr; progress goes to stderr; the summary JSON of
 ``world`` and ``render`` goes to stdout.
@@ -89,6 +89,9 @@ def _add_camera(sub) -> None:
     p.add_argument("--count", type=int, default=0, help="stop after N images (0 = run until killed)")
     p.add_argument("--timeout", type=float, default=0.0,
                    help="stop after S seconds without a message (0 = never)")
+    p.add_argument("--mission", type=pathlib.Path, default=None,
+                   help="QGC WPL 110 file to upload, arm and fly in AUTO first (plain pymavlink); "
+                        "the run ends when the vehicle disarms after it")
     p.add_argument("--connect-timeout", type=float, default=30.0,
                    help="give up if no autopilot HEARTBEAT arrives within S seconds (30)")
     p.set_defaults(func=_run_camera)
@@ -139,13 +142,16 @@ def _run_camera(args: argparse.Namespace) -> int:
 
     from sitl.camera_follow import follow
 
+    from sitl.camera_fly import read_wpl_items
+
+    mission = read_wpl_items(args.mission) if args.mission is not None else None
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     print(f"sitl camera: following CAMERA_FEEDBACK on {args.link} into {args.images}", file=sys.stderr)
     n = follow(args.world, args.link, args.images, truth_dir=args.truth, seed=args.seed,
                count=args.count, idle_timeout_s=args.timeout, connect_timeout_s=args.connect_timeout,
-               stop=stop)
+               stop=stop, mission=mission)
     print(json.dumps({"images": n, "images_dir": str(args.images)}))
     return 0
 

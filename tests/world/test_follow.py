@@ -248,3 +248,24 @@ def test_feedback_without_position_or_attitude_uses_the_latest_telemetry():
               roll=1.0, pitch=2.0, yaw=359.5)
     ev = event_from_feedback(full, pos, att)
     assert (ev.lat_deg, ev.alt_rel_m, ev.roll_deg, ev.yaw_deg) == pytest.approx((-35.3632, 16.0, 1.0, 359.5))
+
+
+@pytest.mark.timeout(120)
+def test_camera_cli_flies_a_mission_file_and_stops_when_the_copter_lands(small_world_dir, tmp_path):
+    defaults = tmp_path / "camera.parm"
+    defaults.write_text("CAM1_TYPE 1\n")
+    mission = tmp_path / "m.waypoints"
+    rows = [(0, 0, 16, 0, 0, LAT0, LON0, 584.0), (1, 3, 22, 0, 0, 0, 0, 30.0), (2, 3, 206, 20, 1, 0, 0, 0),
+            (3, 3, 16, 0, 0, LAT0, LON0 + 0.0008, 30.0), (4, 3, 206, 0, 1, 0, 0, 0), (5, 3, 20, 0, 0, 0, 0, 0)]
+    mission.write_text("QGC WPL 110\n" + "".join(
+        f"{s}\t{int(s == 0)}\t{fr}\t{c}\t{p1}\t0\t{p3}\t0\t{la}\t{lo}\t{alt}\t1\n" for s, fr, c, p1, p3, la, lo, alt in rows))
+    with start_sitl("copter", speedup=10, extra=["--defaults", str(defaults)], log_dir=tmp_path) as sim:
+        run = subprocess.run(
+            [sys.executable, "-m", "sitl", "camera", "--world", str(small_world_dir), "--link", sim.url_serial1,
+             "--images", str(tmp_path / "images"), "--mission", str(mission), "--timeout", "30"],
+            cwd=REPO, capture_output=True, text=True, timeout=100)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "disarmed after the mission" in run.stderr
+    n = json.loads(run.stdout.strip().splitlines()[-1])["images"]
+    names = sorted(p.name for p in (tmp_path / "images").glob("*.jpg"))
+    assert n >= 4 and names == [f"IMG_{i:05d}.jpg" for i in range(1, n + 1)]
