@@ -14,7 +14,7 @@ import pathlib
 import time
 from typing import Any
 
-__all__ = ["WplItem", "read_wpl_items", "start_mission", "COPTER_MODES", "ROVER_MODES"]
+__all__ = ["COPTER_MODES", "ROVER_MODES", "WplItem", "read_wpl_items", "start_mission", "throttle_up"]
 
 logger = logging.getLogger(__name__)
 

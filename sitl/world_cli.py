@@ -140,9 +140,8 @@ def _run_camera(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from sitl.camera_follow import follow
-
     from sitl.camera_fly import read_wpl_items
+    from sitl.camera_follow import follow
 
     mission = read_wpl_items(args.mission) if args.mission is not None else None
     stop = threading.Event()

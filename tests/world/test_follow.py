@@ -263,7 +263,7 @@ def test_camera_cli_flies_a_mission_file_and_stops_when_the_copter_lands(small_w
         run = subprocess.run(
             [sys.executable, "-m", "sitl", "camera", "--world", str(small_world_dir), "--link", sim.url_serial1,
              "--images", str(tmp_path / "images"), "--mission", str(mission), "--timeout", "30"],
-            cwd=REPO, capture_output=True, text=True, timeout=100)
+            cwd=REPO, capture_output=True, text=True, timeout=100, check=False)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "disarmed after the mission" in run.stderr
     n = json.loads(run.stdout.strip().splitlines()[-1])["images"]
