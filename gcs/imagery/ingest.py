@@ -9,7 +9,8 @@
   :class:`gcs.imagery.pipeline.MosaicPipeline`.
 * :class:`FolderWatcher` polls a folder from asyncio and yields each new file's
   outcome once the file is complete (its size stable and the JPEG ends with
-  EOI); CPU work goes through ``asyncio.to_thread``.
+  EOI); CPU work goes through ``asyncio.to_thread``. A file rejected for having no
+  position is tried again when a CAMERA_FEEDBACK event with its index arrives.
 
 Bad files are kept aside: copied to ``quarantine_dir`` with a ``.reason.txt``
 beside them (the source folder is never modified).
@@ -182,16 +183,23 @@ class FolderWatcher:
         self.params = params
         self._seen: dict[str, tuple[int, int]] = {}
         self._sizes: dict[str, int] = {}
+        self._placed: set[str] = set()
+        self._waiting: dict[str, pathlib.Path] = {}  # rejected for no position: retried when its feedback comes
 
     def _ready(self) -> list[pathlib.Path]:
         ready = []
+        if self.feedback is not None:
+            for name, path in list(self._waiting.items()):
+                if self.feedback.match(name) is not None:
+                    ready.append(path)
+                    del self._waiting[name]
         for p in image_files(self.folder) if self.folder.is_dir() else []:
             try:
                 st = p.stat()
             except OSError:
                 continue
             key = (st.st_size, st.st_mtime_ns)
-            if self._seen.get(p.name) == key:
+            if p.name in self._placed or self._seen.get(p.name) == key:  # a rejected file is retried if it changes
                 continue
             if self._sizes.get(p.name) != st.st_size:  # still growing (or new): look again next poll
                 self._sizes[p.name] = st.st_size
@@ -206,8 +214,13 @@ class FolderWatcher:
             stopping = stop.is_set()
             for _ in range(2 if stopping else 1):
                 for p in self._ready():
-                    yield await asyncio.to_thread(process_file, self.pipe, p, feedback=self.feedback,
-                                                  quarantine_dir=self.quarantine_dir)
+                    outcome = await asyncio.to_thread(process_file, self.pipe, p, feedback=self.feedback,
+                                                      quarantine_dir=self.quarantine_dir)
+                    if isinstance(outcome, Placed):
+                        self._placed.add(p.name)
+                    elif outcome.field.startswith("GPSLatitude") and self.feedback is not None:
+                        self._waiting[p.name] = p
+                    yield outcome
                 if stopping:
                     await asyncio.sleep(self.params.settle_s)
             if stopping:

@@ -103,3 +103,30 @@ def test_unreadable_file_is_reported_not_raised(tmp_path: pathlib.Path) -> None:
     pipe = MosaicPipeline()
     out = process_file(pipe, tmp_path / "IMG_00001.jpg")
     assert isinstance(out, Rejected) and out.field == "file"
+
+
+async def test_watcher_retries_a_file_without_gps_when_its_feedback_arrives(sequence, ortho, tmp_path) -> None:
+    folder = tmp_path / "live"
+    folder.mkdir()
+    pipe, book, stop = MosaicPipeline(), FeedbackBook(), asyncio.Event()
+    (folder / sequence[0].path.name).write_bytes(sequence[0].path.read_bytes())
+    (folder / sequence[1].path.name).write_bytes(_without_gps(sequence[1].path.read_bytes()))
+    seen: list[Placed | Rejected] = []
+
+    async def consume() -> None:
+        async for o in FolderWatcher(folder, pipe, feedback=book, params=WatchParams(poll_s=0.05, settle_s=0.05)).events(stop):
+            seen.append(o)
+
+    async def feedback_later() -> None:
+        while len(seen) < 2:
+            await asyncio.sleep(0.05)
+        book.add(_feedback(sequence[1], ortho, 2, 1_700_000_002.0))  # the event comes after the image
+        while len(seen) < 3:
+            await asyncio.sleep(0.05)
+        stop.set()
+
+    async with asyncio.timeout(30), asyncio.TaskGroup() as tg:
+        tg.create_task(consume(), name="consume")
+        tg.create_task(feedback_later(), name="feedback")
+    assert [type(o).__name__ for o in seen] == ["Placed", "Rejected", "Placed"]
+    assert not pipe.rejected and pipe.placed[1].result.status == "registered"
