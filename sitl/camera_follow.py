@@ -187,18 +187,22 @@ class _Flight:
         self.tick()
 
     def tick(self) -> None:
+        """Once a second: keep the copter's throttle at mid-stick until it has landed."""
         if self.copter and self.disarmed_at is None:
             throttle_up(self.conn, self.sysid, self.compid)
 
     def heartbeat(self, hb: Any) -> None:
+        """Track arming from the vehicle's HEARTBEAT."""
         armed = bool(hb.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
         self.armed_seen = self.armed_seen or armed
         if self.armed_seen and not armed and self.disarmed_at is None:
             self.disarmed_at = time.monotonic()
 
     def done(self) -> bool:
+        """True 2 s after the vehicle disarmed (late CAMERA_FEEDBACK still arrive)."""
         return self.disarmed_at is not None and time.monotonic() - self.disarmed_at > 2.0
 
     def release(self) -> None:
+        """Hand RC3 back (override value 0)."""
         if self.copter:
             self.conn.mav.rc_channels_override_send(self.sysid, self.compid, 0, 0, 0, 0, 0, 0, 0, 0)

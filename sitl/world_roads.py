@@ -307,6 +307,7 @@ def road_graph(roads: list[Road], n_nodes: int, skip: set[int] = frozenset()):
 
 def blob_polygon(rng: np.random.Generator, centre: FloatArr, r_min: float, r_mean: float, k: int = 18,
           smooth: int = 3) -> FloatArr:
+    """Irregular star-shaped polygon (``k`` vertices) of mean radius ``r_mean``, never below ``r_min``."""
     ang = np.linspace(0, 2 * math.pi, k, endpoint=False) + rng.uniform(0, 0.3)
     harm = sum(rng.normal(0, 0.18 / h) * np.cos(h * ang + rng.uniform(0, 6.3)) for h in range(1, smooth + 1))
     r = np.maximum(r_mean * (1.0 + harm), r_min)
