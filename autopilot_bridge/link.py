@@ -267,6 +267,9 @@ class MavLink:
         if msg.type == MAV_TYPE_GCS or msg.autopilot == MAV_AUTOPILOT_INVALID:
             return
         sysid = msg.get_srcSystem()
+        known = self.vehicles.get(sysid)
+        if known is not None and known.compid != 1 and msg.get_srcComponent() == 1:
+            known.compid = 1                # prefer the autopilot over e.g. a companion
         if sysid not in self.vehicles:
             from autopilot_bridge.vehicle import Vehicle
             self.vehicles[sysid] = Vehicle(self, sysid, msg.get_srcComponent(), msg.type)

@@ -219,7 +219,7 @@ class UploadMachine(_Machine):
         self._suspect: int | None = None
 
     def _error_hold(self) -> float:
-        return max(0.3, 4 * self.rtt.rto)
+        return max(1.0, 10 * self.rtt.rto)
 
     # -- outgoing -------------------------------------------------------------------------
     def _count_msg(self) -> Message:
@@ -292,6 +292,11 @@ class UploadMachine(_Machine):
             prev = seq - 1
             if prev in self._first_sent and prev not in self._resent:
                 self.rtt.sample(now - self._first_sent[prev])
+            elif prev in self._last_sent:
+                # Karn's rule would leave a lossy link without samples (every item resent
+                # before its request comes back); in go-back-N the request usually answers
+                # the latest copy, so take that (it can only under-estimate the RTT).
+                self.rtt.sample(now - self._last_sent[prev])
             self.awaited = seq
             self._last_progress = now
         out: list[Message] = []
@@ -308,7 +313,7 @@ class UploadMachine(_Machine):
             return self._finish(MissionTransferError(why, "upload", max(self.awaited, 0),
                                                      f"after {self.stats['restarts']} restarts"))
         self.stats["restarts"] += 1
-        logger.info("upload: vehicle answered %s; restarting (%d)", why.name,
+        logger.warning("upload: vehicle answered %s; restarting (%d)", why.name,
                     self.stats["restarts"])
         self.awaited, self.sent_hi = -1, -1
         self._first_sent.clear()
@@ -350,7 +355,8 @@ class UploadMachine(_Machine):
             logger.info("upload: %s near item %d; re-checking item by item", result,
                         self._suspect)
             self.stats["restarts"] -= 1         # not a vehicle-side restart
-            return self._restart(now, MissionResult.ERROR)
+            why = result if isinstance(result, MissionResult) else MissionResult.ERROR
+            return self._restart(now, why)
         self.ack_result = result if isinstance(result, MissionResult) else None
         item = None if phase == "count" else max(self.awaited, 0)
         return self._finish(MissionTransferError(result, phase, item))

@@ -302,7 +302,7 @@ def test_upload_error_then_silence_restarts():
     while up.phase != "count" and now < 5:
         now = up.deadline
         up.step(None, now)
-    assert up.stats["restarts"] == 1 and now < 1.0
+    assert up.stats["restarts"] == 1 and now < 2.0
 
 
 def test_upload_stale_accepted_before_last_item_is_ignored():

@@ -145,3 +145,25 @@ async def test_items_ardupilot_stores_lossily_still_verify():
                 assert (a.command, a.param1) == (b.command, b.param1)
                 if a.command == 16:
                     assert abs(a.x - b.x) < 2e-7 and abs(a.y - b.y) < 2e-7
+
+
+async def test_rover_guided_goto_moves_it():
+    with start_sitl("rover", speedup=10, extra=["--gps-warmup", "0"]) as rov:
+        async with await connect(rov.url) as link:
+            v = await link.wait_vehicle(timeout=10)
+            await v.request_telemetry(10)
+            await v.set_mode("GUIDED")
+            await v.arm(force=True)
+            for _ in range(50):
+                if not math.isnan(v.state.lat_deg) and v.state.lat_deg != 0:
+                    break
+                await asyncio.sleep(0.05)
+            start = v.state
+            goal = (start.lat_deg + 2.0e-4, start.lon_deg)          # ~22 m north
+            await v.goto(*goal)
+            for _ in range(100):
+                await asyncio.sleep(0.1)
+                if abs(v.state.lat_deg - goal[0]) < 3e-5:             # within ~3 m
+                    break
+            assert abs(v.state.lat_deg - goal[0]) < 3e-5
+            assert abs(v.state.lon_deg - goal[1]) < 3e-5
