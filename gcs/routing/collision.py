@@ -190,6 +190,16 @@ class OffsetTable:
         self.oy[seg, pos] = cy
         self.side = side
 
+    def free_padded(self, mask_p: npt.NDArray[np.bool_], x0: np.ndarray, y0: np.ndarray,
+                    dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        """Like :meth:`free` for segments ``(x0, y0) -> (x0 + dx, y0 + dy)`` on a mask padded by
+        ``r`` pixels on every side (``np.pad(mask, r)``), so no bounds checks are needed.
+        ``|dx|, |dy| <= r`` is required."""
+        k = (dy + self.r) * self.side + (dx + self.r)
+        cx = self.ox[k] + (x0 + self.r)[:, None]
+        cy = self.oy[k] + (y0 + self.r)[:, None]
+        return mask_p[cy, cx].all(axis=1)
+
     def free(self, mask: npt.NDArray[np.bool_], p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
         """Whether integer segments ``p0[i] -> p1[i]`` (``|p1 - p0| <= r`` per axis) are on road."""
         d = p1 - p0

@@ -98,7 +98,7 @@ class RrtParams:
     rewire: bool = True
     route_candidates: int = 4
     candidate_cost_ratio: float = 1.15
-    smooth: SmoothParams | None = dataclasses.field(default_factory=SmoothParams)
+    smooth: SmoothParams | None = dataclasses.field(default_factory=lambda: SmoothParams(pull_passes=6))
 
     def __post_init__(self) -> None:
         if not self.step_px >= 3:
@@ -161,7 +161,9 @@ class _Tree:
         self.xs: list[int] = []
         self.ys: list[int] = []
         self.parent: list[int] = []
-        self.cost: list[float] = []
+        self.X = np.zeros(1024, np.intp)  # node coordinates / costs as arrays for vector lookups
+        self.Y = np.zeros(1024, np.intp)
+        self.C = np.zeros(1024)
         self.nodes_in: dict[int, list[int]] = {}
         self.frontier: list[int] = []
         self.pos: dict[int, int] = {}
@@ -191,11 +193,16 @@ class _Tree:
 
     def add(self, x: int, y: int, parent: int) -> int:
         k = len(self.xs)
+        if k == len(self.X):
+            self.X = np.concatenate([self.X, np.zeros_like(self.X)])
+            self.Y = np.concatenate([self.Y, np.zeros_like(self.Y)])
+            self.C = np.concatenate([self.C, np.zeros_like(self.C)])
         self.xs.append(x)
         self.ys.append(y)
         self.parent.append(parent)
-        self.cost.append(0.0 if parent < 0 else
-                         self.cost[parent] + math.hypot(x - self.xs[parent], y - self.ys[parent]))
+        self.X[k], self.Y[k] = x, y
+        self.C[k] = 0.0 if parent < 0 else \
+            self.C[parent] + math.hypot(x - self.xs[parent], y - self.ys[parent])
         b = self.bk.of(x, y)
         lst = self.nodes_in.get(b)
         if lst is None:
@@ -237,32 +244,45 @@ class _Tree:
         return out  # node .. root
 
 
-def _free_near(mask: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
-               n: int, cap: float) -> tuple[list[int], np.ndarray]:
-    """The ``n`` nearest nodes within ``cap`` whose segment to (x, y) is on road, and their distances."""
+def _free_near(mask_p: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
+               n: int, cap: float) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` nearest nodes within ``cap`` whose segment to (x, y) is on road.
+
+    ``mask_p`` is the mask padded by ``table.r`` on every side. Returns node indices and
+    their distances.
+    """
     cand = tree.near(x, y)
     if not cand:
-        return [], np.zeros(0)
-    cxy = np.array([(tree.xs[c], tree.ys[c]) for c in cand], np.intp)
-    d = np.hypot(cxy[:, 0] - x, cxy[:, 1] - y)
-    order = np.argsort(d)[:n]
-    order = order[d[order] <= cap]
-    if len(order) == 0:
-        return [], np.zeros(0)
-    free = table.free(mask, cxy[order], np.broadcast_to(np.array([x, y], np.intp), (len(order), 2)))
-    order = order[free]
-    return [cand[o] for o in order], d[order]
+        return _EMPTY_I, _EMPTY_F
+    c = np.array(cand, np.intp)
+    dx = x - tree.X[c]
+    dy = y - tree.Y[c]
+    d2 = dx * dx + dy * dy
+    if len(c) > n:
+        sel = np.argpartition(d2, n)[:n]
+        c, dx, dy, d2 = c[sel], dx[sel], dy[sel], d2[sel]
+    keep = d2 <= cap * cap
+    if not keep.all():
+        c, dx, dy, d2 = c[keep], dx[keep], dy[keep], d2[keep]
+        if len(c) == 0:
+            return _EMPTY_I, _EMPTY_F
+    free = table.free_padded(mask_p, tree.X[c], tree.Y[c], dx, dy)
+    return c[free], np.sqrt(d2[free])
 
 
-def _best_free(mask: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
+_EMPTY_I = np.zeros(0, np.intp)
+_EMPTY_F = np.zeros(0)
+
+
+def _best_free(mask_p: npt.NDArray[np.bool_], table: OffsetTable, tree: _Tree, x: int, y: int,
                n: int, cap: float) -> tuple[int, float]:
     """Among :func:`_free_near`, the node giving the least cost-to-root through it."""
-    ids, d = _free_near(mask, table, tree, x, y, n, cap)
-    if not ids:
+    ids, d = _free_near(mask_p, table, tree, x, y, n, cap)
+    if len(ids) == 0:
         return -1, math.inf
-    costs = np.fromiter((tree.cost[i] for i in ids), float, len(ids)) + d
+    costs = tree.C[ids] + d
     best = int(np.argmin(costs))
-    return ids[best], float(costs[best])
+    return int(ids[best]), float(costs[best])
 
 
 class _Sampler:
@@ -288,18 +308,19 @@ def _grow(mask, table: OffsetTable, tree: _Tree, bk: _Buckets, smp: _Sampler, p:
     i = bk.start_l[b] + int(smp.u() * bk.count_l[b])
     x, y = int(bk.xs[i]), int(bk.ys[i])
     ids, d = _free_near(mask, table, tree, x, y, p.neighbours, p.step_px)
-    if not ids:
+    if len(ids) == 0:
         tree.fail(b)
         return -1
-    costs = np.fromiter((tree.cost[c] for c in ids), float, len(ids)) + d
+    costs = tree.C[ids] + d
     best = int(np.argmin(costs))
-    k = tree.add(x, y, ids[best])
+    k = tree.add(x, y, int(ids[best]))
     if p.rewire:  # RRT*-style: neighbours that are cheaper through the new node adopt it
-        ck = tree.cost[k]
-        for c, dc in zip(ids, d.tolist()):
-            if ck + dc < tree.cost[c] - 1e-9:
-                tree.parent[c] = k
-                tree.cost[c] = ck + dc  # descendants keep their (over-estimated) costs
+        through = tree.C[k] + d
+        better = through < tree.C[ids] - 1e-9
+        if better.any():
+            for c in ids[better].tolist():
+                tree.parent[c] = k  # descendants keep their (over-estimated) costs
+            tree.C[ids[better]] = through[better]
     return k
 
 
@@ -359,7 +380,8 @@ def plan_rrt(
     trees = [_Tree(bk, (sx, sy), (gx, gy), params.max_bucket_failures)]
     if params.bidirectional:
         trees.append(_Tree(bk, (gx, gy), (sx, sy), params.max_bucket_failures))
-    hit, joins, it, exhausted = _search(mask, table, trees, bk, _Sampler(rng), params, (gx, gy))
+    mask_p = np.pad(mask, table.r, mode="constant", constant_values=False)
+    hit, joins, it, exhausted = _search(mask_p, table, trees, bk, _Sampler(rng), params, (gx, gy))
     nodes = sum(len(t.xs) for t in trees)
     if hit >= 0:
         stats = {"iterations": it, "nodes": nodes}
@@ -399,14 +421,15 @@ def _search(mask, table: OffsetTable, trees: list[_Tree], bk: _Buckets, smp: _Sa
             continue
         x, y = tree.xs[k], tree.ys[k]
         if len(trees) == 1:
-            if math.hypot(x - gx, y - gy) <= p.goal_tol_px and segment_free(mask, (x, y), (gx, gy)):
+            if math.hypot(x - gx, y - gy) <= p.goal_tol_px and segment_free(
+                    mask, (x + table.r, y + table.r), (gx + table.r, gy + table.r)):
                 return k, joins, it, False
             continue
         j, c = _best_free(mask, table, trees[1 - ti], x, y, p.neighbours, p.step_px)
         if j >= 0:
             if not joins:  # keep growing a while to find cheaper junctions
                 stop_at = min(p.max_iters, int(it * (1.0 + p.extra_growth)) + 1)
-            joins.append((c + tree.cost[k], ti, k, j))
+            joins.append((c + float(tree.C[k]), ti, k, j))
     return -1, joins, it, all(exhausted)
 
 
