@@ -18,7 +18,8 @@ Planners:
 
 OMPL checks states on the road raster (nearest pixel) with a motion resolution of 0.5 px;
 ``onroad`` counts its paths that also pass the exact supercover check the other planners
-satisfy by construction. The RRT's segment lookup table is built once per process before
+satisfy by construction. ``ms ÷ astar`` is the per-pair time ratio to the grid planner
+(median), the load-independent speed figure. The RRT's segment lookup table is built once per process before
 timing starts (as OMPL's planners are constructed outside ``solve``). Timing columns are wall-clock medians on a shared machine; read
 them as ratios between rows. Run: ``python bench/route.py [--seeds 20] [--sizes 1000,2000]``.
 """
@@ -94,17 +95,18 @@ def bench_map(kind: str, size: int, seeds: int, ompl_s: float, planners: list[st
         ref16 = plan_grid(mask, s, g, params=GridParams(neighbours=16))
         grid_len = ref8.stats["grid_length_px"]
         aa = min(ref8.length_px, ref16.length_px)
-        rows["astar"].append((True, ms8, ref8.length_px / grid_len, ref8.length_px / aa, True))
+        rows["astar"].append((True, ms8, ref8.length_px / grid_len, ref8.length_px / aa, True, 1.0))
         for name in planners:
             if name == "rrt":
                 r, ms = _timed(plan_rrt, mask, s, g, rng=seed, params=RrtParams())
-                rows[name].append((r.ok, ms, r.length_px / grid_len, r.length_px / aa, r.ok))
+                rows[name].append((r.ok, ms, r.length_px / grid_len, r.length_px / aa, r.ok, ms / ms8))
             elif name == "thesis-rrt":
                 r, ms = _timed(plan_thesis_rrt, mask, s, g, rng=seed, params=ThesisRrtParams())
-                rows[name].append((r.ok, ms, r.length_px / grid_len, r.length_px / aa, r.ok))
+                rows[name].append((r.ok, ms, r.length_px / grid_len, r.length_px / aa, r.ok, ms / ms8))
             else:
                 ok, ms, length, onroad = _ompl(mask, s, g, name, ompl_s, seed)
-                rows[name].append((ok, ms, (length or np.inf) / grid_len, (length or np.inf) / aa, onroad))
+                rows[name].append((ok, ms, (length or np.inf) / grid_len, (length or np.inf) / aa, onroad,
+                                   ms / ms8))
         print(f"  {kind} {size} seed {seed}: " + " ".join(
             f"{n}={'ok' if v[-1][0] else 'FAIL'}" for n, v in rows.items()), file=sys.stderr, flush=True)
     return rows
@@ -116,6 +118,7 @@ def _summary(rows: list[tuple]) -> dict:
     return {
         "success": len(ok), "n": len(rows),
         "median_ms": med([r[1] for r in rows]),
+        "ms_over_astar": med([r[5] for r in rows]),
         "len_over_grid": med([r[2] for r in ok]),
         "len_over_anyangle": med([r[3] for r in ok]),
         "max_over_anyangle": max([r[3] for r in ok], default=float("nan")),
@@ -142,14 +145,15 @@ def main(argv=None) -> int:
             print(f"map {kind} {size}²", file=sys.stderr, flush=True)
             rows = bench_map(kind, size, args.seeds, args.ompl_s, planners)
             table[f"{kind}-{size}"] = {name: _summary(r) for name, r in rows.items()}
-    print("| map | planner | success | median ms | len ÷ grid opt | len ÷ any-angle (median) | (max) | on road |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| map | planner | success | median ms | ms ÷ astar | len ÷ grid opt | len ÷ any-angle (median) "
+          "| (max) | on road |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for mp, res in table.items():
         for name in ["rrt", "astar", *[p for p in planners if p != "rrt"]]:
             if name not in res:
                 continue
             r = res[name]
-            print(f"| {mp} | {name} | {r['success']}/{r['n']} | {r['median_ms']:.0f} | "
+            print(f"| {mp} | {name} | {r['success']}/{r['n']} | {r['median_ms']:.0f} | {r['ms_over_astar']:.2f} | "
                   f"{r['len_over_grid']:.3f} | {r['len_over_anyangle']:.3f} | {r['max_over_anyangle']:.3f} | "
                   f"{r['onroad']}/{r['success']} |")
     if args.json:
