@@ -46,34 +46,44 @@ SHARED = REPO.parent / "shared" / "data"
 MODES = ("thesis", "kmeans", "default")
 
 
-def _ms(fn) -> float:  # noqa: ANN001
-    t0 = time.perf_counter()
-    fn()
-    return (time.perf_counter() - t0) * 1e3
+def _timed(fn) -> tuple[float, float]:  # noqa: ANN001
+    """(CPU ms of this single-threaded process, wall ms) of one call."""
+    c0, w0 = time.process_time(), time.perf_counter()
+    out = fn()
+    return (time.process_time() - c0) * 1e3, (time.perf_counter() - w0) * 1e3, out
+
+
+def _med(v: list[tuple[float, float]]) -> str:
+    return f"{statistics.median(c for c, _ in v):.1f} cpu / {statistics.median(w for _, w in v):.1f} wall"
 
 
 def speed_rows(frames, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN001
-    """Per-frame timings over the rendered frames (cycled to 40 frames)."""
-    seq = [frames[i % len(frames)] for i in range(40)]
+    """Per-frame timings over the rendered frames (cycled to 60 frames)."""
+    seq = [frames[i % len(frames)] for i in range(60)]
+    seeds = [[frame_seed(f) or (320, 240)] for f in seq]
+    det = RoadDetector(DetectParams(mode="kmeans"), rng=0)
+    det.detect(seq[0].image_bgr, seeds[0])  # warm-up (OpenCV lazy init)
     det = RoadDetector(DetectParams(mode="kmeans"), rng=0)
     between, recal = [], []
-    for f in seq:
-        t0 = time.perf_counter()
-        r = det.detect(f.image_bgr, [frame_seed(f) or (320, 240)])
-        (recal if r.recalibrated else between).append((time.perf_counter() - t0) * 1e3)
-    rows.append(("speed", "kmeans between recalibrations (ms/frame, median)", f"{statistics.median(between):.1f}  (target <= 10)"))
-    rows.append(("speed", "kmeans at recalibration (ms/frame, median)", f"{statistics.median(recal):.1f}  (target <= 50; n={len(recal)})"))
+    for f, sd in zip(seq, seeds):
+        c, w, r = _timed(lambda f=f, sd=sd: det.detect(f.image_bgr, sd))
+        (recal if r.recalibrated else between).append((c, w))
+    rows.append(("speed", "kmeans between recalibrations (ms/frame, median)", f"{_med(between)}  (target <= 10)"))
+    rows.append(("speed", "kmeans at recalibration (ms/frame, median)", f"{_med(recal)}  (target <= 50; n={len(recal)})"))
     th = RoadDetector(DetectParams(mode="thesis"), rng=0)
-    t_th = [_ms(lambda f=f: th.detect(f.image_bgr, [frame_seed(f) or (320, 240)])) for f in seq[:8]]
-    rows.append(("speed", "thesis mode (ms/frame, median)", f"{statistics.median(t_th):.1f}"))
+    t_th = [_timed(lambda f=f, sd=sd: th.detect(f.image_bgr, sd))[:2] for f, sd in zip(seq[:8], seeds[:8])]
+    rows.append(("speed", "thesis mode (ms/frame, median)", _med(t_th)))
     dd = RoadDetector(DetectParams(mode="default"), rng=0)
-    dd.detect(seq[0].image_bgr, [(320, 240)])  # warm-up (OpenCV lazy init)
-    t_d = [_ms(lambda f=f: dd.detect(f.image_bgr, [frame_seed(f) or (320, 240)])) for f in seq]
-    t_dp = [_ms(lambda f=f: dd.detect(f.image_bgr, [frame_seed(f) or (320, 240)], prior_mask=f.prior)) for f in seq]
-    rows.append(("speed", "default detector (ms/frame, median / p90)",
-                 f"{statistics.median(t_d):.1f} / {np.percentile(t_d, 90):.1f}  (target <= 50)"))
-    rows.append(("speed", "default detector + prior raster (ms/frame, median)", f"{statistics.median(t_dp):.1f}"))
-    rows.append(("speed", "ratio thesis / kmeans-between", f"{statistics.median(t_th) / statistics.median(between):.0f}x"))
+    dd.detect(seq[0].image_bgr, seeds[0])  # warm-up
+    t_d = [_timed(lambda f=f, sd=sd: dd.detect(f.image_bgr, sd))[:2] for f, sd in zip(seq, seeds)]
+    t_dp = [_timed(lambda f=f, sd=sd: dd.detect(f.image_bgr, sd, prior_mask=f.prior))[:2] for f, sd in zip(seq, seeds)]
+    rows.append(("speed", "default detector (ms/frame, median)", f"{_med(t_d)}  (target <= 50)"))
+    rows.append(("speed", "default detector + prior raster (ms/frame, median)", f"{_med(t_dp)}  (p90 cpu {np.percentile([c for c, _ in t_dp], 90):.1f})"))
+    mapper = RoadMapper(rng=0)
+    t_m = [_timed(lambda f=f, sd=sd: mapper.add_frame(f.image_bgr, f.H_img_to_ortho, seeds_px=sd))[:2] for f, sd in zip(frames, seeds)]
+    rows.append(("speed", "RoadMapper.add_frame, default (ms/frame, median)", _med(t_m)))
+    ratio = statistics.median(c for c, _ in t_th) / statistics.median(c for c, _ in between)
+    rows.append(("speed", "ratio thesis / kmeans-between (cpu)", f"{ratio:.0f}x"))
 
 
 def _fmt(s: Scores) -> str:
@@ -96,14 +106,34 @@ def world_rows(survey, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN00
     for mode in MODES:
         road, seen = fuse_survey(survey, RoadMapper(RoadMapParams(detect=DetectParams(mode=mode)), rng=0))
         rows.append(("synthetic", f"fused global map, {mode} (seen {seen.mean():.0%} of world)", _fmt(score_masks(road, survey.truth, seen))))
-    # blockages: prior road pixels that are not truth road, seen, and mapped as road
+    # blockages: prior-road pixels inside a blockage (and not truth road) that the map calls road
     road, seen = fuse_survey(survey, RoadMapper(rng=0))
+    blocked = _blockage_raster(survey) & ~survey.truth & seen
+    if blocked.any():
+        rows.append(("synthetic", "seen blockage pixels on prior roads mapped as road (default)",
+                     f"{(road & blocked).sum() / blocked.sum():.1%} of {int(blocked.sum())} px"))
+
+
+def _blockage_raster(survey) -> np.ndarray:  # noqa: ANN001
+    """Blockage footprints (polygons filled, points as 4 m discs) on the prior raster, in ortho px."""
+    import json
+
     prior = np.zeros(survey.truth.shape, np.uint8)
     for xy, wm in survey.prior_lines:
         cv2.polylines(prior, [np.round(xy).astype(np.int32).reshape(-1, 1, 2)], False, 1, thickness=max(1, int(wm / survey.gsd_m)))
-    blocked = prior.astype(bool) & ~survey.truth & seen
-    if blocked.any():
-        rows.append(("synthetic", "blocked prior-road pixels mapped as road (default)", f"{(road & blocked).sum() / blocked.sum():.1%} of {int(blocked.sum())} px"))
+    blk = np.zeros(survey.truth.shape, np.uint8)
+    for f in json.loads((survey.world_dir / "blockages.geojson").read_text()).get("features", []):
+        g = f["geometry"]
+        rings = [g["coordinates"]] if g["type"] == "Point" else (g["coordinates"] if g["type"] == "Polygon" else [])
+        for ring in rings:
+            a = np.asarray(ring, float).reshape(-1, 2)
+            x, y = survey.georef.lonlat_to_pixel(a[:, 0], a[:, 1])
+            pts = np.round(np.stack([np.atleast_1d(x), np.atleast_1d(y)], -1)).astype(np.int32)
+            if g["type"] == "Point":
+                cv2.circle(blk, tuple(int(v) for v in pts[0]), int(4.0 / survey.gsd_m), 1, -1)
+            else:
+                cv2.fillPoly(blk, [pts.reshape(-1, 1, 2)], 1)
+    return blk.astype(bool) & prior.astype(bool)
 
 
 def real_rows(rows: list[tuple[str, str, str]]) -> None:
@@ -115,6 +145,7 @@ def real_rows(rows: list[tuple[str, str, str]]) -> None:
         sets.append((f"ETH CIL held-out ({len(hold)})", load_eth_cil(eth, hold), None))
     if dg.is_dir():
         sets.append(("DeepGlobe pairs (2)", load_deepglobe(dg), 0.5))
+    pooled = []
     for name, data, gsd in sets:
         means = {}
         for mode in MODES:
@@ -124,6 +155,11 @@ def real_rows(rows: list[tuple[str, str, str]]) -> None:
             rows.append(("real", f"{name}, {mode}", _fmt(means[mode])))
         if means["thesis"].iou > 0:
             rows.append(("real", f"{name}: default / thesis IoU", f"{means['default'].iou / means['thesis'].iou:.2f}x  (target >= 2.5x)"))
+        pooled.append((len(data), means))
+    if len(pooled) > 1:
+        n = sum(k for k, _ in pooled)
+        for mode in ("thesis", "default"):
+            rows.append(("real", f"all held-out real ({n}), {mode}: mean IoU", f"{sum(k * m[mode].iou for k, m in pooled) / n:.3f}"))
 
 
 def main(argv: list[str] | None = None) -> int:

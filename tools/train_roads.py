@@ -7,9 +7,12 @@ pairs are not used at all. Optionally crops of synthetic worlds (``--world DIR``
 ``ortho.png`` + ``roads_truth.png``) are added; report synthetic accuracy only on a
 world with a different seed.
 
-Usage::
+Usage (how ``model_v1.npz`` was made)::
 
-    python tools/train_roads.py --eth ../shared/data/roads_eth_cil --out gcs/roads/model_v1.npz
+    python tools/train_roads.py --eth ../shared/data/roads_eth_cil --world-seeds 11 12 13 14 15 16 \
+        --world-crops 16 --hidden 32 --eth-weight 2.5 --out gcs/roads/model_v1.npz
+
+Tests and bench use world seed 3 (never trained on).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import json
 import os
 import pathlib
 import sys
+import tempfile
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -74,7 +78,7 @@ def world_crops(world_dir: pathlib.Path, n: int, size: tuple[int, int], rng: np.
     """Crops of a world's ortho with its road truth and prior raster, resized to ``size`` (w, h).
 
     Crops span 1.25, 1.5, 2 or 3 times ``size`` (frames of ~0.12-0.3 m/px from a 0.1 m ortho);
-    a third are centred on blockages. Half of the crops keep their prior raster.
+    half are centred on blockages. Two crops in three keep their prior raster.
     """
     ortho, truth, prior, centres = _world_rasters(world_dir)
     out: list[TrainImage] = []
@@ -83,7 +87,7 @@ def world_crops(world_dir: pathlib.Path, n: int, size: tuple[int, int], rng: np.
         tries += 1
         f = float(rng.choice([1.25, 1.5, 2.0, 3.0]))
         w, h = int(size[0] * f), int(size[1] * f)
-        if centres and len(out) % 3 == 0:
+        if centres and len(out) % 2 == 0:
             cx, cy = centres[int(rng.integers(len(centres)))]
             x = int(np.clip(cx - w / 2 + rng.integers(-w // 4, w // 4 + 1), 0, ortho.shape[1] - w))
             y = int(np.clip(cy - h / 2 + rng.integers(-h // 4, h // 4 + 1), 0, ortho.shape[0] - h))
@@ -96,7 +100,7 @@ def world_crops(world_dir: pathlib.Path, n: int, size: tuple[int, int], rng: np.
         img = cv2.resize(ortho[y : y + h, x : x + w], size, interpolation=cv2.INTER_AREA)
         lab = cv2.resize(m.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
         pr = cv2.resize(prior[y : y + h, x : x + w].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-        out.append(TrainImage(LabelledImage(f"{world_dir.name}_{x}_{y}_{f}", img, lab), pr if len(out) % 2 == 0 else None))
+        out.append(TrainImage(LabelledImage(f"{world_dir.name}_{x}_{y}_{f}", img, lab), pr if len(out) % 3 != 2 else None))
     return out
 
 
@@ -189,7 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--eth", type=pathlib.Path, required=True, help="roads_eth_cil folder (training ids only are read)")
     ap.add_argument("--world", type=pathlib.Path, action="append", default=[], help="synthetic world folder(s) to add crops of")
-    ap.add_argument("--world-crops", type=int, default=16, help="crops per world (640x480)")
+    ap.add_argument("--world-seeds", type=int, nargs="*", default=[],
+                    help="generate synthetic worlds with these seeds (sitl.world, 400x300 m, 6 blockages) and add them")
+    ap.add_argument("--world-crops", type=int, default=12, help="crops per world (640x480)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("gcs/roads/model_v1.npz"))
     ap.add_argument("--hidden", type=int, default=24)
     ap.add_argument("--epochs", type=int, default=8)
@@ -206,8 +212,17 @@ def main(argv: list[str] | None = None) -> int:
     train_ids, hold_ids = eth_cil_split(eth_cil_ids(args.eth))
     print(f"training on {len(train_ids)} ETH CIL tiles; {len(hold_ids)} held out: {' '.join(hold_ids)}", file=sys.stderr)
     data = [TrainImage(d) for d in load_eth_cil(args.eth, train_ids)]
-    for wd in args.world:
+    worlds = list(args.world)
+    tmp = tempfile.TemporaryDirectory()
+    for ws in args.world_seeds:
+        from sitl.world import generate_world
+
+        wd = pathlib.Path(tmp.name) / f"world_{ws}"
+        generate_world(wd, seed=ws, size_m=(400.0, 300.0), gsd_m=0.1, blockages=6)
+        worlds.append(wd)
+    for wd in worlds:
         data += world_crops(wd, args.world_crops, (640, 480), rng)
+    tmp.cleanup()
     fp = FeatureParams()
     x, y = samples(data, fp, args.per_image, rng, tuple(args.gsd_aug) or (None,), args.eth_weight)
     print(f"{len(y)} samples, road share {y.mean():.3f}", file=sys.stderr)

@@ -216,7 +216,7 @@ def compute_features(
         l21, hsv_s,
         prior_dist, has_prior,
     ]
-    return np.stack(feats, -1).astype(np.float32, copy=False)
+    return np.moveaxis(np.stack(feats, 0).astype(np.float32, copy=False), 0, -1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,16 +241,20 @@ class RoadModel:
     feature_params: FeatureParams = dataclasses.field(default_factory=FeatureParams)
 
     def logits(self, feats: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        """Road logit per pixel for (..., F) features."""
+        """Road logit per pixel for (..., F) features (as :func:`compute_features` returns)."""
         shape = feats.shape[:-1]
-        x = feats.reshape(-1, feats.shape[-1])
+        f = feats.shape[-1]
+        planes = np.moveaxis(feats, -1, 0)
+        if not planes.reshape(f, -1).flags.c_contiguous:  # rows layout: transpose once
+            planes = np.ascontiguousarray(planes)
+        x = planes.reshape(f, -1)  # (F, N), contiguous for feature planes
         # fold the standardisation into the first layer
-        w1s = (self.w1 / self.std[:, None]).astype(np.float32)
+        w1s = (self.w1 / self.std[:, None]).T.astype(np.float32)  # (hidden, F)
         b1s = (self.b1 - (self.mean / self.std) @ self.w1).astype(np.float32)
-        h = x @ w1s
-        h += b1s
+        h = w1s @ x
+        h += b1s[:, None]
         np.maximum(h, 0.0, out=h)
-        z = h @ self.w2 + np.float32(self.b2)
+        z = self.w2.astype(np.float32) @ h + np.float32(self.b2)
         return z.reshape(shape).astype(np.float32, copy=False)
 
     def save(self, path: str | pathlib.Path) -> None:

@@ -65,8 +65,8 @@ class DetectParams:
         :meth:`effective_kmeans`).
     morph : MorphParams or None
         Morphology chain; ``None`` picks the mode's default: the thesis chain for
-        ``"thesis"``, the same without the final dilate x3 for ``"kmeans"``, and
-        ``clean + open + fill holes <= 80 px`` at working scale for ``"default"``.
+        the k-means modes and ``clean + open + fill holes <= 80 px`` at working
+        scale for ``"default"``.
     connectivity : int
         4 or 8 for the connected components.
     seed_snap_px : int
@@ -123,10 +123,6 @@ class DetectParams:
             return self.morph
         if self.mode == "default":
             return MorphParams(clean=1, erode=0, spur=0, open=1, thicken=0, dilate=0, fill_holes_px=80)
-        if self.mode == "kmeans":
-            # erode x2 then thicken x2 already restores the width; the thesis's extra
-            # dilate x3 widens every road by 3 px a side
-            return MorphParams(dilate=0)
         return MorphParams()
 
 
@@ -328,7 +324,9 @@ class RoadDetector:
         labels, refit = self._tracker.labels(img)
         clusters = self._vote_clusters(labels, seeds, prior)
         h, w = labels.shape
-        binary = np.isin(labels, clusters) if clusters else np.zeros((h, w), bool)
+        is_road = np.zeros(256, bool)
+        is_road[list(clusters)] = True
+        binary = is_road[labels]
         binary = apply_chain(binary, self._morph)
         thesis = self.params.mode == "thesis"
         mask = select_components(

@@ -183,8 +183,10 @@ def assign_lut(image: npt.NDArray[np.uint8], lut: npt.NDArray[np.uint8]) -> npt.
     makes the between-refit frames cheap (~3 ms at 640x480 on one core).
     """
     q = (image >> (8 - _LUT_BITS)).astype(np.uint16)
-    idx = (q[..., 0] << (2 * _LUT_BITS)) | (q[..., 1] << _LUT_BITS) | q[..., 2]
-    return lut[idx]
+    idx = q[..., 0] << (2 * _LUT_BITS)
+    idx |= q[..., 1] << _LUT_BITS
+    idx |= q[..., 2]
+    return np.take(lut, idx)
 
 
 class KMeansTracker:
@@ -226,7 +228,7 @@ class KMeansTracker:
         p = self.params
         sample = subsample_pixels(image, p.subsample_step)
         refit = self._fit is None or self._since_fit >= p.refit_every
-        if not refit and self._drifted(sample):
+        if not refit and self._drifted(sample[::4]):
             logger.debug("k-means drift: refitting early after %d frames", self._since_fit)
             refit = True
         if refit:

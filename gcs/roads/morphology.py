@@ -76,9 +76,10 @@ def thicken(mask: Mask, n: int = 1) -> Mask:
         if not out.any():
             break
         nlab, lab = cv2.connectedComponents(out.astype(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-        labf = lab.astype(np.float32)
+        labf = lab.astype(np.uint16 if nlab < 65535 else np.float32)
         hi = cv2.dilate(labf, _K3)
-        lo_src = np.where(out, labf, np.float32(nlab + 1))
+        lo_src = labf.copy()
+        lo_src[~out] = nlab + 1
         lo = cv2.erode(lo_src, _K3, borderValue=float(nlab + 1))
         out = out | ((hi > 0) & (lo == hi))
     return out

@@ -23,6 +23,8 @@ __all__ = ["write_road_outputs", "write_geotiff", "overlay"]
 
 #: Centrelines and polygons are traced on a raster at most this many pixels on its longer side.
 VECTOR_MAX_PX = 2000
+#: Shortest centreline piece kept (m).
+MIN_LINE_M = 6.0
 
 
 def _gdal_transform(georef: GeoReference, w: int, h: int) -> tuple[float, ...]:
@@ -100,9 +102,11 @@ def write_road_outputs(
     f = min(1.0, VECTOR_MAX_PX / max(h, w, 1))
     small = road if f == 1.0 else cv2.resize(road.astype(np.uint8), (max(1, round(w * f)), max(1, round(h * f))),
                                              interpolation=cv2.INTER_NEAREST).astype(bool)
-    lines = [ln / f for ln in vectorize.trace_polylines(vectorize.skeletonize(small), min_len_px=5.0)]
-    polys = [[r / f for r in rings] for rings in vectorize.mask_polygons(small, min_area_px=20.0)]
     gsd = georef.gsd_m if georef.width else float(np.hypot(*georef.matrix[:2, 0]))
+    # centreline pieces shorter than MIN_LINE_M are skeleton spurs off wide roads
+    min_len_px = max(3.0, MIN_LINE_M / max(gsd, 1e-6) * f)
+    lines = [ln / f for ln in vectorize.trace_polylines(vectorize.skeletonize(small), min_len_px=min_len_px)]
+    polys = [[r / f for r in rings] for rings in vectorize.mask_polygons(small, min_area_px=max(20.0, 4.0 / max(gsd, 1e-6) ** 2 * f * f))]
     stats: dict[str, Any] = {
         "frames": len(mapper.frames),
         "frames_ok": sum(1 for fr in mapper.frames if fr.result.ok),

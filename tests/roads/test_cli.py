@@ -25,7 +25,7 @@ def test_cli_writes_mask_and_overlay(tmp_path, capsys) -> None:
     assert summary["status"] == "ok" and summary["mode"] == "kmeans"
     mask = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
     assert set(np.unique(mask)) <= {0, 255}
-    assert score_masks(mask > 0, truth).iou > 0.85
+    assert score_masks(mask > 0, truth).iou > 0.75  # thesis chain: dilate x3 widens the roads
     assert cv2.imread(str(ov)).shape == img.shape
 
 

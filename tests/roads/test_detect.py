@@ -74,7 +74,7 @@ def test_kmeans_accuracy_on_drawn_scene() -> None:
     img, truth = road_scene(seed=7)
     res = detect_roads(img, [seed_from_mask(truth)], params=DetectParams(mode="kmeans"), rng=0)
     assert res.ok
-    assert score_masks(res.mask, truth).iou >= 0.85
+    assert score_masks(res.mask, truth).iou >= 0.8  # the chain's dilate x3 widens roads by 3 px a side
 
 
 def test_default_detector_on_drawn_scene_is_precise() -> None:

@@ -11,10 +11,12 @@ import rasterio
 from gcs.geo.georef import GeoReference
 from gcs.roads.detect import DetectParams, RoadStatus
 from gcs.roads.metrics import score_masks, seed_from_mask
+from gcs.roads.morphology import MorphParams
 from gcs.roads.roadmap import RoadMapParams, RoadMapper, canvas_box
 from tests.roads.synth import road_scene
 
-KMEANS = RoadMapParams(detect=DetectParams(mode="kmeans"))
+# the k-means chain without the thesis's final dilate x3 (which widens roads by 3 px a side)
+KMEANS = RoadMapParams(detect=DetectParams(mode="kmeans", morph=MorphParams(dilate=0)))
 
 
 def _shift(dx: float, dy: float) -> np.ndarray:
