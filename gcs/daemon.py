@@ -62,6 +62,8 @@ logger = logging.getLogger(__name__)
 
 VEHICLE_TYPE_QUAD = 2
 VEHICLE_TYPE_ROVER = 10
+#: Routes shorter than this are not pushed: the rover is already at its (intermediate) goal.
+MIN_ROUTE_M = 2.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -847,6 +849,9 @@ class Daemon:
         self.store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
         if plan.status == "approximate" and self.store.snapshot.pipeline.survey_status == "done":
             self._request_flight_replan(start, snapshot)  # the map ends before the goal: map further
+        if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal or intermediate goal)
+            self.store.update_pipeline(route_status="arrived" if plan.status == "exact" else plan.status)
+            return
         rs = self._vehicle_status("rover")
         home_alt = rs.alt_msl_m if rs is not None and rs.alt_msl_m is not None else 0.0
         items = route_mission_items(plan.waypoints_lonlat, home_lonlat=start, home_alt_msl_m=home_alt)
