@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 
@@ -146,7 +147,7 @@ async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
     (tmp_path / "images" / "IMG_00098.jpg").write_bytes(shots[0].path.read_bytes()[:4000])  # truncated
     (tmp_path / "images" / "IMG_00099.jpg").write_bytes(b"not a jpeg at all")
     settings = Settings(out_dir=tmp_path / "out", images_dir=tmp_path / "images", copter_url=None, rover_url=None,
-                        api_port=0, outputs_every_frames=6, outputs_min_interval_s=0.5, poll_interval_s=0.1)
+                        api_port=0, outputs_every_frames=4, outputs_min_interval_s=0.5, poll_interval_s=0.1)
     daemon = Daemon(settings)
     task = asyncio.create_task(daemon.run())
     try:
@@ -155,6 +156,14 @@ async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
             lambda s: (s.pipeline.images_ingested == 6 and s.pipeline.images_rejected_total == 2
                        and "roads.geojson" in s.artifacts) or s.pipeline.last_error is not None, timeout=60)
         assert state.pipeline.last_error is None, state.pipeline.last_error
+        # 4 frames trigger the first outputs; the last 2 are flushed once frames stop arriving
+        frames_json = settings.out_dir / "frames.json"
+        for _ in range(200):
+            with contextlib.suppress(OSError, ValueError):  # the file may be mid-write
+                if json.loads(frames_json.read_text())["summary"]["placed"] == 6:
+                    break
+            await asyncio.sleep(0.1)
+        assert json.loads(frames_json.read_text())["summary"]["placed"] == 6
         async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
             body = (await client.get("/status")).json()
             p = body["pipeline"]
@@ -162,7 +171,7 @@ async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
             assert p["frames_registered"] + p["frames_geotag"] == 6 and p["frames_registered"] >= 4
             assert sum(p["images_rejected_by_reason"].values()) == 2
             assert any("truncated" in r for r in p["images_rejected_by_reason"])
-            assert p["road_km"] == state.pipeline.road_km
+            assert p["road_km"] == daemon.store.snapshot.pipeline.road_km > 0
             r = await client.get("/mosaic.png")
             assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n"
             assert r.content == (settings.out_dir / "mosaic.png").read_bytes()
