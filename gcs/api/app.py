@@ -286,6 +286,8 @@ def _add_event_routes(app: FastAPI, store: StateStore) -> None:
                 since = int(last_id)
             except ValueError:
                 raise InvalidRequest(f"Last-Event-ID header must be a version number, got {last_id!r}") from None
+        if since > store.snapshot.version:  # an id from before a daemon restart: start over
+            since = -1
         stream = _sse_stream(store, request, since=since, keepalive_s=keepalive_s)
         return StreamingResponse(stream, media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

@@ -202,6 +202,10 @@ def test_events_stream_store_updates(api):
         lines = r.iter_lines()
         ev = _read_events(lines, 2)[1]
         assert ev["id"] == "3" and json.loads(ev["data"])["notes"] == ["started", "third"]
+    # an id newer than the store (the daemon restarted) starts over with the current state
+    with api.client.stream("GET", "/events", headers={"Last-Event-ID": "999"}) as r:
+        lines = r.iter_lines()
+        assert _read_events(lines, 2)[1]["id"] == "3"
         api.store.close()
         assert _read_events(lines, 1)[0]["event"] == "closed"
 
