@@ -73,7 +73,10 @@ MIN_ROUTE_M = 2.0
 
 @dataclasses.dataclass(frozen=True)
 class SurveyJob:
-    """A planned survey: the mission (seq 0 = home) and the ``survey`` dict for ``.plan`` export."""
+    """A planned survey: the mission (seq 0 = home) and the ``survey`` dict for ``.plan`` export.
+
+    No ``items`` means there is nothing left to survey (the daemon reports "complete").
+    """
 
     items: tuple[MissionItem, ...]
     survey: dict[str, Any] | None = None
@@ -310,6 +313,8 @@ class DefaultStages:
             from gcs.survey.planner import plan_survey
 
             plan = plan_survey(net, net.to_xy(*start_lonlat), net.to_xy(*goal_lonlat), geometry)
+        if plan.waypoints_xy_m.size == 0:  # every road point near the corridor is mapped already
+            return SurveyJob(items=(), survey=None, summary=plan.summary())
         items = plan.mission_items(home_lonlat=tuple(home_lonlat), home_alt_msl_m=home_alt_msl_m)
         return SurveyJob(items=tuple(items), survey=plan.survey_dict(), summary=plan.summary())
 
@@ -690,6 +695,10 @@ class Daemon:
         home_alt = cs.alt_msl_m if cs is not None and cs.alt_msl_m is not None else 0.0
         job = await asyncio.to_thread(self.stages.plan_survey, start, s.rover_goal_lonlat, home_lonlat=home,
                                       home_alt_msl_m=home_alt, mapped_lonlat=mapped)
+        if not job.items:
+            self.store.update_pipeline(survey_status="complete")
+            self.store.note("nothing left to survey between the rover and the goal")
+            return
         mf = MissionFile.from_items(job.items, vehicle_type=VEHICLE_TYPE_QUAD, cruise_speed_m_s=s.survey_speed_m_s)
         self.store.set_mission("survey", mf, survey=job.survey, vehicle_type=VEHICLE_TYPE_QUAD)
         await asyncio.to_thread(self._export_mission, "survey", mf, job.survey, VEHICLE_TYPE_QUAD)
