@@ -61,7 +61,8 @@ def with_vehicle(args: argparse.Namespace, op: Callable[[Any], Awaitable[int]]) 
             async with await connect(args.conn, sysid=args.source_system,
                                      compid=args.source_component,
                                      connect_timeout_s=min(5.0, args.timeout)) as link:
-                v = await link.wait_vehicle(args.sysid, timeout=max(0.1, t_end - time.monotonic()))
+                left = t_end - time.monotonic()
+                v = await link.wait_vehicle(args.sysid, timeout=max(0.1, left - 0.1))
                 progress(f"vehicle sysid {v.sysid} ({v.kind}) on {args.conn}")
                 return await op(v)
     what = " ".join(filter(None, [args.command, getattr(args, "action", None)]))

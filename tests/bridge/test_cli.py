@@ -66,6 +66,16 @@ def test_cli_rejected_upload_is_one_line(copter, tmp_path):
     assert r.stderr.strip().splitlines()[-1] == "upload rejected: MAV_MISSION_UNSUPPORTED at item 3"
 
 
+def test_cli_no_space_and_unknown_sysid(copter, tmp_path):
+    big = tmp_path / "big.waypoints"
+    save_mission(big, make_items(701))                  # ArduPilot SITL copter holds 700
+    r = gcs("mission", "upload", copter.url, str(big), "--timeout", "30")
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines()[-1] == "upload rejected: MAV_MISSION_NO_SPACE"
+    r = gcs("vehicle", copter.url, "--sysid", "9", "--timeout", "1.5")
+    assert r.returncode == 1 and "sysid 9" in r.stderr.strip().splitlines()[-1]
+
+
 def test_cli_errors_without_vehicle(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
