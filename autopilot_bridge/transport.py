@@ -7,7 +7,7 @@ Every transport has the same three coroutines (the seam the link and the tests u
     await t.aclose()
 
 Nothing here blocks the event loop: TCP uses asyncio streams, UDP a datagram endpoint that feeds
-a bounded queue, serial a reader thread (only when ``pyserial`` is installed).
+a bounded queue, serial a reader thread (``pyserial`` when installed, else raw POSIX termios).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
+import select
 import threading
 import time
 from typing import Protocol
@@ -254,8 +256,40 @@ class UdpTransport:
             self._queue.put_nowait(None)
 
 
+class _PosixSerial:
+    """Minimal raw POSIX tty (termios) used when pyserial is not installed."""
+
+    def __init__(self, device: str, baud: int):
+        import termios
+        import tty
+
+        speed = getattr(termios, f"B{baud}", None)
+        if speed is None:
+            raise ValueError(f"unsupported baud rate {baud}")
+        self.fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
+        try:
+            tty.setraw(self.fd)
+            attrs = termios.tcgetattr(self.fd)
+            attrs[4] = attrs[5] = speed
+            termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
+        except termios.error:
+            pass                                    # e.g. a pty that ignores the speed
+        self.timeout = 0.2
+
+    def read(self, n: int) -> bytes:
+        ready, _, _ = select.select([self.fd], [], [], self.timeout)
+        return os.read(self.fd, n) if ready else b""
+
+    def write(self, data: bytes) -> int:
+        return os.write(self.fd, data)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            os.close(self.fd)
+
+
 class SerialTransport:
-    """Serial port via ``pyserial`` with a reader thread (best effort; needs ``pyserial``)."""
+    """Serial port with a reader thread: ``pyserial`` if installed, else raw POSIX termios."""
 
     def __init__(self, device: str, baud: int):
         self.device, self.baud = device, baud
@@ -264,14 +298,20 @@ class SerialTransport:
         self._thread: threading.Thread | None = None
         self._closed = False
 
-    async def open(self) -> None:
-        """Open the port and start the reader thread."""
+    def _open_port(self):
         try:
             import serial  # type: ignore[import-not-found]
         except ImportError:
-            raise LinkError(f"serial:{self.device}: needs pyserial (pip install pyserial)") from None
+            if os.name != "posix":
+                raise LinkError(f"serial:{self.device}: needs pyserial (pip install pyserial)"
+                                ) from None
+            return _PosixSerial(self.device, self.baud)
+        return serial.Serial(self.device, self.baud, timeout=0.2)
+
+    async def open(self) -> None:
+        """Open the port and start the reader thread."""
         try:
-            self._port = serial.Serial(self.device, self.baud, timeout=0.2)
+            self._port = self._open_port()
         except (OSError, ValueError) as exc:
             raise LinkError(f"serial:{self.device}:{self.baud}: {exc}") from exc
         loop = asyncio.get_running_loop()
@@ -284,11 +324,13 @@ class SerialTransport:
             try:
                 data = self._port.read(4096)  # type: ignore[union-attr]
             except Exception as exc:  # noqa: BLE001 - port unplugged etc.
-                logger.warning("serial: read failed: %s", exc)
+                if not self._closed:
+                    logger.warning("serial: read failed: %s", exc)
                 break
             if data:
                 loop.call_soon_threadsafe(self._put, data)
-        loop.call_soon_threadsafe(self._put, None)
+        with contextlib.suppress(RuntimeError):     # loop already closed
+            loop.call_soon_threadsafe(self._put, None)
 
     def _put(self, data: bytes | None) -> None:
         with contextlib.suppress(asyncio.QueueFull):
@@ -298,12 +340,16 @@ class SerialTransport:
         """Write in a worker thread."""
         if self._closed or self._port is None:
             raise LinkClosed(f"serial:{self.device} is closed")
-        await asyncio.to_thread(self._port.write, data)
+        try:
+            await asyncio.to_thread(self._port.write, data)
+        except OSError as exc:
+            logger.warning("serial: write failed: %s", exc)
 
     async def recv(self) -> bytes:
         """Return the next chunk read by the thread."""
         data = await self._queue.get()
         if data is None or self._closed:
+            self._put(None)
             raise LinkClosed(f"serial:{self.device} is closed")
         return data
 

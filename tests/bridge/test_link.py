@@ -203,3 +203,33 @@ async def test_faulty_transport_is_seeded_and_frame_exact():
     assert seqs != sorted(seqs)                        # some reordering
     buf = bytearray(b"".join(frames[:3]) + frames[3][:5])
     assert split_frames(buf) == frames[:3] and bytes(buf) == frames[3][:5]
+
+
+async def test_serial_link_over_a_pty():
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    name = os.ttyname(slave)
+    peer = PeerVehicle(sysid=5, mav_type=10)
+    peer_codec = MavCodec(5, 1)
+    loop = asyncio.get_running_loop()
+
+    def on_master():
+        for m in peer_codec.feed(os.read(master, 4096)):
+            for out in peer.handle(m):
+                os.write(master, peer_codec.encode(out))
+
+    loop.add_reader(master, on_master)
+    try:
+        async with await connect(f"serial:{name}:57600") as link:
+            os.write(master, peer_codec.encode(peer.heartbeat()))
+            v = await link.wait_vehicle(timeout=5)
+            assert (v.sysid, v.kind) == (5, "rover")
+            assert await v.get_param("WP_RADIUS") == 2.0
+            await v.upload_mission(make_items(20))
+            assert len(peer.mission.items) == 20
+    finally:
+        loop.remove_reader(master)
+        os.close(master)
+        os.close(slave)
