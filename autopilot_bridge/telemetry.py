@@ -118,6 +118,6 @@ class TelemetryTracker:
 
     def _mission_current(self, m: Message, now: float) -> None:
         self.fields["mission_seq"] = int(m.seq)
-        total = int(getattr(m, "total", 0))
-        if total and total != 65535:
+        total = int(getattr(m, "total", 65535))
+        if total != 65535:                          # UINT16_MAX: not reported
             self.fields["mission_total"] = total

@@ -167,3 +167,34 @@ async def test_rover_guided_goto_moves_it():
                     break
             assert abs(v.state.lat_deg - goal[0]) < 3e-5
             assert abs(v.state.lon_deg - goal[1]) < 3e-5
+
+
+async def test_rover_auto_mission_reports_progress_stream():
+    with start_sitl("rover", speedup=10, extra=["--gps-warmup", "0"]) as rov:
+        async with await connect(rov.url) as link:
+            v = await link.wait_vehicle(timeout=10)
+            await v.request_telemetry(10)
+            for _ in range(50):
+                if not math.isnan(v.state.lat_deg) and v.state.lat_deg != 0:
+                    break
+                await asyncio.sleep(0.05)
+            lat, lon = v.state.lat_deg, v.state.lon_deg
+            wps = [MissionItem(seq=0, command=16, frame=0, x=lat, y=lon, z=0)]
+            for k, (dn, de) in enumerate([(1.5e-4, 0), (1.5e-4, 1.5e-4)], start=1):
+                wps.append(MissionItem(seq=k, command=16, frame=3, x=lat + dn, y=lon + de, z=0))
+            await v.upload_mission(wps)
+            reached: list[int] = []
+
+            async def collect():
+                async for msg in v.messages("MISSION_ITEM_REACHED"):
+                    reached.append(msg.seq)
+                    if msg.seq == 2:
+                        return
+
+            task = asyncio.create_task(collect())
+            await v.set_mode("AUTO")
+            await v.arm(force=True)
+            await asyncio.wait_for(task, timeout=30)
+            assert reached[-1] == 2 and v.state.mission_total == 2
+            # the stream's subscription was removed when the generator finished
+            assert all(s.types != frozenset({"MISSION_ITEM_REACHED"}) for s in link._subs)
