@@ -628,11 +628,16 @@ def _param_as_stored(sent: float, got: float) -> bool:
     """Could ``got`` be what ArduPilot stored for ``sent``?
 
     ``AP_Mission`` keeps only the params a command uses, many as 8/16-bit integers
-    (NAV_WAYPOINT keeps param1 only, as uint16); dropped params read back as 0.
+    (NAV_WAYPOINT keeps param1 only, as uint16); dropped params read back as 0, and some
+    come back as a direction flag of +-1 (NAV_LAND param4, LOITER_TIME param3).
     """
+    if math.isnan(sent) or math.isnan(got):
+        return math.isnan(got) or got == 0.0        # NaN ("unchanged") may come back as 0
     if math.isclose(sent, got, rel_tol=1e-4, abs_tol=1e-4) or got == 0.0:
         return True
-    return math.isfinite(sent) and got == float(int(sent))
+    if abs(got) == 1.0 and (got < 0) == (sent < 0):
+        return True                                 # direction-only flags (LAND p4, LOITER p3)
+    return got == float(int(sent))
 
 
 def ardupilot_item_matches(sent: MissionItem, got: MissionItem) -> bool:

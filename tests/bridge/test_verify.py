@@ -45,3 +45,11 @@ def test_integer_storage_truncates_params():
     jump = MissionItem(seq=6, command=177, frame=2, param1=2.0, param2=3.7)
     assert ardupilot_item_matches(jump, _r(jump, param2=3.0))
     assert not ardupilot_item_matches(jump, _r(jump, param2=4.0))
+
+
+def test_direction_flags_and_nan_params():
+    land = MissionItem(seq=7, command=21, frame=3, param4=0.0, x=-35.36, y=149.16, z=0.0)
+    assert ardupilot_item_matches(land, _r(land, param4=1.0))       # AP: loiter_ccw ? -1 : 1
+    assert not ardupilot_item_matches(_r(land, param4=-2.0), _r(land, param4=1.0))
+    wp = _r(WP, param4=float("nan"))                                  # QGC's "keep yaw"
+    assert ardupilot_item_matches(wp, _r(WP, frame=3, param2=0.0, param3=0.0, param4=0.0))
