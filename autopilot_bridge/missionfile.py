@@ -647,7 +647,7 @@ def _json_num(value: float) -> float | int | None:
 def _simple_item_json(it: MissionItem, jump_id: int) -> dict:
     out: dict[str, Any] = {}
     alt_mode = _ALT_MODE_BY_FRAME.get(int(it.frame))
-    if alt_mode is not None and int(it.command) < 100:  # NAV commands with a coordinate
+    if alt_mode is not None:  # QGC writes the altitude keys for every item in a global frame
         out["AMSLAltAboveTerrain"] = None
         out["Altitude"] = _json_num(it.z)
         out["AltitudeMode"] = alt_mode

@@ -17,6 +17,7 @@ from autopilot_bridge.missionfile import (
     FENCE_POLYGON_INCLUSION,
     RALLY_POINT,
     MissionFile,
+    format_plan,
     format_waypoints,
     load_mission,
     parse_plan,
@@ -274,3 +275,19 @@ def test_txt_extension_holding_a_plan_is_sniffed(tmp_path):
     q = tmp_path / "mission.plan"
     q.write_text(format_waypoints(parse_plan(COMPLEX_PLAN)))
     assert len(load_mission(q).items) == 7
+
+
+def test_plan_export_matches_qgroundcontrols_item_layout():
+    for path in _plan_files():
+        raw = json.loads(path.read_text())
+        ours = json.loads(format_plan(load_mission(path)))
+        assert ours["fileType"] == "Plan" and ours["version"] == 1 and ours["mission"]["version"] == 2
+        for key in ("firmwareType", "vehicleType", "cruiseSpeed", "hoverSpeed", "plannedHomePosition"):
+            assert ours["mission"][key] == raw["mission"][key], key
+        assert ours["geoFence"] == raw["geoFence"] and ours["rallyPoints"] == raw["rallyPoints"]
+        for mine, theirs in zip(ours["mission"]["items"], raw["mission"]["items"], strict=True):
+            assert set(mine) == set(theirs), theirs["doJumpId"]
+            for key in ("type", "command", "frame", "autoContinue", "doJumpId", "params"):
+                assert mine[key] == theirs[key], (theirs["doJumpId"], key)
+            if theirs.get("AltitudeMode") in (1, 2, 4):  # 3 = "calc above terrain": QGC keeps its own input
+                assert (mine["Altitude"], mine["AltitudeMode"]) == (theirs["Altitude"], theirs["AltitudeMode"])
