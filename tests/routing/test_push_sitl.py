@@ -46,7 +46,7 @@ async def _rover(url: str):
     link = await connect(url)
     v = await link.wait_vehicle(timeout=15)
     await v.request_telemetry(10.0)
-    await v.set_param("WP_SPEED", 4.0)
+    await v.set_param("WP_SPEED", 3.0)
     for _ in range(100):
         if math.isfinite(v.state.lat_deg):
             break
@@ -128,13 +128,15 @@ async def test_partial_map_route_updated_while_driving_reaches_goal(town):
             speeds_at_update = []
             try:
                 for stage in stages[1:]:
-                    # wait until the rover has covered half of the way to the intermediate goal
+                    # the map grows once the rover has covered a third of the way to the
+                    # intermediate goal (replanning in a worker thread, as the daemon does)
                     target = np.asarray(res.goal)
                     start_d = _dist(v, georef, target)
-                    while _dist(v, georef, target) > 0.5 * start_d:
+                    while _dist(v, georef, target) > 0.67 * start_d:
                         await asyncio.sleep(0.05)
                     pos = georef.lonlat_to_pixel(v.state.lon_deg, v.state.lat_deg)
-                    res, changed = rp.update(m & stage, (float(pos[0]), float(pos[1])), known=stage)
+                    res, changed = await asyncio.to_thread(
+                        rp.update, m & stage, (float(pos[0]), float(pos[1])), known=stage)
                     assert res.ok
                     if changed:
                         speeds_at_update.append(v.state.groundspeed_m_s)
