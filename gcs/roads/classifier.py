@@ -251,10 +251,11 @@ class RoadModel:
         # fold the standardisation into the first layer
         w1s = (self.w1 / self.std[:, None]).T.astype(np.float32)  # (hidden, F)
         b1s = (self.b1 - (self.mean / self.std) @ self.w1).astype(np.float32)
-        h = w1s @ x
+        # cv2.gemm: single-threaded and faster than a thread-spinning BLAS for these shapes
+        h = cv2.gemm(np.ascontiguousarray(w1s), np.ascontiguousarray(x, np.float32), 1.0, None, 0.0)
         h += b1s[:, None]
         np.maximum(h, 0.0, out=h)
-        z = self.w2.astype(np.float32) @ h + np.float32(self.b2)
+        z = cv2.gemm(self.w2.astype(np.float32)[None, :], h, 1.0, None, 0.0)[0] + np.float32(self.b2)
         return z.reshape(shape).astype(np.float32, copy=False)
 
     def save(self, path: str | pathlib.Path) -> None:

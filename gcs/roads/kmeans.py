@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
@@ -84,9 +85,17 @@ def subsample_pixels(image: npt.NDArray[np.generic], step: int) -> npt.NDArray[n
 
 
 def _sq_dist(x: npt.NDArray[np.float32], c: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-    """Squared distances (N, k) between points and centres."""
-    d = (x * x).sum(1, keepdims=True) - 2.0 * (x @ c.T) + (c * c).sum(1)[None, :]
-    return np.maximum(d, 0.0)
+    """Squared distances (N, k) between points and centres.
+
+    Uses ``cv2.gemm`` rather than numpy's matmul: a (N, 3) x (3, k) product is too thin
+    for a multi-threaded BLAS, whose spinning threads cost several times the work.
+    """
+    x = np.ascontiguousarray(x, np.float32)
+    c = np.ascontiguousarray(c, np.float32)
+    d = cv2.gemm(x, c, -2.0, None, 0.0, flags=cv2.GEMM_2_T)
+    d += np.einsum("ij,ij->i", x, x)[:, None]
+    d += np.einsum("ij,ij->i", c, c)[None, :]
+    return np.maximum(d, 0.0, out=d)
 
 
 def _init_centres(x: npt.NDArray[np.float32], k: int, init: str, rng: np.random.Generator) -> npt.NDArray[np.float32]:
@@ -128,10 +137,13 @@ def fit_kmeans(x: npt.NDArray[np.float32], params: KMeansParams, rng: np.random.
     k = params.k
     centres = _init_centres(x, k, params.init, rng)
     it = 0
-    labels = np.zeros(x.shape[0], np.intp)
+    labels = np.full(x.shape[0], -1, np.intp)
     for it in range(1, params.max_iter + 1):
         d2 = _sq_dist(x, centres)
-        labels = d2.argmin(1)
+        new_labels = d2.argmin(1)
+        if np.array_equal(new_labels, labels):  # no point changed cluster: converged (as MATLAB's kmeans)
+            break
+        labels = new_labels
         counts = np.bincount(labels, minlength=k)
         sums = np.zeros_like(centres)
         _sum_by_label(sums, labels, x)
@@ -160,9 +172,7 @@ def assign_nearest(image: npt.NDArray[np.generic], centres: npt.NDArray[np.float
     """Label every pixel of an (H, W, C) image with the index of its nearest centre (exact)."""
     h, w = image.shape[:2]
     x = image.reshape(-1, image.shape[-1]).astype(np.float32)
-    c = np.asarray(centres, np.float32)
-    score = x @ (-2.0 * c.T) + (c * c).sum(1)[None, :]  # |x|^2 is the same for all centres
-    return score.argmin(1).astype(np.uint8).reshape(h, w)
+    return _sq_dist(x, np.asarray(centres, np.float32)).argmin(1).astype(np.uint8).reshape(h, w)
 
 
 _LUT_BITS = 5

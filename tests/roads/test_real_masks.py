@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from gcs.roads.datasets import eth_cil_ids, eth_cil_split, load_deepglobe, load_eth_cil
-from gcs.roads.detect import DetectParams, detect_roads
+from gcs.roads.detect import DetectParams, RoadStatus, detect_roads
 from gcs.roads.metrics import Scores, score_masks, seed_from_mask
 from tests.conftest import shared_path
 
@@ -45,10 +45,13 @@ def test_default_detector_beats_thesis_on_held_out_eth(eth_holdout) -> None:
     assert default.iou >= 2.5 * thesis.iou
 
 
-def test_deepglobe_pairs_run_and_kmeans_beats_thesis() -> None:
+def test_deepglobe_pairs() -> None:
+    # thin rural roads at 0.5 m/px, unlike anything trained on: the default model finds no road at
+    # the seed there (a status, not an exception); the k-means path finds some (measured 0.064)
     data = load_deepglobe(shared_path("roads_deepglobe"))
     assert len(data) == 2
     for d in data:
         r = detect_roads(d.image_bgr, [seed_from_mask(d.mask)], params=DetectParams(mode="default", gsd_m=0.5))
         assert r.mask.shape == d.mask.shape
-    assert _mean(data, "kmeans").iou >= 0.0
+        assert r.status in (RoadStatus.OK, RoadStatus.NO_ROAD_AT_SEED)
+    assert _mean(data, "kmeans").iou >= 0.04
