@@ -58,6 +58,9 @@ class RouteParams:
         (``stats['fallback'] = True``) instead of ``unreachable``.
     retarget_px : float
         :class:`Replanner` keeps its route while the target moves less than this.
+    switch_gain : float
+        :class:`Replanner` switches to a fresh route on a grown map only if it is shorter
+        than the kept one by more than this fraction.
     """
 
     planner: str = "rrt"
@@ -66,6 +69,7 @@ class RouteParams:
     goal_snap_px: float = 10.0
     fallback_to_grid: bool = True
     retarget_px: float = 10.0
+    switch_gain: float = 0.05
     rrt: RrtParams = dataclasses.field(default_factory=RrtParams)
     grid: GridParams = dataclasses.field(default_factory=GridParams)
     thesis: ThesisRrtParams = dataclasses.field(default_factory=ThesisRrtParams)
@@ -276,30 +280,46 @@ class Replanner:
                known: npt.ArrayLike | None = None) -> tuple[PlanResult, bool]:
         """Route from ``position`` on the current map; returns ``(result, changed)``.
 
-        ``changed`` is False when the previous route was kept (its remaining part is
-        returned); ``self.last_stats`` says what was reused.
+        The remaining part of the previous route is kept (``changed`` False) while it is on
+        road and heads for the same target. If road was *added* since the last update
+        (the map grew or a blockage cleared), a fresh plan is made as well and replaces the
+        kept route only if it is shorter by more than ``params.switch_gain``, so a growing
+        map does not make the rover switch between routes of the same length.
+        ``self.last_stats`` says what was reused.
         """
         road_m = as_road_mask(road, name="road")
         known_m = np.ones_like(road_m) if known is None else as_road_mask(known, name="known")
+        grew = self._drivable is not None and self._road is not None and \
+            self._road.shape == road_m.shape and bool((road_m & ~self._road).any())
         frac = self._update_drivable(road_m, known_m)
         self._road, self._known = road_m, known_m
         drivable = self._drivable
-        tgt = choose_target(drivable, position, self.goal, known=None if known is None else known_m,
+        known_arg = None if known is None else known_m
+        tgt = choose_target(drivable, position, self.goal, known=known_arg,
                             snap_px=self.params.snap_px, goal_snap_px=self.params.goal_snap_px)
         stats = {"drivable_recomputed_frac": frac, "target": tgt.xy, "target_status": tgt.status.value}
-        if self.result is not None and self.result.ok and tgt.xy is not None and (
-            tgt.status is self.result.status
-            and math.dist(tgt.xy, self.result.goal) <= self.params.retarget_px
-        ):
-            rest = self._remaining(drivable, position)
-            if rest is not None:
-                kept = PlanResult.from_path(self.result.status, rest, goal=self.result.goal,
-                                            planner=self.result.planner, stats={**self.result.stats, "reused": True})
-                self.result = kept
-                self.last_stats = {**stats, "reused": True}
-                return kept, False
-        res = plan_route(road_m, position, self.goal, known=None if known is None else known_m,
+        kept = self._kept_route(drivable, position, tgt)
+        if kept is not None and not grew:
+            return self._keep(kept, stats)
+        res = plan_route(road_m, position, self.goal, known=known_arg,
                          params=self.params, rng=self.rng, drivable=drivable)
+        if kept is not None and not res.length_px < (1.0 - self.params.switch_gain) * kept.length_px:
+            return self._keep(kept, {**stats, "fresh_length_px": res.length_px})
         self.result = res
         self.last_stats = {**stats, "reused": False}
         return res, True
+
+    def _kept_route(self, drivable: np.ndarray, position: tuple[float, float], tgt: Target) -> PlanResult | None:
+        if self.result is None or not self.result.ok or tgt.xy is None or tgt.status is not self.result.status \
+                or math.dist(tgt.xy, self.result.goal) > self.params.retarget_px:
+            return None
+        rest = self._remaining(drivable, position)
+        if rest is None:
+            return None
+        return PlanResult.from_path(self.result.status, rest, goal=self.result.goal,
+                                    planner=self.result.planner, stats={**self.result.stats, "reused": True})
+
+    def _keep(self, kept: PlanResult, stats: dict[str, Any]) -> tuple[PlanResult, bool]:
+        self.result = kept
+        self.last_stats = {**stats, "reused": True}
+        return kept, False

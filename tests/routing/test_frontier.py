@@ -145,3 +145,19 @@ def test_incremental_clearance_equals_full_recompute(width):
         rp._update_drivable(cur, known)
         rp._road, rp._known = cur, known.copy()
         assert np.array_equal(rp._drivable, drivable_area(cur, known, width))
+
+
+def test_cleared_blockage_switches_to_the_shorter_branch_but_far_growth_keeps_the_route():
+    m = _loop_map()
+    blocked = m.copy()
+    blocked[8:17, 48:53] = False
+    rp = Replanner((92, 16), params=RouteParams(planner="astar"), rng=0)  # top branch ~25 % shorter
+    first, _ = rp.update(blocked, (7, 30))
+    assert max(y for _, y in first.path) > 48  # bottom branch while the top is blocked
+    grown = blocked.copy()
+    grown[25:30, 30:40] = True  # a new, useless road patch inside the loop
+    kept, changed = rp.update(grown, (7, 32))
+    assert not changed and rp.last_stats["reused"] and rp.last_stats["fresh_length_px"] >= 0.95 * kept.length_px
+    cleared, changed = rp.update(m | grown, (7, 32))
+    assert changed and max(y for _, y in cleared.path) <= 32  # back to the (much shorter) top branch
+    assert_on_road(m | grown, cleared.path)
