@@ -4,7 +4,8 @@ Colour clustering alone confuses roofs, parking lots and shadows with roads, so
 the default detector scores every pixel from local features:
 
 * colour: CIE Lab at the pixel and its 5x5 mean;
-* texture: local standard deviation of L at three scales, gradient magnitude;
+* texture: local standard deviation of L at three scales, gradient magnitude, and
+  the local colour variety (std of a and b) that marks debris;
 * line response: for 8 orientations, the mean of L and of the texture along a
   line segment (roads are long, uniform bands); the maximum contrast of the
   line mean against the local mean, and the minimum texture along a line;
@@ -74,6 +75,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "seed_dist", "has_seed",
     "L21", "sat",
     "prior_dist", "has_prior",
+    "chroma_std11",
 )
 
 #: Distance (working px) beyond which the prior-road distance feature saturates.
@@ -101,6 +103,11 @@ def _box(x: npt.NDArray[np.float32], n: int) -> npt.NDArray[np.float32]:
 def _local_std(x: npt.NDArray[np.float32], x2: npt.NDArray[np.float32], n: int) -> npt.NDArray[np.float32]:
     m = _box(x, n)
     return np.sqrt(np.maximum(_box(x2, n) - m * m, 0.0))
+
+
+def _chroma_std(a: npt.NDArray[np.float32], b: npt.NDArray[np.float32], n: int) -> npt.NDArray[np.float32]:
+    """Local colour variety (std of a and b together): debris piles are colourful, asphalt is not."""
+    return np.sqrt(_local_std(a, a * a, n) ** 2 + _local_std(b, b * b, n) ** 2)
 
 
 def _line_features(
@@ -215,6 +222,7 @@ def compute_features(
         seed_dist, has_seed,
         l21, hsv_s,
         prior_dist, has_prior,
+        _chroma_std(lab[..., 1], lab[..., 2], 11),
     ]
     return np.moveaxis(np.stack(feats, 0).astype(np.float32, copy=False), 0, -1)
 

@@ -65,11 +65,15 @@ class RoadMapParams:
     unseeded_min_area_frac : float
         ``"default"`` mode, frame without any seed: keep components covering at least
         this share of the frame (``inf``: skip such frames).
+    graded_evidence : bool
+        ``"default"`` mode: a connected road pixel adds ``l_road * clip(2 p - 1, -0.5, 1)``
+        (its classifier confidence) instead of the full ``l_road``, so doubtful pixels
+        (debris on a road) are outvoted by the frames that see no road there.
     """
 
     detect: DetectParams = dataclasses.field(default_factory=DetectParams)
     l_road: float = 0.85
-    l_free: float = -0.4
+    l_free: float = -0.85
     l_min: float = -4.0
     l_max: float = 4.0
     road_logodds: float = 0.0
@@ -78,6 +82,7 @@ class RoadMapParams:
     map_seed_logodds: float = 0.5
     max_map_seeds: int = 64
     unseeded_min_area_frac: float = 0.02
+    graded_evidence: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -316,18 +321,26 @@ class RoadMapper:
         from_map = self._map_seeds(h_g2i, bbox, w, h) if h * w else []
         res = self._detect(img, given + from_map, self._prior_mask(h_g2i, w, h) if h * w else None)
         if res.status in (RoadStatus.OK, RoadStatus.NO_ROAD_AT_SEED) and h * w:
-            self._fuse(res.mask, hmat, bbox)
+            self._fuse(res.mask, res.prob, hmat, bbox)
         fr = FrameRoads(len(self._frames), res.status, res, bbox, len(given), len(from_map), int(res.mask.sum()))
         self._frames.append(fr)
         logger.debug("frame %d: %s, %d road px, seeds %d+%d", fr.index, fr.status.value, fr.road_px, len(given), len(from_map))
         return fr
 
-    def _fuse(self, mask: npt.NDArray[np.bool_], hmat: npt.NDArray[np.float64], bbox: tuple[int, int, int, int]) -> None:
+    def _fuse(
+        self, mask: npt.NDArray[np.bool_], prob: npt.NDArray[np.float32] | None, hmat: npt.NDArray[np.float64],
+        bbox: tuple[int, int, int, int],
+    ) -> None:
         p = self.params
         h, w = mask.shape
         x0, y0, x1, y1 = bbox
         shift = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1]], float) @ hmat
-        ev = np.where(mask, np.float32(p.l_road), np.float32(p.l_free)).astype(np.float32)
+        if prob is not None and p.graded_evidence:
+            # connected road pixels vote by confidence: l_road * clip(2p - 1, -0.5, 1)
+            road_ev = np.float32(p.l_road) * np.clip(2.0 * prob - 1.0, -0.5, 1.0)
+            ev = np.where(mask, road_ev, np.float32(p.l_free)).astype(np.float32)
+        else:
+            ev = np.where(mask, np.float32(p.l_road), np.float32(p.l_free)).astype(np.float32)
         valid = np.zeros((h, w), np.uint8)
         b = min(p.border_px, (min(h, w) - 1) // 2)
         valid[b : h - b, b : w - b] = 1
