@@ -40,7 +40,7 @@ from gcs.roads.datasets import eth_cil_ids, eth_cil_split, load_deepglobe, load_
 from gcs.roads.detect import DetectParams, RoadDetector  # noqa: E402
 from gcs.roads.metrics import Scores, score_masks, seed_from_mask  # noqa: E402
 from gcs.roads.roadmap import RoadMapParams, RoadMapper  # noqa: E402
-from tests.roads.worldkit import frame_seed, fuse_survey, make_survey  # noqa: E402
+from tests.roads.worldkit import blockage_cuts, frame_seed, fuse_survey, make_survey  # noqa: E402
 
 SHARED = REPO.parent / "shared" / "data"
 MODES = ("thesis", "kmeans", "default")
@@ -112,6 +112,11 @@ def world_rows(survey, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN00
     if blocked.any():
         rows.append(("synthetic", "seen blockage pixels on prior roads mapped as road (default)",
                      f"{(road & blocked).sum() / blocked.sum():.1%} of {int(blocked.sum())} px"))
+    for mode in ("kmeans", "default"):
+        r_m, s_m = (road, seen) if mode == "default" else fuse_survey(survey, RoadMapper(RoadMapParams(detect=DetectParams(mode=mode)), rng=0))
+        cuts = [c for c in blockage_cuts(survey, r_m, s_m) if c[1]]
+        rows.append(("synthetic", f"seen blockages cut in the fused map ({mode})",
+                     f"{sum(c[2] for c in cuts)}/{len(cuts)}  " + " ".join(f"{k}:{'cut' if c else 'OPEN'}" for k, _, c in cuts)))
 
 
 def _blockage_raster(survey) -> np.ndarray:  # noqa: ANN001

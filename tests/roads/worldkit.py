@@ -111,3 +111,52 @@ def fuse_survey(survey: WorldSurvey, mapper) -> tuple[np.ndarray, np.ndarray]:  
         mapper.add_frame(f.image_bgr, f.H_img_to_ortho, seeds_px=seeds)
     h, w = survey.truth.shape
     return mapper.raster((0, 0, w, h)), mapper.seen((0, 0, w, h)) > 0
+
+
+def blockage_cuts(survey: WorldSurvey, road: np.ndarray, seen: np.ndarray, *, margin_m: float = 4.0,
+                  window_m: float = 15.0) -> list[tuple[str, bool, bool]]:
+    """For each blockage on a prior road: ``(kind, seen, cut)``.
+
+    ``cut`` is True when the map has no road path across it: the prior centreline points
+    ``margin_m`` before and after the blockage polygon are not in one 8-connected road
+    component of a window ``window_m`` around the polygon (or are not road at all).
+    """
+    out = []
+    for f in json.loads((survey.world_dir / "blockages.geojson").read_text()).get("features", []):
+        g = f["geometry"]
+        if g["type"] != "Polygon":
+            continue
+        a = np.asarray(g["coordinates"][0], float)
+        x, y = survey.georef.lonlat_to_pixel(a[:, 0], a[:, 1])
+        poly = np.zeros(survey.truth.shape, np.uint8)
+        cv2.fillPoly(poly, [np.round(np.stack([x, y], -1)).astype(np.int32).reshape(-1, 1, 2)], 1)
+        m_px = margin_m / survey.gsd_m
+        w_px = window_m / survey.gsd_m
+        h_img, w_img = road.shape
+        x0, x1 = int(max(0, x.min() - w_px)), int(min(w_img, x.max() + w_px))
+        y0, y1 = int(max(0, y.min() - w_px)), int(min(h_img, y.max() + w_px))
+        _, lab = cv2.connectedComponents(road[y0:y1, x0:x1].astype(np.uint8), connectivity=8)
+        for xy, _w in survey.prior_lines:
+            pts = _dense(xy, 1.0)
+            xi = np.clip(np.round(pts[:, 0]).astype(int), 0, w_img - 1)
+            yi = np.clip(np.round(pts[:, 1]).astype(int), 0, h_img - 1)
+            inside = np.flatnonzero(poly[yi, xi] > 0)
+            if inside.size == 0:
+                continue
+            i0, i1 = int(inside[0] - m_px), int(inside[-1] + m_px)
+            if i0 < 0 or i1 >= len(pts):
+                continue
+            ends = [(xi[i0], yi[i0]), (xi[i1], yi[i1])]
+            was_seen = all(seen[yy, xx] for xx, yy in ends)
+            labels = [lab[yy - y0, xx - x0] if (x0 <= xx < x1 and y0 <= yy < y1) else 0 for xx, yy in ends]
+            cut = labels[0] == 0 or labels[1] == 0 or labels[0] != labels[1]
+            out.append((str(f.get("properties", {}).get("kind", "?")), bool(was_seen), bool(cut)))
+    return out
+
+
+def _dense(xy: np.ndarray, step_px: float) -> np.ndarray:
+    pts = [xy[0]]
+    for a, b in zip(xy[:-1], xy[1:]):
+        n = max(1, int(np.ceil(np.hypot(*(b - a)) / step_px)))
+        pts.extend(a + (b - a) * t for t in np.arange(1, n + 1) / n)
+    return np.asarray(pts)
