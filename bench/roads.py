@@ -30,23 +30,23 @@ os.environ["OMP_NUM_THREADS"] = "1"
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 os.environ["MKL_NUM_THREADS"] = "1"
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gcs.roads.datasets import eth_cil_ids, eth_cil_split, load_deepglobe, load_eth_cil  # noqa: E402
-from gcs.roads.detect import DetectParams, RoadDetector  # noqa: E402
-from gcs.roads.metrics import Scores, score_masks, seed_from_mask  # noqa: E402
-from gcs.roads.roadmap import RoadMapParams, RoadMapper  # noqa: E402
-from tests.roads.worldkit import blockage_cuts, frame_seed, fuse_survey, make_survey  # noqa: E402
+from gcs.roads.datasets import eth_cil_ids, eth_cil_split, load_deepglobe, load_eth_cil
+from gcs.roads.detect import DetectParams, RoadDetector
+from gcs.roads.metrics import Scores, score_masks, seed_from_mask
+from gcs.roads.roadmap import RoadMapParams, RoadMapper
+from tests.roads.worldkit import blockage_cuts, frame_seed, fuse_survey, make_survey
 
 SHARED = REPO.parent / "shared" / "data"
 MODES = ("thesis", "kmeans", "default")
 
 
-def _timed(fn) -> tuple[float, float]:  # noqa: ANN001
+def _timed(fn) -> tuple[float, float]:
     """(CPU ms of this single-threaded process, wall ms) of one call."""
     c0, w0 = time.process_time(), time.perf_counter()
     out = fn()
@@ -57,7 +57,7 @@ def _med(v: list[tuple[float, float]]) -> str:
     return f"{statistics.median(c for c, _ in v):.1f} cpu / {statistics.median(w for _, w in v):.1f} wall"
 
 
-def speed_rows(frames, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN001
+def speed_rows(frames, rows: list[tuple[str, str, str]]) -> None:
     """Per-frame timings over the rendered frames (cycled to 60 frames)."""
     seq = [frames[i % len(frames)] for i in range(60)]
     seeds = [[frame_seed(f) or (320, 240)] for f in seq]
@@ -90,7 +90,7 @@ def _fmt(s: Scores) -> str:
     return f"IoU {s.iou:.3f}  P {s.precision:.3f}  R {s.recall:.3f}"
 
 
-def world_rows(survey, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN001
+def world_rows(survey, rows: list[tuple[str, str, str]]) -> None:
     for mode in MODES:
         det = RoadDetector(DetectParams(mode=mode), rng=0)
         for use_prior in (False, True):
@@ -119,7 +119,7 @@ def world_rows(survey, rows: list[tuple[str, str, str]]) -> None:  # noqa: ANN00
                      f"{sum(c[2] for c in cuts)}/{len(cuts)}  " + " ".join(f"{k}:{'cut' if c else 'OPEN'}" for k, _, c in cuts)))
 
 
-def _blockage_raster(survey) -> np.ndarray:  # noqa: ANN001
+def _blockage_raster(survey) -> np.ndarray:
     """Blockage footprints (polygons filled, points as 4 m discs) on the prior raster, in ortho px."""
     import json
 

@@ -28,18 +28,17 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from gcs.roads.classifier import FEATURE_NAMES, FeatureParams, RoadModel, compute_features, work_scale  # noqa: E402
-from gcs.roads.datasets import LabelledImage, eth_cil_ids, eth_cil_split, load_eth_cil  # noqa: E402
-from gcs.roads.detect import DetectParams, detect_roads  # noqa: E402
-from gcs.geo.georef import GeoReference  # noqa: E402
-from gcs.roads.metrics import Scores, score_masks, seed_from_mask  # noqa: E402
-from gcs.roads.vectorize import prior_lines_px  # noqa: E402
-
+from gcs.geo.georef import GeoReference
+from gcs.roads.classifier import FEATURE_NAMES, FeatureParams, RoadModel, compute_features
+from gcs.roads.datasets import LabelledImage, eth_cil_ids, eth_cil_split, load_eth_cil
+from gcs.roads.detect import DetectParams, detect_roads
+from gcs.roads.metrics import Scores, score_masks, seed_from_mask
+from gcs.roads.vectorize import prior_lines_px
 
 #: Assumed ETH CIL ground sample distance (roads ~30 px wide, streets ~9 m).
 ETH_GSD_M = 0.3

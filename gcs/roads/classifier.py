@@ -37,7 +37,7 @@ import numpy.typing as npt
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FeatureParams", "RoadModel", "compute_features", "load_model", "DEFAULT_MODEL_PATH", "FEATURE_NAMES"]
+__all__ = ["DEFAULT_MODEL_PATH", "FEATURE_NAMES", "FeatureParams", "RoadModel", "compute_features", "load_model"]
 
 DEFAULT_MODEL_PATH = pathlib.Path(__file__).with_name("model_v1.npz")
 

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["LabelledImage", "eth_cil_ids", "eth_cil_split", "load_eth_cil", "load_deepglobe", "deepglobe_ids"]
+__all__ = ["LabelledImage", "deepglobe_ids", "eth_cil_ids", "eth_cil_split", "load_deepglobe", "load_eth_cil"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -38,7 +38,7 @@ from gcs.roads.morphology import MorphParams, apply_chain
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DetectParams", "RoadStatus", "RoadResult", "RoadDetector", "detect_roads", "MODES", "as_bgr"]
+__all__ = ["MODES", "DetectParams", "RoadDetector", "RoadResult", "RoadStatus", "as_bgr", "detect_roads"]
 
 MODES = ("default", "kmeans", "thesis")
 
@@ -323,7 +323,6 @@ class RoadDetector:
     ) -> RoadResult:
         labels, refit = self._tracker.labels(img)
         clusters = self._vote_clusters(labels, seeds, prior)
-        h, w = labels.shape
         is_road = np.zeros(256, bool)
         is_road[list(clusters)] = True
         binary = is_road[labels]

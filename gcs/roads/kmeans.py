@@ -21,8 +21,16 @@ import numpy.typing as npt
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["KMeansParams", "KMeansFit", "KMeansTracker", "fit_kmeans", "assign_nearest", "assign_lut", "build_lut",
-           "subsample_pixels"]
+__all__ = [
+    "KMeansFit",
+    "KMeansParams",
+    "KMeansTracker",
+    "assign_lut",
+    "assign_nearest",
+    "build_lut",
+    "fit_kmeans",
+    "subsample_pixels",
+]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -20,7 +20,7 @@ class Scores:
     recall: float
 
     @staticmethod
-    def mean(scores: "list[Scores]") -> "Scores":
+    def mean(scores: list[Scores]) -> Scores:
         """Unweighted mean over images."""
         if not scores:
             return Scores(float("nan"), float("nan"), float("nan"))

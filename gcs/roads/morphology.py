@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["MorphParams", "apply_chain", "clean", "spur", "thicken", "fill_holes", "neighbour_count"]
+__all__ = ["MorphParams", "apply_chain", "clean", "fill_holes", "neighbour_count", "spur", "thicken"]
 
 _K3 = np.ones((3, 3), np.uint8)
 _RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.float32)

@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["write_road_outputs", "write_geotiff", "overlay"]
+__all__ = ["overlay", "write_geotiff", "write_road_outputs"]
 
 #: Centrelines and polygons are traced on a raster at most this many pixels on its longer side.
 VECTOR_MAX_PX = 2000
@@ -73,7 +73,7 @@ def overlay(mosaic_bgr: npt.ArrayLike | None, road: npt.NDArray[np.bool_], seen:
 
 
 def write_road_outputs(
-    mapper: "RoadMapper",
+    mapper: RoadMapper,
     out_dir: str | pathlib.Path,
     canvas: Any,
     georef: GeoReference,

@@ -37,7 +37,7 @@ from gcs.roads.detect import DetectParams, RoadDetector, RoadResult, RoadStatus,
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["RoadMapParams", "FrameRoads", "RoadMapper", "canvas_box"]
+__all__ = ["FrameRoads", "RoadMapParams", "RoadMapper", "canvas_box"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

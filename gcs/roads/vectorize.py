@@ -19,8 +19,14 @@ import numpy.typing as npt
 from gcs.geo.georef import GeoReference
 
 __all__ = [
-    "skeletonize", "trace_polylines", "mask_polygons", "CoverageStats", "prior_coverage",
-    "roads_geojson", "polyline_length_m", "prior_lines_px",
+    "CoverageStats",
+    "mask_polygons",
+    "polyline_length_m",
+    "prior_coverage",
+    "prior_lines_px",
+    "roads_geojson",
+    "skeletonize",
+    "trace_polylines",
 ]
 
 # neighbour bit order: P2 (N), P3 (NE), P4 (E), P5 (SE), P6 (S), P7 (SW), P8 (W), P9 (NW)
@@ -65,7 +71,6 @@ def skeletonize(mask: npt.ArrayLike, max_iter: int = 500) -> npt.NDArray[np.bool
 def trace_polylines(skel: npt.ArrayLike, min_len_px: float = 3.0) -> list[npt.NDArray[np.float64]]:
     """Split a skeleton into polylines ((N, 2) x, y arrays) between end points and junctions."""
     sk = np.asarray(skel, bool)
-    h, w = sk.shape
     pts = {(int(y), int(x)) for y, x in np.argwhere(sk)}
     nb = {p: [(p[0] + dy, p[1] + dx) for dy, dx in _OFFS if (p[0] + dy, p[1] + dx) in pts] for p in pts}
     nodes = {p for p, n in nb.items() if len(n) != 2}

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.roads.kmeans import KMeansParams, KMeansTracker, assign_lut, assign_nearest, build_lut, fit_kmeans
+from gcs.roads.kmeans import (
+    KMeansParams,
+    KMeansTracker,
+    assign_lut,
+    assign_nearest,
+    build_lut,
+    fit_kmeans,
+)
 from tests.roads.synth import road_scene
 
 

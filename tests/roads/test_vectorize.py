@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from gcs.geo.georef import GeoReference
-from gcs.roads.vectorize import (mask_polygons, polyline_length_m, prior_coverage, roads_geojson, skeletonize,
-                                 trace_polylines)
+from gcs.roads.vectorize import (
+    mask_polygons,
+    polyline_length_m,
+    prior_coverage,
+    roads_geojson,
+    skeletonize,
+    trace_polylines,
+)
 
 GEO = GeoReference.from_origin(epsg=32633, east_m=400000.0, north_m=5000000.0, gsd_m=0.5, width=300, height=200)
 

@@ -84,11 +84,14 @@ def load_survey(world_dir: pathlib.Path, frames_dir: pathlib.Path) -> WorldSurve
         img = cv2.imread(str(frames_dir / "images" / t["image"]), cv2.IMREAD_COLOR)
         h_o2i = np.asarray(t["H_ortho_to_image"], float)
         w, h = img.shape[1], img.shape[0]
-        warp = lambda a: cv2.warpPerspective(a.astype(np.uint8), h_o2i, (w, h), flags=cv2.INTER_NEAREST,  # noqa: E731
-                                             borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
-        frames.append(WorldFrame(t["image"], img, np.linalg.inv(h_o2i), warp(truth), warp(prior),
-                                 warp(np.ones(truth.shape, bool))))
+        frames.append(WorldFrame(t["image"], img, np.linalg.inv(h_o2i), _warp(truth, h_o2i, (w, h)),
+                                 _warp(prior, h_o2i, (w, h)), _warp(np.ones(truth.shape, bool), h_o2i, (w, h))))
     return WorldSurvey(world_dir, truth, lines, gsd, georef, (float(sx), float(sy)), frames)
+
+
+def _warp(a: np.ndarray, h_o2i: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    return cv2.warpPerspective(a.astype(np.uint8), h_o2i, size, flags=cv2.INTER_NEAREST,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
 
 
 def frame_seed(f: WorldFrame) -> tuple[int, int] | None:
@@ -98,7 +101,7 @@ def frame_seed(f: WorldFrame) -> tuple[int, int] | None:
     return seed_from_mask(f.truth)
 
 
-def fuse_survey(survey: WorldSurvey, mapper) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def fuse_survey(survey: WorldSurvey, mapper) -> tuple[np.ndarray, np.ndarray]:
     """Run every frame through a RoadMapper in the ortho pixel frame; return (road, seen) over the ortho.
 
     Seeds: the rover start where a frame sees it; the prior network via ``set_prior_px``.
