@@ -18,6 +18,7 @@ __all__ = ["main", "build_parser", "COMMANDS"]
 #: Sub-command modules, in the order ``--help`` lists them.
 COMMANDS: tuple[str, ...] = (
     "demo",
+    "run",
     "plan",
     "mission",
     "vehicle",

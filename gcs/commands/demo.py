@@ -1,0 +1,240 @@
+"""``gcs demo``: the whole mission on the built-in simulation, end to end.
+
+1. generate a synthetic disaster world (``python -m sitl world``) with a blocked road;
+2. start a simulated ArduPilot copter (with the world camera) and rover (``python -m sitl``);
+3. run the live daemon (:mod:`gcs.daemon`) against them over MAVLink/TCP: plan the
+   survey over the prior roads, fly it, mosaic the images as they arrive, detect roads,
+   route the rover on them and push the route while it drives, replanning as the map grows;
+4. stop when the rover reaches the goal (or at ``--timeout-s``) and print where the
+   outputs are.
+
+The simulator runs as separate processes: the GCS talks to it exactly as it would to
+real ArduPilot SITL (``gcs run`` is the same daemon without the simulator).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import pathlib
+import socket
+import sys
+import time
+from typing import Any
+
+from gcs.commands.run import run_daemon_until
+
+__all__ = ["register", "run"]
+
+CAMERA_PARAMS = "# enable distance-triggered pictures, as on ArduPilot (protocol.md §8)\nCAM1_TYPE 1\nSERVO9_FUNCTION 10\n"
+
+
+def register(sub: Any) -> None:
+    """Add the ``demo`` sub-command."""
+    p = sub.add_parser(
+        "demo",
+        help="run the whole pipeline on the built-in simulation (world, copter, rover)",
+        description=(
+            "Generate a synthetic disaster world, start a simulated ArduPilot copter and rover, and run "
+            "the GCS daemon against them: survey flight, live mosaic, road detection, rover routing and "
+            "route pushes until the rover reaches the goal. Outputs (mosaic.png, roads_overlay.png, "
+            "route.geojson, survey.waypoints/.plan, ...) go to --out."
+        ),
+    )
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("demo_out"), help="output folder")
+    p.add_argument("--seed", type=int, default=3, help="world and planner seed")
+    p.add_argument("--size-m", default="500x400", help="world size WxH in metres (default 500x400)")
+    p.add_argument("--gsd-m", type=float, default=0.15, help="world ortho resolution (m/px)")
+    p.add_argument("--speedup", type=float, default=10.0, help="simulation speed-up (default 10)")
+    p.add_argument("--altitude-m", type=float, default=60.0, help="survey height above home")
+    p.add_argument("--timeout-s", type=float, default=600.0, help="give up after this many wall seconds")
+    p.add_argument("--api-port", type=int, default=8080, help="status API port (0 = any free port)")
+    p.add_argument("--keep-world", action="store_true", help="reuse an existing world in OUT/world")
+    p.set_defaults(func=run)
+
+
+def _say(msg: str) -> None:
+    print(f"[demo {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _free_instances(n: int) -> list[int]:
+    found: list[int] = []
+    for i in range(0, 200):
+        if all(_port_free(5760 + 10 * i + d) for d in (0, 2, 3)):
+            found.append(i)
+            if len(found) == n:
+                return found
+    raise RuntimeError("no free simulator ports (5760 + 10*I)")
+
+
+async def _run_checked(cmd: list[str], what: str) -> None:
+    proc = await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE,
+                                                stderr=asyncio.subprocess.STDOUT)
+    out, _ = await proc.communicate()
+    if proc.returncode != 0:
+        tail = out.decode(errors="replace").strip().splitlines()[-3:]
+        raise RuntimeError(f"{what} failed (exit {proc.returncode}): {' | '.join(tail)}")
+
+
+async def _start_vehicle(cmd: list[str], log: pathlib.Path, port: int) -> asyncio.subprocess.Process:
+    fh = open(log, "wb")  # noqa: SIM115 - owned by the process for its lifetime
+    proc = await asyncio.create_subprocess_exec(*cmd, stdout=fh, stderr=asyncio.subprocess.STDOUT)
+    fh.close()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        if proc.returncode is not None:
+            raise RuntimeError(f"simulator exited early ({log})")
+        try:
+            _, w = await asyncio.open_connection("127.0.0.1", port)
+            w.close()
+            return proc
+        except OSError:
+            await asyncio.sleep(0.1)
+    raise RuntimeError(f"simulator did not open port {port} ({log})")
+
+
+def _haversine_m(a: tuple[float, float], b: tuple[float, float]) -> float:
+    lon1, lat1, lon2, lat2 = map(math.radians, (*a, *b))
+    h = math.sin((lat2 - lat1) / 2) ** 2 + math.cos(lat1) * math.cos(lat2) * math.sin((lon2 - lon1) / 2) ** 2
+    return 2 * 6371008.8 * math.asin(math.sqrt(h))
+
+
+class _Progress:
+    """Prints one status line every few seconds and decides when the demo is done."""
+
+    def __init__(self, daemon: Any, goal_lonlat: tuple[float, float], timeout_s: float):
+        self.daemon = daemon
+        self.goal = goal_lonlat
+        self.t0 = time.monotonic()
+        self.timeout_s = timeout_s
+        self.last_print = 0.0
+        self.reached = False
+        self.timed_out = False
+
+    def _line(self, s: Any, dist: float | None) -> str:
+        p = s.pipeline
+        c = s.vehicles.get("copter")
+        r = s.vehicles.get("rover")
+        parts = [f"t={time.monotonic() - self.t0:5.0f}s", f"survey {p.survey_status}"]
+        if c is not None:
+            parts.append(f"copter {c.mode or '?'} wp {c.mission_seq}/{c.mission_total}")
+        parts.append(f"images {p.images_ingested} (reg {p.frames_registered}, geotag {p.frames_geotag},"
+                     f" rejected {p.images_rejected_total})")
+        parts.append(f"roads {p.road_km:.2f} km")
+        parts.append(f"route {p.route_status}")
+        if r is not None:
+            parts.append(f"rover {r.mode or '?'}" + (f" {dist:.0f} m to goal" if dist is not None else ""))
+        return " | ".join(parts)
+
+    async def __call__(self) -> bool:
+        s = self.daemon.store.snapshot
+        r = s.vehicles.get("rover")
+        dist = None
+        if r is not None and r.lat_deg is not None and r.lon_deg is not None:
+            dist = _haversine_m((r.lon_deg, r.lat_deg), self.goal)
+        now = time.monotonic()
+        if now - self.last_print >= 5.0:
+            self.last_print = now
+            _say(self._line(s, dist))
+        if dist is not None and dist < 6.0 and s.pipeline.route_status not in ("idle", "planning"):
+            self.reached = True
+            _say(f"rover reached the goal ({dist:.1f} m)")
+            return True
+        if now - self.t0 > self.timeout_s:
+            self.timed_out = True
+            _say(f"timeout after {self.timeout_s:.0f} s")
+            return True
+        return False
+
+
+async def _demo(args: argparse.Namespace) -> int:
+    from gcs.daemon import Daemon
+    from gcs.settings import Settings
+
+    out = args.out.resolve()
+    world = out / "world"
+    images = out / "images"
+    out.mkdir(parents=True, exist_ok=True)
+    py = sys.executable
+    if not (args.keep_world and (world / "world.json").is_file()):
+        _say(f"generating a {args.size_m} m world at {args.gsd_m} m/px in {world} ...")
+        await _run_checked([py, "-m", "sitl", "world", "--out", str(world), "--seed", str(args.seed),
+                            "--size-m", args.size_m, "--gsd-m", str(args.gsd_m)], "world generation")
+    meta = json.loads((world / "world.json").read_text())
+    home = meta["home"]
+    start = meta["rover_start"]
+    goal = (meta["rover_goal"]["lon_deg"], meta["rover_goal"]["lat_deg"])
+    ground = float(meta["ground_alt_m"])
+    images.mkdir(exist_ok=True)
+    for old in images.glob("*.jpg"):
+        old.unlink()
+    parm = out / "copter_camera.parm"
+    parm.write_text(CAMERA_PARAMS)
+    ci, ri = _free_instances(2)
+    speed = str(args.speedup)
+    copter_cmd = [py, "-m", "sitl", "copter", "-I", str(ci), "--speedup", speed, "--seed", str(args.seed),
+                  "--home", f"{home['lat_deg']},{home['lon_deg']},{ground},0", "--defaults", str(parm),
+                  "--world", str(world), "--images", str(images)]
+    rover_cmd = [py, "-m", "sitl", "rover", "-I", str(ri), "--sysid", "2", "--speedup", speed,
+                 "--seed", str(args.seed), "--home", f"{start['lat_deg']},{start['lon_deg']},{ground},0"]
+    procs: list[asyncio.subprocess.Process] = []
+    try:
+        _say(f"starting simulated copter (tcp:127.0.0.1:{5760 + 10 * ci}) and rover "
+             f"(tcp:127.0.0.1:{5760 + 10 * ri}) at speedup {args.speedup:g}")
+        procs.append(await _start_vehicle(copter_cmd, out / "sitl_copter.log", 5760 + 10 * ci))
+        procs.append(await _start_vehicle(rover_cmd, out / "sitl_rover.log", 5760 + 10 * ri))
+        port = args.api_port if args.api_port == 0 or _port_free(args.api_port) else 0
+        settings = Settings.for_world(
+            world, out_dir=out / "gcs", images_dir=images, copter_url=f"tcp:127.0.0.1:{5760 + 10 * ci}",
+            rover_url=f"tcp:127.0.0.1:{5760 + 10 * ri}", survey_alt_m=args.altitude_m, api_port=port,
+            seed=args.seed,
+        )
+        daemon = Daemon(settings)
+        progress = _Progress(daemon, goal, args.timeout_s)
+        with contextlib.suppress(Exception):
+            asyncio.get_running_loop().call_later(3.0, lambda: _say(f"status API: {daemon.api_url}/status"))
+        await run_daemon_until(daemon, progress, poll_s=1.0)
+    finally:
+        for proc in procs:
+            if proc.returncode is None:
+                proc.terminate()
+        for proc in procs:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(proc.wait(), 10)
+    _report(out / "gcs", progress)
+    return 0 if progress.reached else 1
+
+
+def _report(out: pathlib.Path, progress: _Progress) -> None:
+    names = ("mosaic.png", "roads_overlay.png", "roads.png", "roads.geojson", "route.geojson",
+             "survey.waypoints", "survey.plan", "rover_route.waypoints", "georef.json", "frames.json")
+    found = [str(p) for n in names for p in sorted(out.rglob(n))[:1]]
+    _say("outputs:\n  " + "\n  ".join(found) if found else f"no outputs in {out}")
+    s = progress.daemon.store.snapshot
+    summary = {"reached_goal": progress.reached, "timed_out": progress.timed_out,
+               "wall_s": round(time.monotonic() - progress.t0, 1),
+               "pipeline": {k: v for k, v in vars(s.pipeline).items() if not k.startswith("_")}}
+    summary["pipeline"]["images_rejected"] = dict(summary["pipeline"]["images_rejected"])
+    (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    print(json.dumps(summary, default=str))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handle ``gcs demo``."""
+    try:
+        return asyncio.run(_demo(args))
+    except RuntimeError as exc:
+        print(f"gcs demo: {exc}", file=sys.stderr)
+        return 1

@@ -1,0 +1,126 @@
+"""``gcs run``: the live daemon against real vehicles (ArduPilot SITL, radios or ``sitl/``).
+
+Settings come from an optional JSON file (``--config``, see :mod:`gcs.settings`) and
+the flags, which win. While it runs, the status API serves ``/status`` and the
+outputs appear in ``--out``; Ctrl-C stops it cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import pathlib
+import signal
+import sys
+from typing import Any
+
+__all__ = ["register", "run", "parse_latlon", "run_daemon_until"]
+
+
+def parse_latlon(text: str) -> tuple[float, float]:
+    """Parse ``LAT,LON`` into ``(lon, lat)`` (the order the settings use)."""
+    try:
+        lat_s, lon_s = text.split(",")
+        lat, lon = float(lat_s), float(lon_s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON in degrees, got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise argparse.ArgumentTypeError(f"LAT,LON out of range: {text!r}")
+    return lon, lat
+
+
+def register(sub: Any) -> None:
+    """Add the ``run`` sub-command."""
+    p = sub.add_parser(
+        "run",
+        help="run the live GCS daemon (survey -> mosaic -> roads -> rover route) against vehicles",
+        description=(
+            "Connect to a copter and a rover, plan and fly the survey over the prior road network, "
+            "mosaic the images as they arrive, detect passable roads, and drive the rover to the goal "
+            "on them, replanning as the map grows. Status API on --api-port."
+        ),
+        epilog=(
+            "example (real ArduPilot SITL: arducopter -I0, ardurover -I1):\n"
+            "  gcs run --copter tcp:127.0.0.1:5760 --rover tcp:127.0.0.1:5770 \\\n"
+            "      --prior-roads roads.geojson --goal -35.3600,149.1700 --images flight/images --out run"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", type=pathlib.Path, help="settings JSON (keys of gcs.settings.Settings)")
+    p.add_argument("--world", type=pathlib.Path, help="a 'python -m sitl world' folder: start, goal and prior roads")
+    p.add_argument("--copter", metavar="CONN", help="copter link, e.g. tcp:127.0.0.1:5760")
+    p.add_argument("--rover", metavar="CONN", help="rover link, e.g. tcp:127.0.0.1:5770")
+    p.add_argument("--prior-roads", type=pathlib.Path, help="prior road network (GeoJSON / .osm / .osm.pbf)")
+    p.add_argument("--start", type=parse_latlon, metavar="LAT,LON", help="rover start (else its position)")
+    p.add_argument("--goal", type=parse_latlon, metavar="LAT,LON", help="rover goal")
+    p.add_argument("--images", type=pathlib.Path, help="folder the geotagged images arrive in")
+    p.add_argument("--out", type=pathlib.Path, help="output folder (default gcs_out)")
+    p.add_argument("--altitude-m", type=float, help="survey height above home (default 60)")
+    p.add_argument("--speed-ms", type=float, help="survey ground speed (default 8)")
+    p.add_argument("--planner", choices=("rrt", "astar", "thesis-rrt"), help="rover route planner")
+    p.add_argument("--api-port", type=int, help="status API port (default 8080; 0 = any free port)")
+    p.add_argument("--no-fly", action="store_true", help="upload the survey but do not start it")
+    p.add_argument("--no-drive", action="store_true", help="upload rover routes but do not start them")
+    p.set_defaults(func=run)
+
+
+def _settings(args: argparse.Namespace):
+    from gcs.settings import Settings, load_settings
+
+    overrides: dict[str, Any] = {}
+    for key, name in (("copter", "copter_url"), ("rover", "rover_url"), ("prior_roads", "prior_roads"),
+                      ("start", "rover_start_lonlat"), ("goal", "rover_goal_lonlat"),
+                      ("images", "images_dir"), ("out", "out_dir"), ("altitude_m", "survey_alt_m"),
+                      ("speed_ms", "survey_speed_m_s"), ("planner", "route_planner"),
+                      ("api_port", "api_port")):
+        value = getattr(args, key)
+        if value is not None:
+            overrides[name] = value
+    if args.no_fly:
+        overrides["fly_survey"] = False
+    if args.no_drive:
+        overrides["drive_rover"] = False
+    if args.config is not None and args.world is not None:
+        raise ValueError("give --config or --world, not both")
+    if args.config is not None:
+        return load_settings(args.config, **overrides)
+    if args.world is not None:
+        return Settings.for_world(args.world, **overrides)
+    return Settings(**overrides)
+
+
+async def run_daemon_until(daemon: Any, done: Any = None, *, poll_s: float = 1.0) -> None:
+    """Run ``daemon`` until SIGINT/SIGTERM, or until ``done()`` (polled) returns true."""
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, daemon.stop)
+    task = asyncio.create_task(daemon.run(), name="gcs.daemon")
+    try:
+        while not task.done():
+            await asyncio.wait({task}, timeout=poll_s)
+            if done is not None and not task.done() and await done():
+                daemon.stop()
+        await task
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.remove_signal_handler(sig)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handle ``gcs run``."""
+    from gcs.daemon import Daemon
+    from gcs.settings import SettingsError
+
+    try:
+        settings = _settings(args)
+    except (SettingsError, ValueError) as exc:
+        print(f"gcs run: {exc}", file=sys.stderr)
+        return 2
+    daemon = Daemon(settings)
+    print(f"gcs run: outputs in {settings.out_dir}; status API on port {settings.api_port}; Ctrl-C stops",
+          file=sys.stderr)
+    asyncio.run(run_daemon_until(daemon))
+    return 0
