@@ -89,6 +89,9 @@ class DetectParams:
     gsd_m : float or None
         ``"default"``: ground sample distance of the frames (m/px), which sets the
         working scale; ``None`` scales the longer side to the model's ``work_px``.
+    min_image_std : float
+        A frame whose colour standard deviation is below this (black, blank, uniform)
+        carries no road evidence: NO_ROAD_AT_SEED in every mode.
     """
 
     mode: str = "default"
@@ -102,6 +105,7 @@ class DetectParams:
     threshold: float | None = None
     link_threshold: float | None = None
     gsd_m: float | None = None
+    min_image_std: float = 2.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -292,6 +296,9 @@ class RoadDetector:
         seeds = _seeds_inside(seeds_px, w, h)
         if not seeds and prior_mask is None:
             return RoadResult(np.zeros((h, w), bool), RoadStatus.NO_SEED, message="no seed pixel inside the image")
+        if float(img[:: max(1, h // 64), :: max(1, w // 64)].std()) < self.params.min_image_std:
+            return RoadResult(np.zeros((h, w), bool), RoadStatus.NO_ROAD_AT_SEED,
+                              message="image is uniform (no structure): no road at the seed")
         if self.params.mode == "default":
             return self._detect_default(img, seeds, prior_mask)
         return self._detect_kmeans(img, seeds, prior_mask)

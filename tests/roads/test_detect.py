@@ -40,10 +40,17 @@ def test_degenerate_images_give_a_status_not_an_exception(mode: str, name: str, 
         assert not res.mask.any() and "no road" in res.message
 
 
-def test_uniform_image_with_seed_in_the_middle() -> None:
-    # k-means mode: everything is one colour, the whole frame is 'road' connected to the seed
-    res = detect_roads(np.full((40, 40, 3), 90, np.uint8), [(20, 20)], params=DetectParams(mode="kmeans"))
-    assert res.status in (RoadStatus.OK, RoadStatus.NO_ROAD_AT_SEED)
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("value", [0, 90, 255])
+def test_uniform_or_black_image_has_no_road_at_seed(mode: str, value: int) -> None:
+    res = detect_roads(np.full((40, 40, 3), value, np.uint8), [(20, 20)], params=DetectParams(mode=mode))
+    assert res.status is RoadStatus.NO_ROAD_AT_SEED and not res.mask.any() and "uniform" in res.message
+
+
+def test_road_free_grass_has_no_road_at_seed() -> None:
+    grass = np.random.default_rng(0).normal((60, 130, 70), 12, (96, 128, 3)).clip(0, 255).astype(np.uint8)
+    for mode in MODES:
+        assert detect_roads(grass, [(64, 48)], params=DetectParams(mode=mode)).status is RoadStatus.NO_ROAD_AT_SEED
 
 
 def test_no_seed_inside_the_image() -> None:
