@@ -332,8 +332,16 @@ class DefaultStages:
                 logger.exception("road mapper unavailable; mosaicking without road detection")
                 self.road_error = f"road mapper unavailable: {type(exc).__name__}: {exc}"
                 mapper = None
+            prior = []
+            if s.prior_roads is not None:
+                from gcs.roads.prior import load_prior_lines
+
+                try:
+                    prior = load_prior_lines(s.prior_roads)
+                except (OSError, ValueError) as exc:
+                    logger.warning("prior roads not used by the road detector: %s", exc)
             self._pipe = MosaicPipeline(PipelineParams(max_side_px=s.max_side_px), road_mapper=mapper,
-                                        seeds_lonlat=seeds)
+                                        seeds_lonlat=seeds, prior_lines_lonlat=prior)
         return self._pipe
 
     async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event):
@@ -852,11 +860,12 @@ class Daemon:
             self._last_route_status = "unreachable"
             self.store.update_pipeline(route_status="unreachable", route_reason=plan.reason, route_length_m=None)
             self.store.note(f"route unreachable: {plan.reason}")
-            self._request_flight_replan(start, snapshot)
+            if self._survey_finished():  # while the survey flies the map is still growing
+                self._request_flight_replan(start, snapshot)
             return
         self._last_route_status = plan.status
         self.store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
-        if plan.status == "approximate" and self.store.snapshot.pipeline.survey_status == "done":
+        if plan.status == "approximate" and self._survey_finished():
             self._request_flight_replan(start, snapshot)  # the map ends before the goal: map further
         if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal or intermediate goal)
             self.store.update_pipeline(route_status="arrived" if plan.status == "exact" else plan.status)
@@ -898,6 +907,9 @@ class Daemon:
             await rover.set_current(1)
             await rover.set_mode("HOLD")
         await rover.set_mode("AUTO")
+
+    def _survey_finished(self) -> bool:
+        return self.store.snapshot.pipeline.survey_status in ("done", "failed")
 
     def _request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None:
         """Goal unreachable on the map: survey again from the rover, skipping the mapped area (once per map)."""

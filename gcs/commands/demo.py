@@ -122,6 +122,8 @@ class _Progress:
         self.last_print = 0.0
         self.reached = False
         self.timed_out = False
+        self.stuck_reason: str | None = None
+        self._stuck_since: float | None = None
 
     def _line(self, s: Any, dist: float | None) -> str:
         p = s.pipeline
@@ -138,6 +140,15 @@ class _Progress:
             parts.append(f"rover {r.mode or '?'}" + (f" {dist:.0f} m to goal" if dist is not None else ""))
         return " | ".join(parts)
 
+    def _stuck(self, s: Any, now: float, grace_s: float = 45.0) -> bool:
+        """Survey exhausted and the route no longer exact for ``grace_s`` seconds."""
+        p = s.pipeline
+        if p.survey_status == "complete" and p.route_status not in ("exact", "driving", "uploaded", "arrived"):
+            self._stuck_since = self._stuck_since or now
+            return now - self._stuck_since > grace_s
+        self._stuck_since = None
+        return False
+
     async def __call__(self) -> bool:
         s = self.daemon.store.snapshot
         r = s.vehicles.get("rover")
@@ -151,6 +162,11 @@ class _Progress:
         if dist is not None and dist < 6.0 and s.pipeline.route_status not in ("idle", "planning"):
             self.reached = True
             _say(f"rover reached the goal ({dist:.1f} m)")
+            return True
+        if self._stuck(s, now):
+            self.stuck_reason = (f"the goal is not reachable on the mapped roads and nothing is left to survey "
+                                 f"(route {s.pipeline.route_status}: {s.pipeline.route_reason})")
+            _say(self.stuck_reason)
             return True
         if now - self.t0 > self.timeout_s:
             self.timed_out = True
@@ -224,6 +240,7 @@ def _report(out: pathlib.Path, progress: _Progress) -> None:
     _say("outputs:\n  " + "\n  ".join(found) if found else f"no outputs in {out}")
     s = progress.daemon.store.snapshot
     summary = {"reached_goal": progress.reached, "timed_out": progress.timed_out,
+               "stuck_reason": progress.stuck_reason,
                "wall_s": round(time.monotonic() - progress.t0, 1),
                "pipeline": {k: v for k, v in vars(s.pipeline).items() if not k.startswith("_")}}
     summary["pipeline"]["images_rejected"] = dict(summary["pipeline"]["images_rejected"])

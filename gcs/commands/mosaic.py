@@ -98,21 +98,6 @@ def _progress(i: int, n: int, outcome: Any, t0: float) -> None:
     print(f"{bar} {outcome.file}: {what} ({time.monotonic() - t0:.1f}s)", file=sys.stderr)
 
 
-def _prior_lines(path: pathlib.Path) -> list[tuple[Any, float]]:
-    doc = json.loads(path.read_text())
-    lines = []
-    for i, f in enumerate(doc.get("features", [])):
-        g = f.get("geometry") or {}
-        width = float((f.get("properties") or {}).get("width_m", 6.0))
-        if g.get("type") == "LineString":
-            lines.append((g["coordinates"], width))
-        elif g.get("type") == "MultiLineString":
-            lines.extend((c, width) for c in g["coordinates"])
-        elif g:
-            raise ValueError(f"{path}: feature {i}: expected LineString, got {g.get('type')}")
-    return lines
-
-
 def _build(args: argparse.Namespace) -> tuple[Any, Any]:
     from gcs.imagery.camera import parse_camera_arg
     from gcs.imagery.features import FeatureParams
@@ -125,7 +110,9 @@ def _build(args: argparse.Namespace) -> tuple[Any, Any]:
                                                        features=FeatureParams(n_features=args.features)),
                             georef=GeorefFitParams(model=args.georef_model), camera=camera,
                             max_side_px=args.max_side or None)
-    prior = _prior_lines(args.prior_roads) if args.prior_roads else []
+    from gcs.roads.prior import load_prior_lines
+
+    prior = load_prior_lines(args.prior_roads) if args.prior_roads else []
     mapper = _road_mapper() if args.roads else None
     pipe = MosaicPipeline(params, road_mapper=mapper, seeds_lonlat=args.seed_lonlat, prior_lines_lonlat=prior)
     return pipe, (json.loads(args.prior_roads.read_text()) if args.prior_roads else None)

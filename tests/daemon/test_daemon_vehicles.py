@@ -73,10 +73,16 @@ async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
             assert wpl.count("\n") == len(route) + 1
             assert (await client.get("/route.geojson")).json()["features"][0]["properties"]["status"] == "exact"
 
-        # the goal cut off on the map: unreachable -> a new survey from the rover, mapped area left out
+        # the goal cut off on the map while the survey still flies: unreachable, but no flight
+        # replan yet (the map is still growing)
         blocked = snap.road.copy()
         blocked[:, 60:140] = False
         daemon.set_road_snapshot(RoadSnapshot(blocked, snap.georef, frames=99, mapped_lonlat=()))
+        state = await daemon.store.wait_for(lambda s: s.pipeline.route_status == "unreachable", timeout=20)
+        assert state.pipeline.replans == 0
+        # once the survey has been flown: a new survey from the rover, mapped area left out
+        daemon.store.update_pipeline(survey_status="done")
+        daemon.set_road_snapshot(RoadSnapshot(blocked, snap.georef, frames=100, mapped_lonlat=()))
         state = await daemon.store.wait_for(lambda s: s.pipeline.route_status == "unreachable"
                                             and s.pipeline.replans == 1, timeout=20)
         assert "connected" in state.pipeline.route_reason
