@@ -97,7 +97,7 @@ _BUILTIN = (
 )
 
 #: The simulator's triggered camera (``sitl/camera.py``, EXIF Model "SimCam 640").
-SITL_CAMERA = Camera("SimCam 640", 6.17, 4.55, 4.5, 640, 480, 0.0)
+SITL_CAMERA = Camera("SimCam 640", 6.17, 4.6275, 4.5, 640, 480, 0.0)
 
 #: Built-in cameras by name (plus the simulator's as ``"sitl"``).
 CAMERAS: dict[str, Camera] = {c.name: c for c in _BUILTIN} | {"sitl": SITL_CAMERA}
@@ -117,19 +117,13 @@ _ALIASES = {
 
 
 def sitl_camera() -> Camera:
-    """Return the simulator's camera model.
+    """Return the simulator's camera (``sitl/camera_model.py``'s default, kept as data here).
 
-    Reads ``sitl.camera_model.CameraModel()`` (the simulator's default camera) when the
-    ``sitl`` package is importable; otherwise the documented default (640x480 px,
-    6.17 x 4.55 mm, f 4.5 mm).
+    The GCS does not import the simulator: it knows this camera as it knows any other
+    real one. 640x480 px, a 1/2.3" sensor's 4:3 window of 6.17 x 4.6275 mm (square
+    pixels), f 4.5 mm.
     """
-    try:
-        from sitl.camera_model import CameraModel  # optional peer package
-        spec = CameraModel()
-        return Camera(str(spec.model), float(spec.sensor_w_mm), float(spec.sensor_h_mm), float(spec.focal_mm),
-                      int(spec.width_px), int(spec.height_px))
-    except Exception:  # noqa: BLE001 - the simulator is optional here
-        return SITL_CAMERA
+    return SITL_CAMERA
 
 
 def camera_by_name(name: str) -> Camera:
