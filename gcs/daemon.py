@@ -340,7 +340,8 @@ class DefaultStages:
                     prior = load_prior_lines(s.prior_roads)
                 except (OSError, ValueError) as exc:
                     logger.warning("prior roads not used by the road detector: %s", exc)
-            self._pipe = MosaicPipeline(PipelineParams(max_side_px=s.max_side_px), road_mapper=mapper,
+            params = PipelineParams() if s.max_side_px is None else PipelineParams(max_side_px=s.max_side_px)
+            self._pipe = MosaicPipeline(params, road_mapper=mapper,
                                         seeds_lonlat=seeds, prior_lines_lonlat=prior)
         return self._pipe
 

@@ -67,7 +67,8 @@ class Settings:
     overlap, sidelap : float
         Front / side image overlap as fractions (0.6 = 60 %).
     max_side_px : int or None
-        Downscale incoming images to this longer side before mosaicking.
+        Downscale incoming images to this longer side before mosaicking (None: the
+        pipeline's default, the same as ``gcs mosaic``'s).
     route_planner : str
         "rrt" | "astar" | "thesis-rrt" (``gcs.routing.frontier``).
     route_snap_m : float

@@ -31,7 +31,7 @@ _BF = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=False)
 class FeatureParams:
     """ORB detection knobs."""
 
-    n_features: int = 1500
+    n_features: int = 3000
     max_side_px: int = 800
     n_levels: int = 3
     scale_factor: float = 1.3

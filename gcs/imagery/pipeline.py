@@ -42,7 +42,7 @@ class PipelineParams:
     mosaic: MosaicParams = dataclasses.field(default_factory=MosaicParams)
     georef: GeorefFitParams = dataclasses.field(default_factory=GeorefFitParams)
     camera: Camera | CameraProfile | None = None
-    max_side_px: int | None = None
+    max_side_px: int | None = 1024
     limits: GeotagLimits = dataclasses.field(default_factory=GeotagLimits)
 
 

@@ -65,6 +65,9 @@ async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
         assert len(rover.mission.items) == len(route) >= 3
         assert all(items_equal(a, b) for a, b in zip(rover.mission.items[1:], route[1:]))
         assert rover.armed and rover.custom_mode == ROVER_AUTO
+        # telemetry is published every telemetry_interval_s from the vehicles' HEARTBEATs
+        await daemon.store.wait_for(lambda s: s.vehicles["copter"].mode == "AUTO" and s.vehicles["copter"].armed,
+                                    timeout=5)
         async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
             vehicles = {v["name"]: v for v in (await client.get("/vehicles")).json()}
             assert vehicles["copter"]["mode"] == "AUTO" and vehicles["copter"]["armed"] is True
