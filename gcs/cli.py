@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
 
@@ -51,10 +52,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_NEGATIVE_VALUE = re.compile(r"^-[0-9.]")
+
+
+def join_negative_values(argv: Sequence[str]) -> list[str]:
+    """Attach values that start with a minus sign to their option (``--start -35.3,149.1``).
+
+    argparse takes ``-35.3,149.1`` for an unknown option, so southern latitudes and
+    western longitudes could only be given as ``--start=-35.3,149.1``. No option of
+    ours starts with a digit, so a ``-<digit>`` word after a long option is its value.
+
+    Examples
+    --------
+    >>> join_negative_values(["plan", "--start", "-35.36,149.16", "--json"])
+    ['plan', '--start=-35.36,149.16', '--json']
+    """
+    out: list[str] = []
+    args = list(argv)
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if (a.startswith("--") and "=" not in a and i + 1 < len(args)
+                and _NEGATIVE_VALUE.match(args[i + 1])):
+            out.append(f"{a}={args[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``gcs`` command; return its exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if not getattr(args, "func", None):
