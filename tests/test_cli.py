@@ -48,3 +48,11 @@ def test_errors_end_in_one_line_that_names_the_file(argv, tmp_path) -> None:
     errors = [ln for ln in out.stderr.splitlines() if "error" in ln]
     assert len(errors) == 1 and "nope.geojson" in errors[0] and "not found" in errors[0]
     assert "Traceback" not in out.stderr
+
+
+def test_example_settings_in_missions_load() -> None:
+    from gcs.settings import load_settings
+
+    s = load_settings(REPO / "missions" / "gcs.example.json")
+    assert s.prior_roads == REPO / "missions" / "cmac_prior_roads.geojson" and s.prior_roads.is_file()
+    assert s.rover_goal_lonlat == (149.16657658, -35.36368377)
