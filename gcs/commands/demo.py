@@ -219,9 +219,8 @@ async def _demo(args: argparse.Namespace) -> int:
         )
         daemon = Daemon(settings)
         progress = _Progress(daemon, goal, args.timeout_s)
-        with contextlib.suppress(Exception):
-            asyncio.get_running_loop().call_later(3.0, lambda: _say(f"status API: {daemon.api_url}/status"))
-        await run_daemon_until(daemon, progress, poll_s=1.0)
+        await run_daemon_until(daemon, progress, poll_s=1.0,
+                               announce=lambda url: _say(f"status API: {url}/status (dashboard: {url}/)"))
     finally:
         for proc in procs:
             if proc.returncode is None:

@@ -90,13 +90,29 @@ def _settings(args: argparse.Namespace):
     return Settings(**overrides)
 
 
-async def run_daemon_until(daemon: Any, done: Any = None, *, poll_s: float = 1.0) -> None:
-    """Run ``daemon`` until SIGINT/SIGTERM, or until ``done()`` (polled) returns true."""
+def announce_api(url: str | None) -> None:
+    """Print where the status API listens (stderr)."""
+    print(f"status API: {url}/status  (dashboard and exports under {url}/)", file=sys.stderr, flush=True)
+
+
+async def _announce_when_started(daemon: Any, announce: Any) -> None:
+    with contextlib.suppress(TimeoutError, asyncio.TimeoutError):
+        await daemon.wait_started(timeout=30.0)
+        if getattr(daemon, "api_url", None):
+            announce(daemon.api_url)
+
+
+async def run_daemon_until(daemon: Any, done: Any = None, *, poll_s: float = 1.0, announce: Any = announce_api) -> None:
+    """Run ``daemon`` until SIGINT/SIGTERM, or until ``done()`` (polled) returns true.
+
+    ``announce(url)`` is called once the status API listens.
+    """
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, daemon.stop)
     task = asyncio.create_task(daemon.run(), name="gcs.daemon")
+    announcer = asyncio.create_task(_announce_when_started(daemon, announce), name="gcs.announce")
     try:
         while not task.done():
             await asyncio.wait({task}, timeout=poll_s)
@@ -104,6 +120,7 @@ async def run_daemon_until(daemon: Any, done: Any = None, *, poll_s: float = 1.0
                 daemon.stop()
         await task
     finally:
+        announcer.cancel()
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.remove_signal_handler(sig)
@@ -120,7 +137,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"gcs run: {exc}", file=sys.stderr)
         return 2
     daemon = Daemon(settings)
-    print(f"gcs run: outputs in {settings.out_dir}; status API on port {settings.api_port}; Ctrl-C stops",
-          file=sys.stderr)
+    print(f"gcs run: outputs in {settings.out_dir}; Ctrl-C stops", file=sys.stderr, flush=True)
     asyncio.run(run_daemon_until(daemon))
     return 0
