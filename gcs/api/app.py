@@ -2,13 +2,16 @@
 
 Endpoints
 ---------
-``GET /``                              index of endpoints
+``GET /``                              the operator dashboard for browsers, else the index of endpoints
+``GET /dashboard``                     the operator dashboard (one self-contained HTML page)
 ``GET /status``                        vehicles, pipeline, missions, artifacts, notes
 ``GET /vehicles``, ``/vehicles/{name}`` link health, mode, armed, position, mission progress
 ``GET /missions``                      the missions held (with export URLs)
 ``GET /mission/{name}.waypoints``      Mission Planner export (QGC WPL 110)
 ``GET /mission/{name}.plan``           QGroundControl export
 ``GET /mosaic.png``, ``/roads.png``, ``/roads.geojson``, ``/route.geojson``  outputs, once written
+``GET /georef.json``                   GeoReference of mosaic.png pixels (homography px -> UTM)
+``GET /overlay.json``                  route, goal, vehicles in mosaic pixels; artifact change stamps
 ``GET /events``                        Server-Sent Events: one ``status`` event per store version
 ``POST /route/replan``                 ask the daemon to replan the rover route (needs services)
 
@@ -28,11 +31,11 @@ from typing import Any, Protocol, runtime_checkable
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response, StreamingResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from autopilot_bridge.missionfile import MissionFileError, format_plan, format_waypoints
-from gcs.api import models
+from gcs.api import dashboard, models
 from gcs.store import ARTIFACTS, MISSIONS, GcsState, StateStore, StoreClosed
 
 __all__ = [
@@ -168,17 +171,22 @@ def create_app(store: StateStore, services: Any | None = None) -> FastAPI:
     _add_mission_routes(app, store)
     _add_artifact_routes(app, store)
     _add_event_routes(app, store)
+    _add_dashboard_routes(app, store)
     _add_action_routes(app, services)
     return app
 
 
 def _add_status_routes(app: FastAPI, store: StateStore) -> None:
-    @app.get("/", summary="Index of endpoints")
-    async def index() -> dict[str, Any]:
-        return {
-            "endpoints": ["/status", "/vehicles", "/vehicles/{name}", "/missions", "/mission/{name}.waypoints",
-                          "/mission/{name}.plan", *[f"/{a}" for a in ARTIFACTS], "/events", "POST /route/replan"],
-        }
+    @app.get("/", summary="Index of endpoints (JSON), or the dashboard for a browser (Accept: text/html)",
+             responses={200: {"content": {"application/json": {}, "text/html": {}}}})
+    async def index(request: Request) -> Response:
+        if "text/html" in request.headers.get("accept", ""):
+            return HTMLResponse(dashboard.dashboard_html(), headers={"Cache-Control": "no-cache"})
+        return JSONResponse({
+            "endpoints": ["/dashboard", "/status", "/vehicles", "/vehicles/{name}", "/missions",
+                          "/mission/{name}.waypoints", "/mission/{name}.plan", *[f"/{a}" for a in ARTIFACTS],
+                          "/georef.json", "/overlay.json", "/events", "POST /route/replan"],
+        })
 
     @app.get("/status", response_model=models.StatusModel, summary="Everything the GCS publishes")
     async def status() -> models.StatusModel:
@@ -321,6 +329,26 @@ async def _sse_stream(store: StateStore, request: Request, *, since: int, keepal
                 await nxt
         with contextlib.suppress(RuntimeError):
             await agen.aclose()
+
+
+def _add_dashboard_routes(app: FastAPI, store: StateStore) -> None:
+    @app.get("/dashboard", response_class=HTMLResponse, summary="The operator dashboard (self-contained HTML)")
+    async def dashboard_page() -> HTMLResponse:
+        return HTMLResponse(dashboard.dashboard_html(), headers={"Cache-Control": "no-cache"})
+
+    @app.get("/georef.json", summary="GeoReference of mosaic.png pixels (homography px -> projected CRS)")
+    async def georef_json() -> JSONResponse:
+        state = _live_state(store)
+        try:
+            georef = await asyncio.to_thread(dashboard.load_georef, state)
+        except dashboard.GeorefMissing as exc:
+            raise NotReady(str(exc)) from None
+        return JSONResponse(georef.to_dict(), headers={"Cache-Control": "no-cache"})
+
+    @app.get("/overlay.json", summary="Route, goal and vehicle positions in mosaic pixels; artifact stamps")
+    async def overlay_json() -> JSONResponse:
+        doc = await dashboard.overlay_document_async(_live_state(store))
+        return JSONResponse(doc, headers={"Cache-Control": "no-cache"})
 
 
 def _add_action_routes(app: FastAPI, services: Any | None) -> None:
