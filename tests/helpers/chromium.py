@@ -20,7 +20,7 @@ from typing import Any
 
 __all__ = ["CHROMIUM", "Chromium", "ChromiumError"]
 
-CHROMIUM = "/usr/bin/chromium"
+CHROMIUM = os.environ.get("GCS_CHROMIUM", "/usr/bin/chromium")  # Debian's chromium package
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--disable-dev-shm-usage", "--hide-scrollbars", "--remote-debugging-pipe")
