@@ -149,10 +149,13 @@ class Chromium:
     def wait_for(self, expression: str, *, timeout_s: float = 10.0, poll_s: float = 0.1) -> Any:
         """Poll until the expression is truthy; return its value."""
         deadline = time.monotonic() + timeout_s
-        value = None
+        value: Any = None
         while time.monotonic() < deadline:
-            value = self.evaluate(expression)
-            if value:
+            try:
+                value = self.evaluate(expression)
+            except ChromiumError as exc:  # e.g. no document.body yet while the page loads
+                value = exc
+            if value and not isinstance(value, ChromiumError):
                 return value
             time.sleep(poll_s)
         raise ChromiumError(f"{expression!r} still {value!r} after {timeout_s} s")
