@@ -6,7 +6,8 @@
    survey over the prior roads, fly it, mosaic the images as they arrive, detect roads,
    route the rover on them and push the route while it drives, replanning as the map grows;
 4. stop when the rover reaches the goal (or at ``--timeout-s``) and print where the
-   outputs are.
+   outputs are; the rover's track is checked against the world's ``blockages.geojson``
+   (ground truth, never shown to the daemon): a run that drove through a blockage fails.
 
 The simulator runs as separate processes: the GCS talks to it exactly as it would to
 real ArduPilot SITL (``gcs run`` is the same daemon without the simulator).
@@ -27,7 +28,7 @@ from typing import Any
 
 from gcs.commands.run import run_daemon_until
 
-__all__ = ["register", "run"]
+__all__ = ["blockages_crossed", "load_blockages", "register", "run"]
 
 CAMERA_PARAMS = "# enable distance-triggered pictures, as on ArduPilot (protocol.md §8)\nCAM1_TYPE 1\nSERVO9_FUNCTION 10\n"
 
@@ -105,6 +106,44 @@ async def _start_vehicle(cmd: list[str], log: pathlib.Path, port: int) -> asynci
     raise RuntimeError(f"simulator did not open port {port} ({log})")
 
 
+def load_blockages(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The world's blockages (``blockages.geojson``, lon/lat) as ``{"id", "kind", "geometry"}`` (shapely).
+
+    Points get a 3 m buffer (converted to degrees at their latitude); other geometries are kept as they are.
+    """
+    import shapely.geometry
+
+    doc = json.loads(path.read_text())
+    out = []
+    for i, feat in enumerate(doc.get("features", [])):
+        try:
+            geom = shapely.geometry.shape(feat["geometry"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"{path}: feature {i}: bad geometry ({exc})") from exc
+        if geom.geom_type == "Point":
+            geom = geom.buffer(3.0 / (111_320.0 * max(0.1, math.cos(math.radians(geom.y)))))
+        props = feat.get("properties") or {}
+        out.append({"id": props.get("id", i), "kind": props.get("kind", "?"), "geometry": geom})
+    return out
+
+
+def blockages_crossed(track_lonlat: list[tuple[float, float]], blockages: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The blockages the rover's track ``[(lon, lat), ...]`` (the polyline through the samples) enters.
+
+    Returns
+    -------
+    list of dict
+        ``{"id", "kind"}`` per blockage touched, in the order of ``blockages``.
+    """
+    import shapely.geometry
+
+    pts = [p for p in track_lonlat if all(math.isfinite(v) for v in p)]
+    if not pts:
+        return []
+    geom = shapely.geometry.Point(pts[0]) if len(pts) == 1 else shapely.geometry.LineString(pts)
+    return [{"id": b["id"], "kind": b["kind"]} for b in blockages if geom.intersects(b["geometry"])]
+
+
 def _haversine_m(a: tuple[float, float], b: tuple[float, float]) -> float:
     lon1, lat1, lon2, lat2 = map(math.radians, (*a, *b))
     h = math.sin((lat2 - lat1) / 2) ** 2 + math.cos(lat1) * math.cos(lat2) * math.sin((lon2 - lon1) / 2) ** 2
@@ -124,6 +163,8 @@ class _Progress:
         self.timed_out = False
         self.stuck_reason: str | None = None
         self._stuck_since: float | None = None
+        #: Rover positions (lon, lat) seen while the demo ran (for the blockage check).
+        self.track: list[tuple[float, float]] = []
 
     def _line(self, s: Any, dist: float | None) -> str:
         p = s.pipeline
@@ -155,6 +196,8 @@ class _Progress:
         dist = None
         if r is not None and r.lat_deg is not None and r.lon_deg is not None:
             dist = _haversine_m((r.lon_deg, r.lat_deg), self.goal)
+            if not self.track or self.track[-1] != (r.lon_deg, r.lat_deg):
+                self.track.append((r.lon_deg, r.lat_deg))
         now = time.monotonic()
         if now - self.last_print >= 5.0:
             self.last_print = now
@@ -228,11 +271,24 @@ async def _demo(args: argparse.Namespace) -> int:
         for proc in procs:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(proc.wait(), 10)
-    _report(out / "gcs", progress)
-    return 0 if progress.reached else 1
+    crossed = _check_blockages(world / "blockages.geojson", progress.track)
+    _report(out / "gcs", progress, crossed)
+    return 0 if progress.reached and not crossed else 1
 
 
-def _report(out: pathlib.Path, progress: _Progress) -> None:
+def _check_blockages(path: pathlib.Path, track: list[tuple[float, float]]) -> list[dict[str, Any]] | None:
+    """Blockages the rover drove through (None when the world has no readable blockages file)."""
+    try:
+        crossed = blockages_crossed(track, load_blockages(path))
+    except (OSError, ValueError) as exc:
+        _say(f"blockage check skipped: {exc}")
+        return None
+    if crossed:
+        _say("the rover drove through blockage(s): " + ", ".join(f"{c['kind']} #{c['id']}" for c in crossed))
+    return crossed
+
+
+def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]] | None = None) -> None:
     names = ("mosaic.png", "roads_overlay.png", "roads.png", "roads.geojson", "route.geojson",
              "survey.waypoints", "survey.plan", "rover_route.waypoints", "georef.json", "frames.json")
     found = [str(p) for n in names for p in sorted(out.rglob(n))[:1]]
@@ -240,6 +296,7 @@ def _report(out: pathlib.Path, progress: _Progress) -> None:
     s = progress.daemon.store.snapshot
     summary = {"reached_goal": progress.reached, "timed_out": progress.timed_out,
                "stuck_reason": progress.stuck_reason,
+               "blockages_crossed": crossed, "track_samples": len(progress.track),
                "wall_s": round(time.monotonic() - progress.t0, 1),
                "pipeline": {k: v for k, v in vars(s.pipeline).items() if not k.startswith("_")}}
     summary["pipeline"]["images_rejected"] = dict(summary["pipeline"]["images_rejected"])
