@@ -46,8 +46,8 @@ def register(sub: Any) -> None:
         ),
     )
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("demo_out"), help="output folder")
-    p.add_argument("--seed", type=int, default=3, help="world and planner seed")
-    p.add_argument("--size-m", default="500x400", help="world size WxH in metres (default 500x400)")
+    p.add_argument("--seed", type=int, default=1, help="world and planner seed (default 1)")
+    p.add_argument("--size-m", default="700x500", help="world size WxH in metres (default 700x500)")
     p.add_argument("--gsd-m", type=float, default=0.15, help="world ortho resolution (m/px)")
     p.add_argument("--speedup", type=float, default=10.0, help="simulation speed-up (default 10)")
     p.add_argument("--altitude-m", type=float, default=60.0, help="survey height above home")
