@@ -98,6 +98,13 @@ def test_copter_survey_mission_with_mavutil_and_mavwp(tmp_path):
                 if seqs and seqs[-1] == 10 and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
                     break
         assert not last_hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "did not land and disarm"
+        # the last MISSION_ITEM_REACHED is an event queued in the same step as the disarm: it may
+        # arrive just after the HEARTBEAT that showed the disarm
+        settle = time.monotonic() + 1.0
+        while reached[-1:] != [10] and time.monotonic() < settle:
+            m = conn.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=0.2)
+            if m is not None:
+                reached.append(m.seq)
         pos = wait(conn, "GLOBAL_POSITION_INT")
     wall = time.monotonic() - t_start
     nav_seqs = [1, 2, 4, 5, 6, 7, 8, 10]
