@@ -72,7 +72,7 @@ def _port_free(port: int) -> bool:
 
 def _free_instances(n: int) -> list[int]:
     found: list[int] = []
-    for i in range(0, 200):
+    for i in range(200):
         if all(_port_free(5760 + 10 * i + d) for d in (0, 2, 3)):
             found.append(i)
             if len(found) == n:
@@ -90,7 +90,7 @@ async def _run_checked(cmd: list[str], what: str) -> None:
 
 
 async def _start_vehicle(cmd: list[str], log: pathlib.Path, port: int) -> asyncio.subprocess.Process:
-    fh = open(log, "wb")  # noqa: SIM115 - owned by the process for its lifetime
+    fh = await asyncio.to_thread(open, log, "wb")  # the child process writes its log there
     proc = await asyncio.create_subprocess_exec(*cmd, stdout=fh, stderr=asyncio.subprocess.STDOUT)
     fh.close()
     deadline = time.monotonic() + 20

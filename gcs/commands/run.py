@@ -15,7 +15,7 @@ import signal
 import sys
 from typing import Any
 
-__all__ = ["register", "run", "parse_latlon", "run_daemon_until"]
+__all__ = ["parse_latlon", "register", "run", "run_daemon_until"]
 
 
 def parse_latlon(text: str) -> tuple[float, float]:
