@@ -12,9 +12,10 @@ import dataclasses
 import logging
 import pathlib
 import time
+from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["COPTER_MODES", "ROVER_MODES", "WplItem", "read_wpl_items", "start_mission", "throttle_up"]
+__all__ = ["COPTER_MODES", "ROVER_MODES", "WplItem", "parse_wpl_rows", "read_wpl_items", "start_mission", "throttle_up"]
 
 logger = logging.getLogger(__name__)
 
@@ -38,6 +39,22 @@ class WplItem:
     autocontinue: int
 
 
+def parse_wpl_rows(p: pathlib.Path, lines: list[str]) -> Iterator[tuple[int, WplItem]]:
+    """Yield ``(line number, item)`` for the rows after a QGC WPL 110 header; errors name the line."""
+    for no, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        f = line.split("\t") if "\t" in line else line.split()
+        if len(f) < 12:
+            raise ValueError(f"{p}: line {no}: expected 12 fields, got {len(f)}")
+        try:
+            yield no, WplItem(int(f[0]), int(f[1]), int(f[2]), int(f[3]),
+                              (float(f[4]), float(f[5]), float(f[6]), float(f[7])),
+                              float(f[8]), float(f[9]), float(f[10]), int(float(f[11])))
+        except ValueError:
+            raise ValueError(f"{p}: line {no}: bad number in {line.strip()!r}") from None
+
+
 def read_wpl_items(path: str | pathlib.Path) -> list[WplItem]:
     """Read every item of a QGC WPL 110 file (seq 0 = home); errors name the file and line."""
     p = pathlib.Path(path)
@@ -48,18 +65,7 @@ def read_wpl_items(path: str | pathlib.Path) -> list[WplItem]:
     if not lines or not lines[0].startswith("QGC WPL"):
         raise ValueError(f"{p}: line 1: expected 'QGC WPL 110' header")
     items = []
-    for no, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        f = line.split("\t") if "\t" in line else line.split()
-        if len(f) < 12:
-            raise ValueError(f"{p}: line {no}: expected 12 fields, got {len(f)}")
-        try:
-            item = WplItem(int(f[0]), int(f[1]), int(f[2]), int(f[3]),
-                           (float(f[4]), float(f[5]), float(f[6]), float(f[7])),
-                           float(f[8]), float(f[9]), float(f[10]), int(float(f[11])))
-        except ValueError:
-            raise ValueError(f"{p}: line {no}: bad number in {line.strip()!r}") from None
+    for no, item in parse_wpl_rows(p, lines):
         if item.seq != len(items):
             raise ValueError(f"{p}: line {no}: seq {item.seq}, expected {len(items)}")
         items.append(item)

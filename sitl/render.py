@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sitl.camera_fly import parse_wpl_rows
 from sitl.camera_model import CameraModel, ground_homography
 from sitl.world import World
 from sitl.world_geo import transformer, true_north_basis
@@ -240,16 +241,8 @@ def _wpl_route(p: pathlib.Path, text: str) -> list[tuple[float, float]]:
     if not lines or not lines[0].startswith("QGC WPL"):
         raise ValueError(f"{p}: line 1: expected 'QGC WPL 110' header or GeoJSON")
     out = []
-    for no, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        f = line.split("\t") if "\t" in line else line.split()
-        if len(f) < 12:
-            raise ValueError(f"{p}: line {no}: expected 12 fields, got {len(f)}")
-        try:
-            seq, cmd, lat, lon = int(f[0]), int(f[3]), float(f[8]), float(f[9])
-        except ValueError:
-            raise ValueError(f"{p}: line {no}: bad number in {line.strip()!r}") from None
+    for no, item in parse_wpl_rows(p, lines):
+        seq, cmd, lat, lon = item.seq, item.command, item.x, item.y
         if seq == 0 or cmd not in NAV_WITH_POSITION or (lat == 0.0 and lon == 0.0):
             continue
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
