@@ -17,12 +17,14 @@ from autopilot_bridge.errors import (
     MissionTransferTimeout,
     MissionVerifyError,
     ModeError,
+    NotReadyError,
     ParamError,
     ProtocolError,
 )
 from autopilot_bridge.faults import FaultParams, FaultyTransport
 from autopilot_bridge.link import MavLink, connect
 from autopilot_bridge.mission_transfer import TransferParams, UploadReport
+from autopilot_bridge.readiness import Readiness, RetryPolicy
 from autopilot_bridge.telemetry import VehicleState
 from autopilot_bridge.types import (
     GLOBAL_FRAMES,
@@ -59,8 +61,11 @@ __all__ = [
     "MissionType",
     "MissionVerifyError",
     "ModeError",
+    "NotReadyError",
     "ParamError",
     "ProtocolError",
+    "Readiness",
+    "RetryPolicy",
     "TransferParams",
     "UploadReport",
     "Vehicle",

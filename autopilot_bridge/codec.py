@@ -16,6 +16,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as _mav
 
+from autopilot_bridge.signing import accept_unsigned, check_signed_frame, timestamp_now
 from autopilot_bridge.types import MissionItem, MissionType
 
 __all__ = [
@@ -62,6 +63,20 @@ def msg_id(name: str) -> int:
     return int(_message_class(name).id)
 
 
+class _SigningMAVLink(_mav.MAVLink):
+    """pymavlink's parser with the signature checked in C order (signature, then timestamp)."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        s = self.signing
+        assert s.secret_key is not None
+        tstamp = check_signed_frame(s.secret_key, msgbuf, (srcSystem, srcComponent),
+                                    s.stream_timestamps, s.timestamp)
+        if tstamp is None:
+            return False
+        s.timestamp = max(s.timestamp, tstamp)
+        return True
+
+
 class MavCodec:
     """Encode and decode MAVLink2 frames without doing any I/O.
 
@@ -69,17 +84,61 @@ class MavCodec:
     ----------
     sysid, compid : int
         Our system and component id, written into every frame we encode.
+    signing_key : bytes or None
+        32-byte MAVLink2 signing key: every frame we encode is signed, and received
+        frames that are unsigned or badly signed are dropped (counted in
+        :attr:`rejected_frames`) except RADIO_STATUS / RADIO (see :mod:`autopilot_bridge.signing`).
+    link_id : int
+        Our signing link id (0-255).
+    initial_timestamp : int or None
+        First signing timestamp (10 us units since 2015); default: the wall clock.
+
+    Attributes
+    ----------
+    bad_frames : int
+        Frames dropped for a bad CRC, bad length or garbage between frames.
+    unknown_frames : int
+        CRC-unverifiable frames of message ids this dialect does not know (dropped).
+    rejected_frames : int
+        Frames dropped by the signing rules.
     """
 
-    def __init__(self, sysid: int = 255, compid: int = 190):
-        self._mav = _mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    def __init__(self, sysid: int = 255, compid: int = 190, *, signing_key: bytes | None = None,
+                 link_id: int = 0, initial_timestamp: int | None = None):
+        self._mav = _SigningMAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._mav.robust_parsing = True
         self.sysid = sysid
         self.compid = compid
         self.bad_frames = 0
+        self.unknown_frames = 0
+        self.rejected_frames = 0
+        if signing_key is not None:
+            self._setup_signing(signing_key, link_id, initial_timestamp)
+
+    def _setup_signing(self, key: bytes, link_id: int, initial_timestamp: int | None) -> None:
+        if len(key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+        if not 0 <= link_id <= 255:
+            raise ValueError(f"signing link_id must be 0..255, got {link_id}")
+        s = self._mav.signing
+        s.secret_key = bytes(key)
+        s.sign_outgoing = True
+        s.link_id = link_id
+        s.timestamp = timestamp_now() if initial_timestamp is None else initial_timestamp
+        s.allow_unsigned_callback = lambda _mav_obj, msg_id: accept_unsigned(msg_id)
+
+    @property
+    def signing(self) -> bool:
+        """Whether frames are signed and checked."""
+        return self._mav.signing.secret_key is not None
+
+    @property
+    def signing_timestamp(self) -> int:
+        """The next signing timestamp we send (0 without signing)."""
+        return int(self._mav.signing.timestamp) if self.signing else 0
 
     def feed(self, data: bytes) -> list[Message]:
-        """Parse bytes (any chunking) and return the complete, CRC-valid messages."""
+        """Parse bytes (any chunking) and return the complete, CRC-valid, accepted messages."""
         try:
             out = self._mav.parse_buffer(data) or []
         except _mav.MAVError as exc:  # pragma: no cover - robust_parsing avoids most
@@ -88,8 +147,15 @@ class MavCodec:
             return []
         good = []
         for m in out:
-            if isinstance(m, _mav.MAVLink_bad_data) or m.get_type() in ("BAD_DATA", "UNKNOWN"):
-                self.bad_frames += 1
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                if getattr(m, "reason", "") == "Invalid signature":
+                    self.rejected_frames += 1
+                else:
+                    self.bad_frames += 1
+                continue
+            if kind.startswith("UNKNOWN"):
+                self.unknown_frames += 1
                 continue
             good.append(m)
         return good

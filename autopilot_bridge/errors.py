@@ -8,7 +8,9 @@ The tree (catch the widest class you can act on)::
      │    └── LinkTimeout               no answer in time (vehicle silent, lossy link)
      ├── ProtocolError                  malformed or unexpected message (carries msg id / seq)
      ├── CommandError(command, result)  COMMAND_ACK was not ACCEPTED, or no ACK at all
-     │    └── CommandTimeout            ... no ACK after every retry (also a LinkTimeout)
+     │    ├── CommandTimeout            ... no ACK after every retry (also a LinkTimeout)
+     │    └── NotReadyError             arming / a mode change still refused when the retry
+     │                                  timeout ran out; carries the vehicle's own STATUSTEXT
      ├── ParamError(name)               PARAM_VALUE never confirmed the read/write
      ├── ModeError(mode)                unknown mode name, or the HEARTBEAT never showed it
      └── MissionTransferError(result, phase, item_seq)
@@ -34,6 +36,7 @@ __all__ = [
     "MissionTransferTimeout",
     "MissionVerifyError",
     "ModeError",
+    "NotReadyError",
     "ParamError",
     "ProtocolError",
 ]
@@ -114,6 +117,40 @@ class CommandError(BridgeError):
 
 class CommandTimeout(CommandError, LinkTimeout):
     """No COMMAND_ACK after every retry."""
+
+
+class NotReadyError(CommandError):
+    """The vehicle kept refusing a command (FAILED / TEMPORARILY_REJECTED) until the timeout.
+
+    Parameters
+    ----------
+    command : int
+        The MAV_CMD (COMPONENT_ARM_DISARM, DO_SET_MODE).
+    result : int or None
+        MAV_RESULT of the last refusal (``None``: the last attempt got no ACK).
+    vehicle_text : str or None
+        The vehicle's own reason: the STATUSTEXTs of its last refusal ("Arm: Gyros
+        inconsistent", "Mode change to GUIDED failed: requires position"), joined by "; ".
+    waited_s : float
+        How long it was retried.
+    attempts : int
+        Commands sent.
+    ready : bool
+        Whether the vehicle's telemetry said its start-up was over (GPS fix, EKF position,
+        home) when it gave up: the refusal then is not a start-up wait but a check that
+        fails for good (a bad parameter, a mode that cannot arm).
+    """
+
+    def __init__(self, command: int, result: int | None, *, vehicle_text: str | None,
+                 waited_s: float, attempts: int, ready: bool = False, what: str = ""):
+        self.vehicle_text = vehicle_text
+        self.waited_s = waited_s
+        self.attempts = attempts
+        self.ready = ready
+        why = vehicle_text or "the vehicle sent no reason"
+        lead = f"{what}: " if what else ""
+        super().__init__(command, result, f"{lead}still refused after {waited_s:.1f} s and "
+                                          f"{attempts} attempts: {why}")
 
 
 class ParamError(BridgeError):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import itertools
 import logging
 from collections.abc import AsyncIterator, Iterable
 from typing import TYPE_CHECKING, Self
@@ -39,6 +40,8 @@ __all__ = ["MavLink", "SourceStats", "Subscription", "connect"]
 logger = logging.getLogger(__name__)
 
 _CLOSED = object()
+#: Signing link ids handed to links in this process (as mavutil does), so two links never share a stream.
+_LINK_IDS = itertools.count()
 
 
 class SourceStats:
@@ -166,13 +169,21 @@ class MavLink:
         Time source.
     name : str
         For log messages (usually the connection string).
+    signing_key : bytes or None
+        MAVLink2 signing key (32 bytes): sign everything we send, drop unsigned or badly
+        signed frames except RADIO_STATUS / RADIO (counts in :attr:`codec`).
+    signing_link_id : int or None
+        Signing link id; default: the next one of this process (0, 1, ... 255).
     """
 
     def __init__(self, transport: Transport, *, sysid: int = 255, compid: int = 190,
                  heartbeat_interval_s: float | None = 1.0, clock: Clock = SYSTEM_CLOCK,
-                 name: str = "link"):
+                 name: str = "link", signing_key: bytes | None = None,
+                 signing_link_id: int | None = None):
         self.transport = transport
-        self.codec = MavCodec(sysid, compid)
+        if signing_key is not None and signing_link_id is None:
+            signing_link_id = min(next(_LINK_IDS), 255)
+        self.codec = MavCodec(sysid, compid, signing_key=signing_key, link_id=signing_link_id or 0)
         self.sysid, self.compid = sysid, compid
         self.heartbeat_interval_s = heartbeat_interval_s
         self.clock = clock
@@ -187,6 +198,7 @@ class MavLink:
         self.received = 0
         #: Smoothed round-trip time learned by the mission transfers (``None`` until one ran).
         self.rtt_hint_s: float | None = None
+        self._dropped_noted: tuple[dict[str, int], float] = ({}, -float("inf"))
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> MavLink:
@@ -324,6 +336,32 @@ class MavLink:
             who = "a vehicle" if sysid is None else f"vehicle sysid {sysid}"
             raise LinkTimeout(f"{self.name}: no HEARTBEAT from {who} in {timeout:.1f} s") from None
 
+    @property
+    def frame_stats(self) -> dict[str, int]:
+        """Frames received and dropped: ``received``, ``bad_crc`` (bad CRC / length / garbage),
+        ``unknown_id`` and ``rejected_unsigned`` (signing rules)."""
+        c = self.codec
+        return {"received": self.received, "bad_crc": c.bad_frames, "unknown_id": c.unknown_frames,
+                "rejected_unsigned": c.rejected_frames}
+
+    def dropped_frames_note(self, every_s: float = 10.0) -> str | None:
+        """A line for the operator when frames were dropped since the last one (at most every ``every_s``).
+
+        Returns e.g. ``"dropped frames so far: 4 with a bad CRC, 1 of unknown message ids"``,
+        or ``None`` when nothing new was dropped or the last line is more recent than ``every_s``.
+        """
+        stats = self.frame_stats
+        dropped = {k: stats[k] for k in ("bad_crc", "unknown_id", "rejected_unsigned")}
+        last, at = self._dropped_noted
+        now = self.clock.monotonic()
+        if not any(dropped.values()) or dropped == last or now - at < every_s:
+            return None
+        self._dropped_noted = (dropped, now)
+        what = {"bad_crc": "with a bad CRC", "unknown_id": "of unknown message ids",
+                "rejected_unsigned": "unsigned or badly signed (signing key mismatch?)"}
+        parts = [f"{n} {what[k]}" for k, n in dropped.items() if n]
+        return "dropped frames so far: " + ", ".join(parts)
+
     def loss_pct(self, sysid: int | None = None) -> float:
         """Estimated inbound loss (%) over all sources, or those of ``sysid``."""
         stats = [s for (sy, _), s in self.sources.items() if sysid is None or sy == sysid]
@@ -335,7 +373,8 @@ class MavLink:
 async def connect(url: str, *, sysid: int = 255, compid: int = 190,
                   heartbeat_interval_s: float | None = 1.0, connect_timeout_s: float = 5.0,
                   faults: FaultParams | None = None, fault_rng: int | None = None,
-                  clock: Clock = SYSTEM_CLOCK) -> MavLink:
+                  clock: Clock = SYSTEM_CLOCK, signing_key: bytes | None = None,
+                  signing_link_id: int | None = None) -> MavLink:
     """Open a link from a connection string and start its tasks.
 
     Parameters
@@ -353,6 +392,12 @@ async def connect(url: str, *, sysid: int = 255, compid: int = 190,
         Wrap the transport in a :class:`~autopilot_bridge.faults.FaultyTransport` (tests).
     fault_rng : int or None
         Seed for the fault model.
+    signing_key : bytes or None
+        MAVLink2 signing key (32 bytes, e.g. from
+        :func:`autopilot_bridge.signing.load_key_file`): every frame is signed and unsigned
+        frames are dropped (RADIO_STATUS / RADIO excepted). Never logged.
+    signing_link_id : int or None
+        Signing link id (default: the next one of this process).
 
     Returns
     -------
@@ -363,5 +408,6 @@ async def connect(url: str, *, sysid: int = 255, compid: int = 190,
     if faults is not None:
         transport = FaultyTransport(transport, faults, rng=fault_rng)
     link = MavLink(transport, sysid=sysid, compid=compid,
-                   heartbeat_interval_s=heartbeat_interval_s, clock=clock, name=url)
+                   heartbeat_interval_s=heartbeat_interval_s, clock=clock, name=url,
+                   signing_key=signing_key, signing_link_id=signing_link_id)
     return await link.start()

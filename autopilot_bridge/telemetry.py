@@ -1,4 +1,12 @@
-"""Telemetry snapshot of a vehicle, updated from its messages (pure, no I/O)."""
+"""Telemetry snapshot of a vehicle, updated from its messages (pure, no I/O).
+
+Besides position and attitude the snapshot carries what says whether an ArduPilot
+vehicle is ready to arm (see :mod:`autopilot_bridge.readiness`): GPS_RAW_INT fix,
+EKF_STATUS_REPORT flags, the SYS_STATUS sensor bits (``MAV_SYS_STATUS_PREARM_CHECK``),
+HOME_POSITION, and the vehicle's last "PreArm:"/"Arm:" and mode-change STATUSTEXTs.
+GLOBAL_POSITION_INT with lat = lon = 0 is ArduPilot's "no location yet" (before the
+GPS fix): the position stays NaN until a real one arrives.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +16,15 @@ import math
 from autopilot_bridge.codec import Message
 from autopilot_bridge.modes import mode_name
 
-__all__ = ["TelemetryTracker", "VehicleState", "kind_of_mav_type"]
+__all__ = ["ARM_TEXT_PREFIXES", "MODE_TEXT_PREFIXES", "SENSOR_PREARM_CHECK", "TelemetryTracker",
+           "VehicleState", "kind_of_mav_type", "statustext"]
+
+#: SYS_STATUS sensor bit of the pre-arm checks (MAV_SYS_STATUS_PREARM_CHECK).
+SENSOR_PREARM_CHECK = 0x10000000
+#: STATUSTEXT prefixes of ArduPilot's arming reports (AP_Arming::check_failed).
+ARM_TEXT_PREFIXES = ("PreArm:", "Arm:")
+#: STATUSTEXT starts of ArduPilot's mode-change refusals (Copter mode_change_failed, Rover).
+MODE_TEXT_PREFIXES = ("Mode change to", "Flight mode change failed", "No Mission", "Auto:")
 
 _COPTER_TYPES = {2, 3, 4, 13, 14, 15, 29, 35}
 _ROVER_TYPES = {10, 11}
@@ -54,6 +70,17 @@ class VehicleState:
     battery_pct: float = math.nan
     mission_seq: int = -1
     mission_total: int = -1
+    ekf_flags: int = -1
+    sensors_present: int = -1
+    sensors_enabled: int = -1
+    sensors_health: int = -1
+    prearm_ok: bool | None = None
+    home_set: bool = False
+    home_lat_deg: float = math.nan
+    home_lon_deg: float = math.nan
+    home_alt_msl_m: float = math.nan
+    last_arm_text: str | None = None
+    last_mode_text: str | None = None
     last_heartbeat_age_s: float = math.inf
     link_loss_pct: float = 0.0
 
@@ -94,9 +121,13 @@ class TelemetryTracker:
                            armed=bool(m.base_mode & 128), system_status=int(m.system_status))
 
     def _global_position_int(self, m: Message, now: float) -> None:
+        heading = math.nan if m.hdg == 65535 else m.hdg / 100.0
+        if m.lat == 0 and m.lon == 0:  # ArduPilot before its first location: not a position
+            self.fields.update(lat_deg=math.nan, lon_deg=math.nan, alt_msl_m=math.nan,
+                               alt_rel_m=m.relative_alt / 1000.0, heading_deg=heading)
+            return
         self.fields.update(lat_deg=m.lat * 1e-7, lon_deg=m.lon * 1e-7, alt_msl_m=m.alt / 1000.0,
-                           alt_rel_m=m.relative_alt / 1000.0,
-                           heading_deg=math.nan if m.hdg == 65535 else m.hdg / 100.0)
+                           alt_rel_m=m.relative_alt / 1000.0, heading_deg=heading)
 
     def _attitude(self, m: Message, now: float) -> None:
         self.fields.update(roll_deg=math.degrees(m.roll), pitch_deg=math.degrees(m.pitch),
@@ -111,6 +142,26 @@ class TelemetryTracker:
     def _sys_status(self, m: Message, now: float) -> None:
         if m.battery_remaining >= 0:
             self.fields["battery_pct"] = float(m.battery_remaining)
+        present = int(m.onboard_control_sensors_present)
+        enabled = int(m.onboard_control_sensors_enabled)
+        health = int(m.onboard_control_sensors_health)
+        prearm = bool(health & SENSOR_PREARM_CHECK) if present & SENSOR_PREARM_CHECK else None
+        self.fields.update(sensors_present=present, sensors_enabled=enabled, sensors_health=health,
+                           prearm_ok=prearm)
+
+    def _ekf_status_report(self, m: Message, now: float) -> None:
+        self.fields["ekf_flags"] = int(m.flags)
+
+    def _home_position(self, m: Message, now: float) -> None:
+        self.fields.update(home_set=True, home_lat_deg=m.latitude * 1e-7,
+                           home_lon_deg=m.longitude * 1e-7, home_alt_msl_m=m.altitude / 1000.0)
+
+    def _statustext(self, m: Message, now: float) -> None:
+        text = statustext(m)
+        if text.startswith(ARM_TEXT_PREFIXES):
+            self.fields["last_arm_text"] = text
+        elif text.startswith(MODE_TEXT_PREFIXES):
+            self.fields["last_mode_text"] = text
 
     def _battery_status(self, m: Message, now: float) -> None:
         if m.battery_remaining >= 0:
@@ -121,3 +172,11 @@ class TelemetryTracker:
         total = int(getattr(m, "total", 65535))
         if total != 65535:                          # UINT16_MAX: not reported
             self.fields["mission_total"] = total
+
+
+def statustext(m: Message) -> str:
+    """The text of a STATUSTEXT as a str (pymavlink may hand bytes or a NUL-padded str)."""
+    raw = m.text
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", errors="replace")
+    return str(raw).split("\0", 1)[0].strip()

@@ -13,6 +13,7 @@ from collections.abc import AsyncIterator, Sequence
 from typing import TYPE_CHECKING
 
 from autopilot_bridge import mission_transfer as mt
+from autopilot_bridge import readiness
 from autopilot_bridge.codec import Message, message, msg_id
 from autopilot_bridge.command import send_command
 from autopilot_bridge.errors import (
@@ -41,21 +42,29 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 #: ArduPilot's magic param2 values (``GCS.h``): 2989 force-arms, 21196 force-disarms.
-FORCE_ARM_MAGIC = 2989.0
+FORCE_ARM_MAGIC = readiness.FORCE_ARM_MAGIC
 FORCE_DISARM_MAGIC = 21196.0
 #: SET_POSITION_TARGET_GLOBAL_INT type_mask: position only (ignore vel, acc, yaw, yaw rate).
 POSITION_ONLY_MASK = 0x0FF8
 
-#: Legacy REQUEST_DATA_STREAM stream carrying each message (ArduCopter GCS_Mavlink.cpp).
+#: Legacy REQUEST_DATA_STREAM stream carrying each message (``STREAM_*_msgs`` in ArduCopter
+#: and Rover GCS_Mavlink.cpp): EXTENDED_STATUS (2) = SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT,
+#: NAV_CONTROLLER_OUTPUT, POSITION_TARGET_GLOBAL_INT; EXTRA3 (12) = SYSTEM_TIME,
+#: BATTERY_STATUS, EKF_STATUS_REPORT, VIBRATION. HOME_POSITION is in no stream.
 STREAM_OF_MESSAGE = {
     "SYS_STATUS": 2, "GPS_RAW_INT": 2, "MISSION_CURRENT": 2, "NAV_CONTROLLER_OUTPUT": 2,
     "POSITION_TARGET_GLOBAL_INT": 2, "GLOBAL_POSITION_INT": 6, "LOCAL_POSITION_NED": 6,
-    "ATTITUDE": 10, "VFR_HUD": 11, "RAW_IMU": 1, "RC_CHANNELS": 3, "BATTERY_STATUS": 2,
+    "ATTITUDE": 10, "VFR_HUD": 11, "RAW_IMU": 1, "RC_CHANNELS": 3, "BATTERY_STATUS": 12,
+    "SYSTEM_TIME": 12, "EKF_STATUS_REPORT": 12, "VIBRATION": 12,
 }
 
-#: Messages :meth:`Vehicle.request_telemetry` asks for.
-TELEMETRY_MESSAGES = ("GLOBAL_POSITION_INT", "ATTITUDE", "GPS_RAW_INT", "SYS_STATUS",
-                      "VFR_HUD", "MISSION_CURRENT")
+#: Messages :meth:`Vehicle.request_telemetry` asks for (name -> highest rate in Hz, or None
+#: for the requested rate): position/attitude, readiness (SYS_STATUS, GPS_RAW_INT,
+#: EKF_STATUS_REPORT, HOME_POSITION) and mission progress.
+TELEMETRY_MESSAGES: dict[str, float | None] = {
+    "GLOBAL_POSITION_INT": None, "ATTITUDE": None, "GPS_RAW_INT": None, "SYS_STATUS": None,
+    "VFR_HUD": None, "MISSION_CURRENT": None, "EKF_STATUS_REPORT": 2.0, "HOME_POSITION": 0.5,
+}
 
 
 class Vehicle:
@@ -145,38 +154,61 @@ class Vehicle:
                 return pred(self._tm.fields)
         return True
 
-    async def set_mode(self, name: str, *, timeout: float = 5.0) -> None:
+    async def set_mode(self, name: str, *, timeout: float = 5.0,
+                       on_wait: readiness.OnWait | None = None) -> None:
         """Switch mode by name (ArduCopter/Rover tables), confirmed by HEARTBEAT.custom_mode.
 
-        Uses COMMAND_LONG DO_SET_MODE, falling back to SET_MODE when unsupported.
+        Uses COMMAND_LONG DO_SET_MODE (SET_MODE when unsupported); a refusal
+        (MAV_RESULT_FAILED / TEMPORARILY_REJECTED) is retried with backoff for up to
+        ``timeout`` seconds (:func:`autopilot_bridge.readiness.change_mode`).
 
         Raises
         ------
         ModeError
             Unknown name, or the HEARTBEAT never showed the mode.
+        NotReadyError
+            Still refused after ``timeout``; names the vehicle's STATUSTEXT.
         CommandError
-            The vehicle refused the mode (MAV_RESULT_FAILED).
+            Refused for good (DENIED).
         """
         try:
             number = mode_number(self.kind, name)
         except ValueError as exc:
             raise ModeError(name, str(exc)) from None
-        try:
-            await self.command_long(MavCmd.DO_SET_MODE, 1, number)
-        except CommandError as exc:
-            if not isinstance(exc, CommandTimeout) and exc.result != MavResult.UNSUPPORTED:
-                raise
-            await self.link.send(message("SET_MODE", target_system=self.sysid, base_mode=1,
-                                         custom_mode=number))
-        if not await self._wait_heartbeat(lambda f: f.get("custom_mode") == number, timeout):
-            raise ModeError(name, f"HEARTBEAT did not show custom_mode {number} in {timeout} s")
+        await readiness.change_mode(self, name, number, timeout_s=timeout, on_wait=on_wait)
 
-    async def arm(self, *, force: bool = False, timeout: float = 5.0) -> None:
-        """Arm (``force`` sends ArduPilot's 2989 to skip pre-arm checks); confirmed by HEARTBEAT."""
-        await self.command_long(MavCmd.COMPONENT_ARM_DISARM, 1,
-                                FORCE_ARM_MAGIC if force else 0)
-        if not await self._wait_heartbeat(lambda f: f.get("armed") is True, timeout):
-            raise CommandError(MavCmd.COMPONENT_ARM_DISARM, None, "HEARTBEAT never showed armed")
+    async def arm(self, *, force: bool = False, timeout: float = 5.0,
+                  on_wait: readiness.OnWait | None = None) -> None:
+        """Arm (``force`` sends ArduPilot's 2989 to skip pre-arm checks); confirmed by HEARTBEAT.
+
+        Refusals are retried for up to ``timeout`` seconds; see :meth:`arm_when_ready`
+        for the long wait after a boot.
+        """
+        await readiness.arm_when_ready(self, timeout_s=timeout, force=force, on_wait=on_wait)
+
+    async def arm_when_ready(self, *, timeout_s: float = 120.0, force: bool = False,
+                             on_wait: readiness.OnWait | None = None) -> None:
+        """Arm as soon as the vehicle lets it: retry refusals with backoff until ``timeout_s``.
+
+        ``on_wait(reason)`` is called (sync or async) whenever the reason changes, e.g.
+        "Arm: Gyros inconsistent" then "Arm: Need Position Estimate".
+
+        Raises
+        ------
+        NotReadyError
+            Still refused after ``timeout_s``; ``.vehicle_text`` is the vehicle's reason.
+        """
+        await readiness.arm_when_ready(self, timeout_s=timeout_s, force=force, on_wait=on_wait)
+
+    async def wait_ready(self, *, timeout_s: float,
+                         on_wait: readiness.OnWait | None = None) -> readiness.Readiness:
+        """Wait until telemetry shows GPS fix, EKF position, home and passing pre-arm checks."""
+        return await readiness.wait_ready(self, timeout_s=timeout_s, on_wait=on_wait)
+
+    @property
+    def readiness(self) -> readiness.Readiness:
+        """GPS fix, EKF flags, pre-arm bit, home and the last "PreArm:"/"Arm:" text."""
+        return readiness.readiness_of(self.state)
 
     async def disarm(self, *, force: bool = False, timeout: float = 5.0) -> None:
         """Disarm (``force`` sends 21196); confirmed by HEARTBEAT."""
@@ -218,16 +250,24 @@ class Vehicle:
             return "interval"
         except (CommandError, CommandTimeout) as exc:
             logger.info("SET_MESSAGE_INTERVAL %s: %s; using REQUEST_DATA_STREAM", name, exc)
+        stream = STREAM_OF_MESSAGE.get(name)
+        if stream is None:  # in no stream: ask for it once (REQUEST_DATA_STREAM 0 would be ALL)
+            try:
+                await self.command_long(MavCmd.REQUEST_MESSAGE, msg_id(name), retries=1,
+                                        timeout_s=0.7)
+            except (CommandError, CommandTimeout) as exc:
+                logger.info("REQUEST_MESSAGE %s: %s", name, exc)
+            return "once"
         await self.link.send(message(
             "REQUEST_DATA_STREAM", target_system=self.sysid, target_component=self.compid,
-            req_stream_id=STREAM_OF_MESSAGE.get(name, 0), req_message_rate=round(rate_hz),
+            req_stream_id=stream, req_message_rate=max(1, round(rate_hz)) if rate_hz > 0 else 0,
             start_stop=1 if rate_hz > 0 else 0))
         return "stream"
 
     async def request_telemetry(self, rate_hz: float = 4.0) -> None:
-        """Ask for the messages behind :attr:`state` at ``rate_hz``."""
-        for name in TELEMETRY_MESSAGES:
-            await self.set_message_rate(name, rate_hz)
+        """Ask for the messages behind :attr:`state` and :attr:`readiness` at ``rate_hz``."""
+        for name, cap in TELEMETRY_MESSAGES.items():
+            await self.set_message_rate(name, rate_hz if cap is None else min(rate_hz, cap))
 
     # -- parameters -----------------------------------------------------------------------
     async def get_param(self, name: str, *, timeout_s: float = 1.0, retries: int = 3) -> float:

@@ -76,7 +76,12 @@ class Settings:
     fly_survey, drive_rover : bool
         Upload *and start* the missions (False: upload only, the operator starts them).
     api_host, api_port : str, int
-        Status API (port 0 = any free port).
+        Status API (port 0 = any free port). Loopback by default.
+    api_cors_origins : tuple of str
+        Browser origins allowed to call the API (none: no CORS headers).
+    signing_key_file : pathlib.Path or None
+        MAVLink2 signing key for both vehicle links (64 hex digits or a passphrase, mode
+        0600; see docs/security.md). None: links are not signed.
     poll_interval_s : float
         Images folder polling period.
     telemetry_interval_s : float
@@ -85,10 +90,22 @@ class Settings:
         Rewrite mosaic/roads outputs (and replan the route) after this many new frames.
     outputs_min_interval_s : float
         ... but not more often than this (and this long after the last frame when frames stop).
+    outputs_files_interval_s : float
+        Between those updates only the road snapshot for routing is taken; the files (a full
+        re-render) are written at most this often, and once frames stop arriving.
     replan_min_interval_s : float
         Minimum time between two route replans.
     connect_timeout_s, retry_delay_s : float
         Vehicle link: wait for the first HEARTBEAT; delay before reconnecting.
+    arm_timeout_s : float
+        How long a vehicle start waits for the autopilot to accept arming and the mode changes
+        (its EKF takes tens of seconds after a boot); then the start fails with its reason.
+    flight_replans_max : int or None
+        How many times the aircraft may be sent out again from the rover when the goal is not
+        reachable on the map (battery, airspace); None: no limit.
+    revisit_max : int
+        Flight replans may send the aircraft back to a road stretch whose passability is still
+        unknown at most this many times.
     seed : int
         Randomness of the planners (``np.random.default_rng(seed)``).
     """
@@ -114,13 +131,19 @@ class Settings:
     drive_rover: bool = True
     api_host: str = "127.0.0.1"
     api_port: int = 8080
+    api_cors_origins: tuple[str, ...] = ()
+    signing_key_file: pathlib.Path | None = None
     poll_interval_s: float = 0.5
     telemetry_interval_s: float = 0.5
     outputs_every_frames: int = 5
     outputs_min_interval_s: float = 5.0
+    outputs_files_interval_s: float = 30.0
     replan_min_interval_s: float = 5.0
     connect_timeout_s: float = 15.0
     retry_delay_s: float = 2.0
+    arm_timeout_s: float = 120.0
+    flight_replans_max: int | None = None
+    revisit_max: int = 2
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -138,13 +161,15 @@ class Settings:
         if self.route_planner not in ("rrt", "astar", "thesis-rrt"):
             raise SettingsError("route_planner", f"expected rrt, astar or thesis-rrt, got {self.route_planner!r}")
         positive = ("outputs_min_interval_s", "route_snap_m", "survey_alt_m", "survey_speed_m_s", "poll_interval_s",
-                    "telemetry_interval_s", "connect_timeout_s")
+                    "telemetry_interval_s", "connect_timeout_s", "arm_timeout_s")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise SettingsError(name, f"must be > 0, got {getattr(self, name)}")
         for name in ("replan_min_interval_s", "retry_delay_s"):
             if getattr(self, name) < 0:
                 raise SettingsError(name, f"must be >= 0, got {getattr(self, name)}")
+        if self.flight_replans_max is not None and self.flight_replans_max < 0:
+            raise SettingsError("flight_replans_max", f"must be >= 0 or null, got {self.flight_replans_max}")
         if self.outputs_every_frames < 1:
             raise SettingsError("outputs_every_frames", f"must be >= 1, got {self.outputs_every_frames}")
         if not 0 <= self.api_port <= 65535:
@@ -173,7 +198,7 @@ class Settings:
             raise SettingsError(unknown[0], f"unknown setting (known: {', '.join(sorted(names))})", source)
         values = dict(data)
         if base_dir is not None:
-            for key in ("out_dir", "images_dir", "prior_roads"):
+            for key in ("out_dir", "images_dir", "prior_roads", "signing_key_file"):
                 if isinstance(values.get(key), str) and not os.path.isabs(values[key]):
                     values[key] = str(base_dir / values[key])
         try:
@@ -266,6 +291,10 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
         if not isinstance(value, str) or not value:
             raise SettingsError(name, f"expected a non-empty string, got {value!r}")
         return value
+    if typing.get_origin(base) is tuple and typing.get_args(base)[-1] is Ellipsis:
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
+            raise SettingsError(name, f"expected a list of non-empty strings, got {value!r}")
+        return tuple(value)
     if typing.get_origin(base) is tuple:
         if (not isinstance(value, (list, tuple)) or len(value) != 2
                 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):

@@ -170,6 +170,18 @@ class PipelineStatus:
         Length of detected passable road.
     route_status : str
         "idle" | "planning" | "ok" | "uploaded" | "unreachable" | "failed" | ...
+    stretches : mapping of str to int
+        Prior road stretches per passability state ("passable", "blocked", "unknown", "unseen").
+    stretch_km : mapping of str to float
+        Kilometres of prior road per state.
+    map_frames, route_frames : int
+        Frames in the latest road map; frames in the map the current route was planned on (the
+        route is up to date when they are equal).
+    images_pending : int
+        Images written by the camera (CAMERA_FEEDBACK or files in the folder) not yet processed.
+    skipped_redundant : int
+        Images not placed because placed frames already covered their footprint (the imagery
+        stage shed load while behind); not counted in ``images_ingested``.
     """
 
     survey_status: str = "idle"
@@ -184,9 +196,17 @@ class PipelineStatus:
     route_reason: str | None = None
     replans: int = 0
     last_error: str | None = None
+    stretches: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    stretch_km: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    images_pending: int = 0
+    skipped_redundant: int = 0
+    map_frames: int = 0
+    route_frames: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "images_rejected", _frozen_map(self.images_rejected))
+        object.__setattr__(self, "stretches", _frozen_map(self.stretches))
+        object.__setattr__(self, "stretch_km", _frozen_map(self.stretch_km))
 
     @property
     def images_rejected_total(self) -> int:

@@ -42,9 +42,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--world", default=None, metavar="DIR", help="world folder (sitl world --out)")
     p.add_argument("--images", default=None, metavar="OUT", help="write a JPEG per picture here")
     p.add_argument("--gps-warmup", type=float, default=4.0, help="simulated s before the 3-D fix")
+    p.add_argument("--ekf-gps", type=float, default=10.0, metavar="S",
+                   help="simulated s of good GPS EKF3 waits for before it uses GPS (ArduPilot: 10; "
+                        "plus 0-6 s seeded jitter unless 0)")
     p.add_argument("--gps-noise", type=float, default=None, metavar="M", help="SIM_GPS_NOISE (m)")
     p.add_argument("--wind", default=None, metavar="SPD,DIR", help="SIM_WIND_SPD (m/s), SIM_WIND_DIR (deg from)")
     p.add_argument("--bind", default="0.0.0.0", help="address the TCP ports listen on")
+    p.add_argument("--signing-key-file", default=None, metavar="FILE",
+                   help="MAVLink2 signing key (64 hex digits or a passphrase; mode 0600): sign every frame "
+                        "and drop unsigned ones except on SERIAL0 and RADIO_STATUS, as ArduPilot does")
     p.add_argument("--log-level", default="WARNING", help="logging level (INFO shows STATUSTEXT)")
     return p
 
@@ -80,6 +86,8 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         v = getattr(args, name)
         if not 0.0 <= v <= 1.0:
             raise ValueError(f"--{name}: probability must be in [0, 1], got {v}")
+    if args.ekf_gps < 0:
+        raise ValueError(f"--ekf-gps must be >= 0, got {args.ekf_gps}")
     if args.speedup <= 0:
         raise ValueError(f"--speedup must be > 0, got {args.speedup}")
     if bool(args.world) != bool(args.images):
@@ -92,8 +100,8 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         defaults=tuple(f for f in args.defaults.split(",") if f), sysid=args.sysid, seed=args.seed,
         faults=FaultParams(args.loss, args.dup, args.reorder, args.delay_ms, args.jitter_ms),
         udp_out=tuple(_udp_out(s) for s in args.out), world_dir=args.world, images_dir=args.images,
-        gps_warmup_s=args.gps_warmup, gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
-        bind_host=args.bind)
+        gps_warmup_s=args.gps_warmup, ekf_gps_s=args.ekf_gps, gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
+        bind_host=args.bind, signing_key_file=args.signing_key_file)
 
 
 def _join_negative_values(argv: list[str]) -> list[str]:

@@ -5,14 +5,16 @@ for each received message (with the channel it came from) and
 :meth:`Autopilot.step` with simulated time; whatever the autopilot wants to
 send is collected in :attr:`Autopilot.outbox` as ``(channel | None, message)``
 pairs (``None`` = every channel), which the link layer packs and writes.
+
+Per-link state (:class:`~sitl.ap_channel.Channel`), message streams and the parameter
+protocol live in :mod:`sitl.ap_channel` (:class:`~sitl.ap_channel.ChannelServices`, which
+:class:`Autopilot` inherits); their names are re-exported here.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
-import math
-from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -21,18 +23,32 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl import commands, modes
 from sitl.ap_camera import Shot, TriggerCamera
-from sitl.mission import (FENCE, MAX_FENCE_ITEMS, MAX_RALLY_ITEMS, MISSION, RALLY, ItemProtocol,
-                          ItemStore, Item, WaypointStore, item_from_msg)
+from sitl.ap_channel import (
+    HEARTBEAT_INTERVAL_S,  # noqa: F401 - public, re-exported
+    PARAMS_PER_STEP,  # noqa: F401 - public, re-exported
+    SEV_INFO,  # noqa: F401 - public, re-exported
+    SEV_WARNING,  # noqa: F401 - public, re-exported
+    VERSION_TEXT,  # noqa: F401 - public, re-exported
+    Channel,
+    ChannelServices,
+)
+from sitl.mission import (
+    FENCE,
+    MAX_FENCE_ITEMS,
+    MAX_RALLY_ITEMS,
+    MISSION,
+    RALLY,
+    Item,
+    ItemProtocol,
+    ItemStore,
+    WaypointStore,
+    item_from_msg,
+)
 from sitl.params import ParamTable
-from sitl.telemetry import MSG_STREAM, STREAMS, Telemetry
+from sitl.telemetry import Telemetry
 from sitl.vehicle import VehicleSim
 
 logger = logging.getLogger(__name__)
-
-SEV_WARNING, SEV_INFO = 4, 6
-PARAMS_PER_STEP = 20
-HEARTBEAT_INTERVAL_S = 1.0
-VERSION_TEXT = {"copter": "ArduCopter V4.5.7 (sitl.py)", "rover": "ArduRover V4.5.7 (sitl.py)"}
 
 
 @dataclasses.dataclass
@@ -50,51 +66,7 @@ class CameraEvent:
     yaw_deg: float
 
 
-class Channel:
-    """Per-link state: ArduPilot's GCS_MAVLINK channel (stream intervals, param queue)."""
-
-    def __init__(self, index: int, params: ParamTable) -> None:
-        self.index = index
-        self.params = params
-        self.active = False
-        self.intervals: dict[int, float] = {}
-        self.next_due: dict[int, float] = {}
-        self.param_queue: deque[int] = deque()
-        self.init_intervals()
-
-    def stream_rate(self, stream_id: int) -> float:
-        """Rate (Hz) of a stream from ``SRn_*``."""
-        suffix = STREAMS[stream_id][0]
-        name = f"SR{min(self.index, 3)}_{suffix}"
-        return self.params.get(name) if name in self.params else 0.0
-
-    def default_interval(self, msgid: int) -> float:
-        """Default interval (s) of a message; 0 = not sent."""
-        if msgid == 0:
-            return HEARTBEAT_INTERVAL_S
-        sid = MSG_STREAM.get(msgid)
-        if sid is None:
-            return 0.0
-        rate = self.stream_rate(sid)
-        return 1.0 / rate if rate > 0 else 0.0
-
-    def init_intervals(self) -> None:
-        """Reset every message interval to its stream default (boot)."""
-        self.intervals = {0: HEARTBEAT_INTERVAL_S}
-        for mid in MSG_STREAM:
-            self.intervals[mid] = self.default_interval(mid)
-        self.next_due.clear()
-
-    def set_stream(self, stream_id: int, rate_hz: float) -> None:
-        """REQUEST_DATA_STREAM for one stream: store SRn_* and reset its messages' intervals."""
-        suffix = STREAMS[stream_id][0]
-        self.params.set_internal(f"SR{min(self.index, 3)}_{suffix}", rate_hz)
-        for mid in STREAMS[stream_id][1]:
-            self.intervals[mid] = 1.0 / rate_hz if rate_hz > 0 else 0.0
-            self.next_due.pop(mid, None)
-
-
-class Autopilot:
+class Autopilot(ChannelServices):
     """Simulated ArduPilot flight controller (copter or rover).
 
     Parameters
@@ -113,12 +85,14 @@ class Autopilot:
         Simulated UNIX time at simulated time 0 (GPS time base).
     on_camera : callable, optional
         Called with a :class:`CameraEvent` for each picture.
+    gps_warmup_s, ekf_gps_s : float
+        Boot: seconds to the GPS fix, and of good GPS EKF3 waits for (:mod:`sitl.prearm`).
     """
 
     def __init__(self, kind: str, params: ParamTable, home: tuple[float, float, float, float], *,
                  seed: int = 0, n_channels: int = 4, epoch_unix_s: float = 1767225600.0,
                  on_camera: Callable[[CameraEvent], None] | None = None,
-                 gps_warmup_s: float = 4.0) -> None:
+                 gps_warmup_s: float = 4.0, ekf_gps_s: float = 10.0) -> None:
         self.kind = kind
         self.params = params
         self.now = 0.0
@@ -129,7 +103,8 @@ class Autopilot:
         self.fault_drop_pct = 0.0
         self.reboot_requested = False
         self.rng = np.random.default_rng(seed)
-        self.sim = VehicleSim(kind, params, home, self.rng, self, gps_warmup_s=gps_warmup_s)
+        self.sim = VehicleSim(kind, params, home, self.rng, self, gps_warmup_s=gps_warmup_s,
+                              ekf_gps_s=ekf_gps_s)
         self.store = WaypointStore(self._home_item, self._can_clear)
         self.sim.store = self.store
         self.fence = ItemStore(FENCE, MAX_FENCE_ITEMS)
@@ -284,35 +259,6 @@ class Autopilot:
             self.sim.mission_changed()
         self._streams()
 
-    def _streams(self) -> None:
-        t = self.sim.time_boot_s
-        cache: dict[int, Any] = {}
-        for ch in self.channels:
-            if not ch.active:
-                continue
-            for mid, interval in ch.intervals.items():
-                if interval <= 0:
-                    continue
-                due = ch.next_due.get(mid)
-                if due is not None and t < due:
-                    continue
-                ch.next_due[mid] = t + interval if due is None or t - due > interval else due + interval
-                if mid not in cache:
-                    cache[mid] = self.telemetry.build(mid)
-                if cache[mid] is not None:
-                    self.send(ch.index, cache[mid])
-            for _ in range(min(PARAMS_PER_STEP, len(ch.param_queue))):
-                self._send_param(ch.index, ch.param_queue.popleft())
-
-    def set_channel_active(self, chan: int, active: bool) -> None:
-        """Mark a channel connected (streams run only on connected channels)."""
-        ch = self.channels[chan]
-        if active and not ch.active:
-            ch.next_due.clear()
-        ch.active = active
-        if not active:
-            ch.param_queue.clear()
-
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg: Any, chan: int) -> None:
         """Process one received MAVLink message from channel ``chan``."""
@@ -402,107 +348,6 @@ class Autopilot:
         if thr not in (0, 65535, 65534):
             self.sim.throttle_up = thr > 1100
 
-    # ------------------------------------------------------------------ streams
-    def _request_data_stream(self, msg: Any, chan: int) -> None:
-        if msg.start_stop == 0:
-            rate = 0.0
-        elif msg.start_stop == 1:
-            rate = float(msg.req_message_rate)
-        else:
-            return
-        ch = self.channels[chan]
-        sid = int(msg.req_stream_id)
-        if sid == 0:
-            for s in STREAMS:
-                ch.set_stream(s, rate)
-        elif sid in STREAMS:
-            ch.set_stream(sid, rate)
-
-    # ------------------------------------------------------------------ params
-    def _param_msg(self, index: int) -> Any | None:
-        p = self.params.by_index(index)
-        if p is None:
-            return None
-        return mavlink.MAVLink_param_value_message(p.name.encode(), p.value, p.ptype,
-                                                   len(self.params.visible()), index)
-
-    def _send_param(self, chan: int | None, index: int) -> None:
-        msg = self._param_msg(index)
-        if msg is not None:
-            self.send(chan, msg)
-
-    def _param_request_list(self, msg: Any, chan: int) -> None:
-        self.send_text_chan(SEV_INFO, VERSION_TEXT[self.kind], chan)
-        ch = self.channels[chan]
-        ch.param_queue.clear()
-        ch.param_queue.extend(range(len(self.params.visible())))
-
-    def _param_request_read(self, msg: Any, chan: int) -> None:
-        idx = int(msg.param_index)
-        if idx < 0:
-            name = _decode_name(msg.param_id)
-            found = self.params.lookup(name)
-            if found is None:
-                return
-            idx = found[0]
-        self._send_param(chan, idx)
-
-    def _param_set(self, msg: Any, chan: int) -> None:
-        name = _decode_name(msg.param_id)
-        value = float(msg.param_value)
-        if not math.isfinite(value):
-            return
-        p = self.params.set(name, value)
-        if p is None:
-            if name in ("MIS_TOTAL", "STAT_BOOTCNT"):
-                self.send_text_chan(SEV_WARNING, f"Param write denied ({name})", chan)
-            return
-        if name == "SIM_SPEEDUP":
-            logger.info("SIM_SPEEDUP set to %s", p.value)
-        found = self.params.lookup(name)
-        if found is not None:
-            self._send_param(None, found[0])
-
-    # ------------------------------------------------------------------ misc
-    def request_message(self, chan: int, msgid: int, param2: float = 0.0) -> bool:
-        """Send one message on request (MAV_CMD_REQUEST_MESSAGE); False if unknown."""
-        if msgid == 22:  # PARAM_VALUE by index
-            self._send_param(chan, int(param2))
-            return True
-        if msgid == 39 or msgid == 73:
-            return False
-        msg = self.telemetry.build(msgid)
-        if msgid not in self.telemetry.builders:
-            return False
-        if msg is not None:
-            self.send(chan, msg)
-        return True
-
-    def set_message_interval(self, chan: int, msgid: int, interval_us: float) -> bool:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (``GCS_MAVLINK::set_message_interval``)."""
-        if msgid not in self.telemetry.builders:
-            self.send_text_chan(SEV_INFO, f"No ap_message for mavlink id ({msgid})", chan)
-            return False
-        ch = self.channels[chan]
-        if interval_us == -1:
-            interval = 0.0
-        elif interval_us == 0:
-            interval = ch.default_interval(msgid)
-        elif interval_us < 1000:
-            interval = 0.001
-        elif interval_us > 60e6:
-            interval = 60.0
-        else:
-            interval = interval_us / 1e6
-        ch.intervals[msgid] = interval
-        ch.next_due.pop(msgid, None)
-        return True
-
-    def message_interval_us(self, chan: int, msgid: int) -> int:
-        """Current interval (µs) of a message on a channel (-1 if off)."""
-        iv = self.channels[chan].intervals.get(msgid, 0.0)
-        return int(iv * 1e6) if iv > 0 else -1
-
 
 class _UnsupportedProto:
     """Answers every mission-protocol message of an unknown mission_type with UNSUPPORTED."""
@@ -516,10 +361,3 @@ class _UnsupportedProto:
 
     handle_count = handle_request_list = handle_write_partial = handle_item = _nack
     handle_request = handle_clear_all = _nack
-
-
-def _decode_name(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).split("\0", 1)[0].strip().upper()
-

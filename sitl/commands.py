@@ -118,9 +118,12 @@ def _change_speed(ap: Autopilot, chan: int, c: Cmd) -> int:
 
 
 def _mission_start(ap: Autopilot, chan: int, c: Cmd) -> int:
+    """MAV_CMD_MISSION_START (``handle_MAV_CMD_MISSION_START``): AUTO, and copter auto-arms."""
     s = ap.sim
+    if c.p1 != 0 or c.p2 != 0:  # first/last item: not supported by ArduPilot
+        return DENIED
     if ap.kind == modes.COPTER:
-        if not s.armed or not s.set_mode(3):
+        if not s.set_mode(3):
             return FAILED
         s.auto_armed = True
         if not s.mission_running():

@@ -4,6 +4,8 @@ Every link is a channel of the :class:`~sitl.autopilot.Autopilot`. Each TCP
 port accepts any number of clients; all clients of a port share the channel
 (they all receive its messages). Outgoing frames are packed with the
 channel's own sequence numbers (MAVLink2, sysid = SYSID_THISMAV, compid 1).
+With signing set up (:mod:`sitl.signing`) outgoing frames are signed and
+incoming ones pass ArduPilot's signing rules before the vehicle sees them.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.faults import FaultInjector, FaultParams
+from sitl.signing import Signing
 
 logger = logging.getLogger(__name__)
 
@@ -35,6 +38,7 @@ class ChannelIO:
         self.out_faults = FaultInjector(faults, seed * 1000 + 2 * index)
         self.in_faults = FaultInjector(faults, seed * 1000 + 2 * index + 1)
         self.always_active = False
+        self.signing: Signing | None = None
 
     @property
     def active(self) -> bool:
@@ -44,7 +48,11 @@ class ChannelIO:
     def pack(self, msg: Any, sysid: int) -> bytes:
         """Pack ``msg`` with this channel's sequence number."""
         self.encoder.srcSystem = sysid
+        if self.signing is not None:
+            self.signing.prepare(self.encoder, self.index)
         buf = msg.pack(self.encoder)
+        if self.signing is not None:
+            self.signing.after_pack(self.encoder)
         self.encoder.seq = (self.encoder.seq + 1) % 256
         return bytes(buf)
 
@@ -109,6 +117,8 @@ def feed_bytes(parser: Any, data: bytes, chan: ChannelIO, deliver: Deliver) -> N
     for msg in msgs:
         if msg.get_type() == "BAD_DATA":
             continue
+        if chan.signing is not None and not chan.signing.accept(msg, chan.index):
+            continue
         for delay in chan.in_faults.plan():
             if delay <= 0:
                 deliver(msg, chan.index)
@@ -151,7 +161,7 @@ class Links:
 
     def __init__(self, tcp_ports: list[int], udp_out: list[tuple[str, int]], faults: FaultParams,
                  seed: int, deliver: Deliver, on_change: Callable[[], None],
-                 bind_host: str = "0.0.0.0") -> None:
+                 bind_host: str = "0.0.0.0", signing: Signing | None = None) -> None:
         self.tcp_ports = tcp_ports
         self.udp_out = udp_out
         self.deliver = deliver
@@ -160,6 +170,8 @@ class Links:
         names = [f"SERIAL{i} tcp:{p}" for i, p in enumerate(tcp_ports)]
         names += [f"udpout:{h}:{p}" for h, p in udp_out]
         self.channels = [ChannelIO(i, n, faults, seed) for i, n in enumerate(names)]
+        for ch in self.channels:
+            ch.signing = signing
         self._servers: list[asyncio.base_events.Server] = []
         self._peers: set[_TcpPeer] = set()
         self._udp: list[asyncio.DatagramTransport] = []
@@ -167,10 +179,11 @@ class Links:
     async def start(self) -> None:
         """Open the TCP listeners and UDP sockets."""
         loop = asyncio.get_running_loop()
-        for chan, port in zip(self.channels, self.tcp_ports):
+        for i, (chan, port) in enumerate(zip(self.channels, self.tcp_ports)):
             server = await loop.create_server(lambda c=chan: self._peer(c), self.bind_host, port,
                                               reuse_address=True)
             self._servers.append(server)
+            print(f"Serial port {i} on TCP port {port}", flush=True)  # as ArduPilot's SITL says it
         for chan, (host, port) in zip(self.channels[len(self.tcp_ports):], self.udp_out):
             transport, _ = await loop.create_datagram_endpoint(
                 lambda c=chan: _UdpOut(c, self.deliver, self.on_change), remote_addr=(host, port))

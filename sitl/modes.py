@@ -20,9 +20,11 @@ ROVER_MODES: dict[int, str] = {
 COPTER_SUPPORTED = frozenset({0, 2, 3, 4, 5, 6, 9, 16, 17, 21})
 ROVER_SUPPORTED = frozenset({0, 1, 3, 4, 5, 10, 11, 12, 15})
 
-# Copter modes that need a position estimate (``Mode::requires_GPS``).
-COPTER_REQUIRES_GPS = frozenset({3, 4, 5, 6, 16, 17, 21})
-ROVER_REQUIRES_GPS = frozenset({4, 5, 10, 11, 12, 15})
+# Modes that need a position estimate: Copter ``Mode::requires_GPS`` (AUTO, GUIDED, LOITER,
+# RTL, CIRCLE, DRIFT, POSHOLD, BRAKE, SMART_RTL, FOLLOW, ZIGZAG) and Rover
+# ``Mode::requires_position`` (all but MANUAL, ACRO, STEERING, HOLD).
+COPTER_REQUIRES_GPS = frozenset({3, 4, 5, 6, 7, 11, 16, 17, 21, 23, 24})
+ROVER_REQUIRES_GPS = frozenset({5, 6, 8, 9, 10, 11, 12, 15})
 
 # Copter modes one may arm in (``Mode::allows_arming``); AUTO only with AUTO_OPTIONS bit 0.
 COPTER_ARMABLE = frozenset({0, 1, 2, 4, 5, 13, 16, 17, 11})

@@ -18,6 +18,7 @@ from sitl.autopilot import Autopilot
 from sitl.faults import FaultParams
 from sitl.links import Links
 from sitl.params import ParamTable
+from sitl.signing import Signing, load_key_file, storage_for_key
 
 logger = logging.getLogger(__name__)
 
@@ -44,9 +45,11 @@ class SitlConfig:
     world_dir: str | None = None
     images_dir: str | None = None
     gps_warmup_s: float = 4.0
+    ekf_gps_s: float = 10.0
     gps_noise_m: float | None = None
     wind: tuple[float, float] | None = None
     bind_host: str = "0.0.0.0"
+    signing_key_file: str | None = None
 
     @property
     def tcp_ports(self) -> list[int]:
@@ -76,11 +79,13 @@ class Runner:
 
     def __init__(self, cfg: SitlConfig, params: ParamTable, on_camera: Any = None) -> None:
         self.cfg = cfg
+        key = load_key_file(cfg.signing_key_file) if cfg.signing_key_file else None
+        self.signing = Signing(storage_for_key(key))
         self.links = Links(cfg.tcp_ports, list(cfg.udp_out), cfg.faults, cfg.seed, self._deliver,
-                           self._links_changed, cfg.bind_host)
+                           self._links_changed, cfg.bind_host, signing=self.signing)
         self.ap = Autopilot(cfg.kind, params, cfg.home, seed=cfg.seed,
                             n_channels=len(self.links.channels), on_camera=on_camera,
-                            gps_warmup_s=cfg.gps_warmup_s)
+                            gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s)
         self.sim_now = 0.0
         self._stop = asyncio.Event()
         self._anchor_wall = 0.0
@@ -89,6 +94,10 @@ class Runner:
 
     # ------------------------------------------------------------------ I/O glue
     def _deliver(self, msg: Any, chan: int) -> None:
+        if msg.get_type() == "SETUP_SIGNING":
+            if msg.target_system in (0, self.ap.sysid):
+                self.signing.setup(msg)
+            return
         try:
             self.ap.handle(msg, chan)
         except Exception:  # noqa: BLE001 - bad input must never crash the vehicle
@@ -121,19 +130,26 @@ class Runner:
         while self.sim_now + DT_S <= target + 1e-9:
             self.sim_now += DT_S
             self.ap.step(self.sim_now, DT_S)
+            self._signing_tick()
             self._flush()  # per step: keeps event and streamed messages in time order
             steps += 1
             if steps >= MAX_STEPS_PER_TICK:
                 self._reanchor(loop)  # cannot keep up: slow down instead of bursting
                 break
 
+    def _signing_tick(self) -> None:
+        gps = self.ap.sim.gps_fix >= 3
+        self.signing.tick(self.sim_now, self.ap.epoch_unix_s + self.ap.now if gps else None)
+
     async def _reboot(self) -> None:
         logger.info("rebooting")
         self._flush()
         await asyncio.sleep(0.05)
         await self.links.stop()
+        self.signing.save()
         await asyncio.sleep(REBOOT_WALL_S)
         self.ap.boot(self.sim_now)
+        self.signing.load()
         await self.links.start()
         self._reanchor(asyncio.get_running_loop())
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl import modes
-from sitl.vehicle import MissionState, Stage
+from sitl.nav_state import MissionState, Stage
 
 if TYPE_CHECKING:
     from sitl.autopilot import Autopilot
@@ -39,8 +39,9 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 FLAG_CUSTOM, FLAG_GUIDED, FLAG_STABILIZE, FLAG_MANUAL, FLAG_ARMED = 1, 8, 16, 64, 128
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
 
-# SYS_STATUS sensor bits: gyro, accel, mag, baro, gps, ahrs, battery, prearm
-_SENSORS = 1 | 2 | 4 | 8 | 32 | 0x200000 | 0x2000000 | 0x10000000
+# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR): gyro, accel, mag, baro, gps, ahrs, battery, prearm
+SENSOR_GPS, SENSOR_AHRS, SENSOR_PREARM_CHECK = 32, 0x200000, 0x10000000
+_SENSORS = 1 | 2 | 4 | 8 | SENSOR_GPS | SENSOR_AHRS | 0x2000000 | SENSOR_PREARM_CHECK
 CAPABILITIES = (
     1 | 2 | 4 | 8 | 32 | 64 | 128 | 256 | 512 | 1024 | 2048 | 8192 | 16384 | 65536 | 131072
 ) & ~(1 << 10 | 1 << 12)  # no FTP (bit 10), keep MISSION_INT, COMMAND_INT, MAVLINK2, FENCE, RALLY
@@ -102,9 +103,20 @@ class Telemetry:
             base, s.mode, MAV_STATE_ACTIVE if s.armed else MAV_STATE_STANDBY, 3)
 
     def sys_status(self) -> Any:
-        """SYS_STATUS with a simulated 3S battery."""
+        """SYS_STATUS with a simulated 3S battery.
+
+        Health bits as ``GCS_MAVLINK::send_sys_status`` fills them: GPS once it has a
+        3-D fix, AHRS once EKF3 is aligned, PREARM_CHECK while the 1 Hz pre-arm checks
+        pass (``AP_Arming::get_last_prearm_checks_result``).
+        """
         s = self.sim
-        health = _SENSORS if s.gps_fix >= 3 else _SENSORS & ~32 & ~0x10000000
+        health = _SENSORS
+        if s.gps_fix < 3:
+            health &= ~SENSOR_GPS
+        if not s.ekf.healthy:
+            health &= ~SENSOR_AHRS
+        if not s.checks.passed:
+            health &= ~SENSOR_PREARM_CHECK
         volt = int(11100 + 1500 * s.battery_pct / 100.0)
         cur = 1500 if s.armed else 0
         drop = int(self.ap.fault_drop_pct * 100)
@@ -116,11 +128,11 @@ class Telemetry:
         return mavlink.MAVLink_system_time_message(self.gps_time_usec(), self._boot_ms())
 
     def gps_raw_int(self) -> Any:
-        """GPS_RAW_INT (fix 0 during warm-up, 3 after)."""
+        """GPS_RAW_INT: fix_type 0 (NO_GPS) before detection, 1 (NO_FIX) until the fix, then 3."""
         s = self.sim
         b = s.body
         if s.gps_fix < 3:
-            return mavlink.MAVLink_gps_raw_int_message(0, 1, 0, 0, 0, 65535, 65535, 0, 0, 0)
+            return mavlink.MAVLink_gps_raw_int_message(0, s.gps_fix, 0, 0, 0, 65535, 65535, 0, 0, 0)
         lat, lon, alt = s.reported_location()
         cog = int(math.degrees(math.atan2(b.ve_m_s, b.vn_m_s)) % 360 * 100) if b.groundspeed_m_s > 0.2 else 0
         return mavlink.MAVLink_gps_raw_int_message(
@@ -156,18 +168,24 @@ class Telemetry:
     def local_position_ned(self) -> Any | None:
         """LOCAL_POSITION_NED relative to the EKF origin (only once it is set)."""
         s = self.sim
-        if not s.home_set:
+        if not s.ekf.origin_set:
             return None
         b = s.body
         return mavlink.MAVLink_local_position_ned_message(
             self._boot_ms(), b.north_m, b.east_m, -(b.alt_m - s.origin[2]), b.vn_m_s, b.ve_m_s, b.vd_m_s)
 
     def global_position_int(self) -> Any:
-        """GLOBAL_POSITION_INT (zeros until the EKF has an origin)."""
+        """GLOBAL_POSITION_INT as ``send_global_position_int`` sends ``ahrs.get_location``.
+
+        lat/lon/alt are 0 until the GPS has a 3-D fix, then the GPS location (EKF3's
+        ``getLLH`` hands out the raw GPS before its origin is set); relative_alt is
+        above home (before home: the baro height above where it booted).
+        """
         s = self.sim
         b = s.body
-        if not s.home_set:
-            return mavlink.MAVLink_global_position_int_message(self._boot_ms(), 0, 0, 0, 0, 0, 0, 0, 65535)
+        if not s.ekf.gps_location_ok:
+            return mavlink.MAVLink_global_position_int_message(
+                self._boot_ms(), 0, 0, 0, int(s.rel_alt_m() * 1000), 0, 0, 0, 65535)
         lat, lon, alt = s.reported_location()
         return mavlink.MAVLink_global_position_int_message(
             self._boot_ms(), _e7(lat), _e7(lon), int(alt * 1000), int(s.rel_alt_m() * 1000),
@@ -246,9 +264,11 @@ class Telemetry:
             0x1209, 0x5740, 0x5349_5450_0000_0000 | sysid)
 
     def ekf_status_report(self) -> Any:
-        """EKF_STATUS_REPORT (flags healthy after the GPS fix)."""
-        flags = 0x3FF if self.sim.position_ok() else 0x1 | 0x2
-        return mavlink.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
+        """EKF_STATUS_REPORT: flags from :meth:`sitl.prearm.Estimator.flags` (UNINITIALIZED,
+        then attitude in CONST_POS_MODE, then absolute position once EKF3 uses GPS)."""
+        flags = self.sim.ekf.flags()
+        var = 0.05 if self.sim.ekf.using_gps else 0.0
+        return mavlink.MAVLink_ekf_status_report_message(flags, var, var, var, var, 0.0)
 
     def vibration(self) -> Any:
         """VIBRATION."""

@@ -14,6 +14,10 @@ Endpoints
 ``GET /overlay.json``                  route, goal, vehicles in mosaic pixels; artifact change stamps
 ``GET /events``                        Server-Sent Events: one ``status`` event per store version
 ``POST /route/replan``                 ask the daemon to replan the rover route (needs services)
+``POST /stretches/{id}?state=``        the operator's verdict on a prior road stretch (passable|blocked|unknown|auto)
+
+Every state-changing request needs ``Authorization: Bearer <token>`` (:mod:`gcs.api.auth`);
+CORS is closed unless origins are listed. Every operation declares its error answers.
 
 Errors are mapped in one table (:data:`ERROR_TABLE`): 404 unknown resource,
 409 known but not produced yet, 422 invalid request, 503 daemon / service
@@ -29,13 +33,13 @@ import pathlib
 from collections.abc import AsyncIterator
 from typing import Any, Protocol, runtime_checkable
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response, StreamingResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from autopilot_bridge.missionfile import MissionFileError, format_plan, format_waypoints
-from gcs.api import dashboard, models
+from gcs.api import auth, dashboard, models
 from gcs.store import ARTIFACTS, MISSIONS, GcsState, StateStore, StoreClosed
 
 __all__ = [
@@ -144,7 +148,8 @@ def _live_state(store: StateStore) -> GcsState:
     return store.snapshot
 
 
-def create_app(store: StateStore, services: Any | None = None) -> FastAPI:
+def create_app(store: StateStore, services: Any | None = None, *, api_token: str | None = None,
+               cors_origins: tuple[str, ...] = ()) -> FastAPI:
     """Build the API app over a state store.
 
     Parameters
@@ -154,6 +159,10 @@ def create_app(store: StateStore, services: Any | None = None) -> FastAPI:
     services : object, optional
         Daemon actions (see :class:`GcsServices`); action endpoints answer 503
         without them.
+    api_token : str, optional
+        Bearer token every state-changing request must carry; ``None`` refuses them all.
+    cors_origins : tuple of str
+        Origins allowed to call the API from a browser page (none by default).
 
     Returns
     -------
@@ -173,6 +182,7 @@ def create_app(store: StateStore, services: Any | None = None) -> FastAPI:
     _add_event_routes(app, store)
     _add_dashboard_routes(app, store)
     _add_action_routes(app, services)
+    auth.install_security(app, token=api_token, cors_origins=cors_origins)
     return app
 
 
@@ -185,19 +195,23 @@ def _add_status_routes(app: FastAPI, store: StateStore) -> None:
         return JSONResponse({
             "endpoints": ["/dashboard", "/status", "/vehicles", "/vehicles/{name}", "/missions",
                           "/mission/{name}.waypoints", "/mission/{name}.plan", *[f"/{a}" for a in ARTIFACTS],
-                          "/georef.json", "/overlay.json", "/events", "POST /route/replan"],
+                          "/georef.json", "/overlay.json", "/events", "POST /route/replan",
+                          "POST /stretches/{id}"],
         })
 
-    @app.get("/status", response_model=models.StatusModel, summary="Everything the GCS publishes")
+    @app.get("/status", response_model=models.StatusModel, summary="Everything the GCS publishes",
+             responses=models.error_responses(503))
     async def status() -> models.StatusModel:
         return models.status_model(_live_state(store))
 
-    @app.get("/vehicles", response_model=list[models.VehicleModel], summary="Vehicles and their link health")
+    @app.get("/vehicles", response_model=list[models.VehicleModel], summary="Vehicles and their link health",
+             responses=models.error_responses(503))
     async def vehicles() -> list[models.VehicleModel]:
         state = _live_state(store)
         return [models.vehicle_model(v) for _, v in sorted(state.vehicles.items())]
 
-    @app.get("/vehicles/{name}", response_model=models.VehicleModel, summary="One vehicle")
+    @app.get("/vehicles/{name}", response_model=models.VehicleModel, summary="One vehicle",
+             responses=models.error_responses(404, 503))
     async def vehicle(name: str) -> models.VehicleModel:
         state = _live_state(store)
         if name not in state.vehicles:
@@ -207,14 +221,16 @@ def _add_status_routes(app: FastAPI, store: StateStore) -> None:
 
 
 def _add_mission_routes(app: FastAPI, store: StateStore) -> None:
-    @app.get("/missions", response_model=list[models.MissionSummaryModel], summary="Missions held")
+    @app.get("/missions", response_model=list[models.MissionSummaryModel], summary="Missions held",
+             responses=models.error_responses(503))
     async def missions() -> list[models.MissionSummaryModel]:
         return models.mission_summaries(_live_state(store))
 
     @app.get(
         "/mission/{filename}",
         summary="Export a mission: NAME.waypoints (Mission Planner) or NAME.plan (QGroundControl)",
-        responses={200: {"content": {"text/plain": {}, "application/json": {}}}},
+        responses={200: {"content": {"text/plain": {}, "application/json": {}}},
+                   **models.error_responses(404, 409, 422, 500, 503)},
     )
     async def mission_file(filename: str) -> Response:
         name, ext = _split_mission_filename(filename)
@@ -268,7 +284,9 @@ def _add_artifact_routes(app: FastAPI, store: StateStore) -> None:
         return artifact
 
     for name, media_type in ARTIFACTS.items():
-        app.get(f"/{name}", summary=f"The current {name}", response_class=Response)(make(name, media_type))
+        app.get(f"/{name}", summary=f"The current {name}", response_class=Response,
+                responses={200: {"content": {media_type: {}}}, **models.error_responses(409, 503)},
+                )(make(name, media_type))
 
 
 def _artifact_status(state: GcsState, name: str) -> str:
@@ -283,10 +301,10 @@ def _add_event_routes(app: FastAPI, store: StateStore) -> None:
         "/events",
         summary="Server-Sent Events: a `status` event (StatusModel JSON) per store version",
         response_class=StreamingResponse,
+        responses={200: {"content": {"text/event-stream": {}}}, **models.error_responses(422, 503)},
     )
-    async def events(request: Request, since: int = -1, keepalive_s: float = 15.0) -> StreamingResponse:
-        if keepalive_s <= 0:
-            raise InvalidRequest(f"keepalive_s must be > 0, got {keepalive_s}")
+    async def events(request: Request, since: int = -1,
+                     keepalive_s: float = Query(15.0, ge=0.05, le=3600.0)) -> StreamingResponse:
         _live_state(store)
         last_id = request.headers.get("last-event-id")
         if last_id is not None:
@@ -336,7 +354,8 @@ def _add_dashboard_routes(app: FastAPI, store: StateStore) -> None:
     async def dashboard_page() -> HTMLResponse:
         return HTMLResponse(dashboard.dashboard_html(), headers={"Cache-Control": "no-cache"})
 
-    @app.get("/georef.json", summary="GeoReference of mosaic.png pixels (homography px -> projected CRS)")
+    @app.get("/georef.json", summary="GeoReference of mosaic.png pixels (homography px -> projected CRS)",
+             responses=models.error_responses(409, 503))
     async def georef_json() -> JSONResponse:
         state = _live_state(store)
         try:
@@ -345,15 +364,30 @@ def _add_dashboard_routes(app: FastAPI, store: StateStore) -> None:
             raise NotReady(str(exc)) from None
         return JSONResponse(georef.to_dict(), headers={"Cache-Control": "no-cache"})
 
-    @app.get("/overlay.json", summary="Route, goal and vehicle positions in mosaic pixels; artifact stamps")
+    @app.get("/overlay.json", summary="Route, goal and vehicle positions in mosaic pixels; artifact stamps",
+             responses=models.error_responses(503))
     async def overlay_json() -> JSONResponse:
         doc = await dashboard.overlay_document_async(_live_state(store))
         return JSONResponse(doc, headers={"Cache-Control": "no-cache"})
 
 
 def _add_action_routes(app: FastAPI, services: Any | None) -> None:
+    @app.post("/stretches/{stretch_id}", status_code=202, response_model=models.AcceptedModel,
+              summary="The operator's verdict on a prior road stretch (needs the API token)",
+              responses=models.error_responses(401, 404, 422, 503))
+    async def set_stretch(stretch_id: int, state: models.StretchVerdict) -> models.AcceptedModel:
+        fn = getattr(services, "set_stretch_state", None)
+        if fn is None:
+            raise Unavailable("stretch verdicts are not available: no GCS daemon is attached to this API")
+        try:
+            await fn(stretch_id, None if state == "auto" else state)
+        except LookupError as exc:
+            raise NotFound(str(exc).strip("'\"")) from None
+        return models.AcceptedModel(detail=f"road stretch {stretch_id}: {state}")
+
     @app.post("/route/replan", status_code=202, response_model=models.AcceptedModel,
-              summary="Ask the daemon to replan the rover route now")
+              summary="Ask the daemon to replan the rover route now (needs the API token)",
+              responses=models.error_responses(401, 422, 503))
     async def replan(reason: str = "requested over the API") -> models.AcceptedModel:
         fn = getattr(services, "request_replan", None)
         if fn is None:

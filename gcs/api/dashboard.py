@@ -144,8 +144,28 @@ def _vehicle_pixels(georef: GeoReference, vehicles: Mapping[str, VehicleStatus])
     return out
 
 
+#: Stretch states drawn on the map (``roads.geojson`` features with ``kind == "stretch"``).
+STRETCH_STATES = ("passable", "blocked", "unknown")
+
+
+def _stretch_pixels(georef: GeoReference, roads: dict[str, Any] | None) -> dict[str, list[list[list[float]]]]:
+    out: dict[str, list[list[list[float]]]] = {k: [] for k in STRETCH_STATES}
+    for feature in (roads or {}).get("features", []):
+        props = feature.get("properties") or {}
+        geom = feature.get("geometry") or {}
+        if props.get("kind") != "stretch" or geom.get("type") != "LineString":
+            continue
+        state = props.get("state")
+        if state in out:
+            line = _px(georef, geom.get("coordinates") or [])
+            if len(line) >= 2:
+                out[state].append(line)
+    return out
+
+
 def overlay_pixels(georef: GeoReference, vehicles: Mapping[str, VehicleStatus],
-                   route_geojson: dict[str, Any] | None) -> dict[str, Any]:
+                   route_geojson: dict[str, Any] | None, roads_geojson: dict[str, Any] | None = None
+                   ) -> dict[str, Any]:
     """Route, goal and vehicle positions in mosaic pixel coordinates ``(col, row)``.
 
     Parameters
@@ -156,12 +176,15 @@ def overlay_pixels(georef: GeoReference, vehicles: Mapping[str, VehicleStatus],
         Vehicles without a position (or at 0, 0: no GPS fix) are left out.
     route_geojson : dict or None
         ``route.geojson`` content (lon, lat): LineString route, Point goal.
+    roads_geojson : dict or None
+        ``roads.geojson`` content: its prior-road stretches (``kind: "stretch"``) by ``state``.
 
     Returns
     -------
     dict
         ``{"width", "height", "gsd_m", "route": {"lines_px", "goal_px", "status", "length_m"},
-        "vehicles": {name: {"kind", "x_px", "y_px", "yaw_deg", "on_map"}}}``.
+        "vehicles": {name: {"kind", "x_px", "y_px", "yaw_deg", "on_map"}},
+        "stretches": {"passable" | "blocked" | "unknown": [line_px, ...]}}``.
     """
     gsd = georef.gsd_m
     return {
@@ -170,17 +193,18 @@ def overlay_pixels(georef: GeoReference, vehicles: Mapping[str, VehicleStatus],
         "gsd_m": gsd if math.isfinite(gsd) else None,
         "route": _route_pixels(georef, route_geojson),
         "vehicles": _vehicle_pixels(georef, vehicles),
+        "stretches": _stretch_pixels(georef, roads_geojson),
     }
 
 
-def _load_route(state: GcsState) -> dict[str, Any] | None:
-    value = state.artifacts.get("route.geojson")
+def _load_geojson(state: GcsState, name: str) -> dict[str, Any] | None:
+    value = state.artifacts.get(name)
     if value is None:
         return None
     try:
-        data = json.loads(_read_artifact(value, "route.geojson"))
+        data = json.loads(_read_artifact(value, name))
     except (GeorefMissing, ValueError):
-        return None  # being replaced or bad: the route layer stays empty this time
+        return None  # being replaced or bad: the layer stays empty this time
     return data if isinstance(data, dict) else None
 
 
@@ -198,7 +222,8 @@ def overlay_document(state: GcsState) -> dict[str, Any]:
         doc["reason"] = str(exc)
         return doc
     doc["georef"] = georef.to_dict()
-    doc.update(overlay_pixels(georef, state.vehicles, _load_route(state)))
+    doc.update(overlay_pixels(georef, state.vehicles, _load_geojson(state, "route.geojson"),
+                              _load_geojson(state, "roads.geojson")))
     return doc
 
 

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any, Literal
+
 from pydantic import BaseModel, Field
 
 from gcs.store import ARTIFACTS, GcsState, PipelineStatus, VehicleStatus
 
 __all__ = [
     "AcceptedModel",
+    "StretchVerdict",
     "ErrorModel",
     "LinkModel",
     "MissionProgressModel",
@@ -16,6 +19,7 @@ __all__ = [
     "PositionModel",
     "StatusModel",
     "VehicleModel",
+    "error_responses",
     "mission_summaries",
     "pipeline_model",
     "status_model",
@@ -84,6 +88,13 @@ class PipelineModel(BaseModel):
     route_reason: str | None = None
     replans: int
     last_error: str | None = None
+    stretches: dict[str, int] = Field(default_factory=dict,
+                                      description="prior road stretches per state: passable, blocked, unknown, unseen")
+    stretch_km: dict[str, float] = Field(default_factory=dict, description="km of prior road per state")
+    images_pending: int = Field(0, description="images the camera wrote that are not processed yet")
+    skipped_redundant: int = Field(0, description="images not placed: placed frames already covered them (load shed)")
+    map_frames: int = Field(0, description="frames in the latest road map")
+    route_frames: int = Field(0, description="frames in the road map the current route was planned on")
 
 
 class MissionSummaryModel(BaseModel):
@@ -116,6 +127,22 @@ class ErrorModel(BaseModel):
     error: str = Field(description="not_found | conflict | invalid_request | unavailable | ...")
     detail: str
     path: str
+
+
+_ERROR_MEANING = {
+    401: "missing or wrong API token", 404: "no such resource", 409: "known but not produced yet",
+    422: "invalid request (the detail names the parameter)", 500: "export failed",
+    503: "the daemon has stopped or the service is not attached",
+}
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` entries: each code answered with an :class:`ErrorModel` body."""
+    return {code: {"model": ErrorModel, "description": _ERROR_MEANING[code]} for code in codes}
+
+
+#: An operator's verdict on a road stretch ("auto": back to the evidence).
+StretchVerdict = Literal["passable", "blocked", "unknown", "auto"]
 
 
 class AcceptedModel(BaseModel):
@@ -164,6 +191,12 @@ def pipeline_model(p: PipelineStatus) -> PipelineModel:
         route_reason=p.route_reason,
         replans=p.replans,
         last_error=p.last_error,
+        stretches=dict(p.stretches),
+        stretch_km=dict(p.stretch_km),
+        images_pending=p.images_pending,
+        skipped_redundant=p.skipped_redundant,
+        map_frames=p.map_frames,
+        route_frames=p.route_frames,
     )
 
 

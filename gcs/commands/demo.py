@@ -24,7 +24,7 @@ import pathlib
 import socket
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 from gcs.commands.run import run_daemon_until
 
@@ -54,6 +54,9 @@ def register(sub: Any) -> None:
     p.add_argument("--timeout-s", type=float, default=600.0, help="give up after this many wall seconds")
     p.add_argument("--api-port", type=int, default=8080, help="status API port (0 = any free port)")
     p.add_argument("--keep-world", action="store_true", help="reuse an existing world in OUT/world")
+    p.add_argument("--resume", action="store_true",
+                   help="resume an interrupted demo: reuse OUT/world, OUT/images and the daemon's OUT/gcs "
+                        "(its state.sqlite); the simulators start afresh")
     p.set_defaults(func=run)
 
 
@@ -70,10 +73,10 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def _free_instances(n: int) -> list[int]:
+def _free_instances(n: int, skip: set[int] = frozenset()) -> list[int]:
     found: list[int] = []
     for i in range(200):
-        if all(_port_free(5760 + 10 * i + d) for d in (0, 2, 3)):
+        if i not in skip and all(_port_free(5760 + 10 * i + d) for d in (0, 2, 3)):
             found.append(i)
             if len(found) == n:
                 return found
@@ -89,21 +92,52 @@ async def _run_checked(cmd: list[str], what: str) -> None:
         raise RuntimeError(f"{what} failed (exit {proc.returncode}): {' | '.join(tail)}")
 
 
-async def _start_vehicle(cmd: list[str], log: pathlib.Path, port: int) -> asyncio.subprocess.Process:
+async def _start_vehicle(cmd: list[str], log: pathlib.Path, port: int) -> asyncio.subprocess.Process | None:
+    """Start a simulator and wait until it says it listens on ``port`` (its own "Serial port 0 on TCP
+    port P" line: a port that merely accepts may be another program's). None: the port was taken
+    meanwhile (another demo on this machine); the caller tries the next one."""
     fh = await asyncio.to_thread(open, log, "wb")  # the child process writes its log there
     proc = await asyncio.create_subprocess_exec(*cmd, stdout=fh, stderr=asyncio.subprocess.STDOUT)
     fh.close()
     deadline = time.monotonic() + 20
+    said = f"on TCP port {port}".encode()
     while time.monotonic() < deadline:
-        if proc.returncode is not None:
-            raise RuntimeError(f"simulator exited early ({log})")
-        try:
-            _, w = await asyncio.open_connection("127.0.0.1", port)
-            w.close()
+        text = await asyncio.to_thread(log.read_bytes)
+        if said in text:
             return proc
-        except OSError:
-            await asyncio.sleep(0.1)
+        if proc.returncode is not None:
+            if b"address already in use" in text:
+                return None
+            tail = text.decode(errors="replace").strip().splitlines()[-3:]
+            raise RuntimeError(f"simulator exited early ({log}): {' / '.join(tail)}")
+        await asyncio.sleep(0.1)
+    proc.kill()
     raise RuntimeError(f"simulator did not open port {port} ({log})")
+
+
+async def _start_vehicles(build: Callable[[int, int], tuple[list[str], list[str]]],
+                          logs: tuple[pathlib.Path, pathlib.Path]) -> tuple[list[asyncio.subprocess.Process], int, int]:
+    """Start the copter and the rover on free instances (5760 + 10*I); instances another program
+    takes between the check and the bind are skipped. Returns the processes and the instances."""
+    taken: set[int] = set()
+    procs: list[asyncio.subprocess.Process] = []
+    for _ in range(5):
+        ci, ri = _free_instances(2, skip=taken)
+        cmds = build(ci, ri)
+        for proc in procs:
+            proc.kill()
+        procs = []
+        for cmd, log, inst in zip(cmds, logs, (ci, ri)):
+            proc = await _start_vehicle(cmd, log, 5760 + 10 * inst)
+            if proc is None:
+                taken.add(inst)
+                break
+            procs.append(proc)
+        if len(procs) == 2:
+            return procs, ci, ri
+    for proc in procs:
+        proc.kill()
+    raise RuntimeError(f"no free simulator ports: instances {sorted(taken)} were taken while starting")
 
 
 def load_blockages(path: pathlib.Path) -> list[dict[str, Any]]:
@@ -175,7 +209,12 @@ class _Progress:
             parts.append(f"copter {c.mode or '?'} wp {c.mission_seq}/{c.mission_total}")
         parts.append(f"images {p.images_ingested} (reg {p.frames_registered}, geotag {p.frames_geotag},"
                      f" rejected {p.images_rejected_total})")
-        parts.append(f"roads {p.road_km:.2f} km")
+        if p.images_pending:
+            parts[-1] += f" +{p.images_pending} pending"
+        st = p.stretches
+        parts.append(f"roads {p.road_km:.2f} km" + (f" (stretches {st.get('passable', 0)} passable,"
+                                                      f" {st.get('blocked', 0)} blocked, {st.get('unknown', 0)} unknown)"
+                                                      if st else ""))
         parts.append(f"route {p.route_status}")
         if r is not None:
             parts.append(f"rover {r.mode or '?'}" + (f" {dist:.0f} m to goal" if dist is not None else ""))
@@ -184,7 +223,8 @@ class _Progress:
     def _stuck(self, s: Any, now: float, grace_s: float = 45.0) -> bool:
         """Survey exhausted and the route no longer exact for ``grace_s`` seconds."""
         p = s.pipeline
-        if p.survey_status == "complete" and p.route_status not in ("exact", "driving", "uploaded", "arrived"):
+        if (p.survey_status == "complete" and p.images_pending == 0
+                and p.route_status not in ("exact", "driving", "uploaded", "arrived")):
             self._stuck_since = self._stuck_since or now
             return now - self._stuck_since > grace_s
         self._stuck_since = None
@@ -227,7 +267,7 @@ async def _demo(args: argparse.Namespace) -> int:
     images = out / "images"
     out.mkdir(parents=True, exist_ok=True)
     py = sys.executable
-    if not (args.keep_world and (world / "world.json").is_file()):
+    if not ((args.keep_world or args.resume) and (world / "world.json").is_file()):
         _say(f"generating a {args.size_m} m world at {args.gsd_m} m/px in {world} ...")
         await _run_checked([py, "-m", "sitl", "world", "--out", str(world), "--seed", str(args.seed),
                             "--size-m", args.size_m, "--gsd-m", str(args.gsd_m)], "world generation")
@@ -237,32 +277,34 @@ async def _demo(args: argparse.Namespace) -> int:
     goal = (meta["rover_goal"]["lon_deg"], meta["rover_goal"]["lat_deg"])
     ground = float(meta["ground_alt_m"])
     images.mkdir(exist_ok=True)
-    for old in images.glob("*.jpg"):
+    for old in () if args.resume else images.glob("*.jpg"):  # a resumed demo keeps its pictures
         old.unlink()
     parm = out / "copter_camera.parm"
     parm.write_text(CAMERA_PARAMS)
-    ci, ri = _free_instances(2)
     speed = str(args.speedup)
-    copter_cmd = [py, "-m", "sitl", "copter", "-I", str(ci), "--speedup", speed, "--seed", str(args.seed),
-                  "--home", f"{home['lat_deg']},{home['lon_deg']},{ground},0", "--defaults", str(parm),
-                  "--world", str(world), "--images", str(images)]
-    rover_cmd = [py, "-m", "sitl", "rover", "-I", str(ri), "--sysid", "2", "--speedup", speed,
-                 "--seed", str(args.seed), "--home", f"{start['lat_deg']},{start['lon_deg']},{ground},0"]
+
+    def commands(ci: int, ri: int) -> tuple[list[str], list[str]]:
+        copter_cmd = [py, "-m", "sitl", "copter", "-I", str(ci), "--speedup", speed, "--seed", str(args.seed),
+                      "--home", f"{home['lat_deg']},{home['lon_deg']},{ground},0", "--defaults", str(parm),
+                      "--world", str(world), "--images", str(images)]
+        rover_cmd = [py, "-m", "sitl", "rover", "-I", str(ri), "--sysid", "2", "--speedup", speed,
+                     "--seed", str(args.seed), "--home", f"{start['lat_deg']},{start['lon_deg']},{ground},0"]
+        return copter_cmd, rover_cmd
+
     procs: list[asyncio.subprocess.Process] = []
     try:
-        _say(f"starting simulated copter (tcp:127.0.0.1:{5760 + 10 * ci}) and rover "
+        procs, ci, ri = await _start_vehicles(commands, (out / "sitl_copter.log", out / "sitl_rover.log"))
+        _say(f"started simulated copter (tcp:127.0.0.1:{5760 + 10 * ci}) and rover "
              f"(tcp:127.0.0.1:{5760 + 10 * ri}) at speedup {args.speedup:g}")
-        procs.append(await _start_vehicle(copter_cmd, out / "sitl_copter.log", 5760 + 10 * ci))
-        procs.append(await _start_vehicle(rover_cmd, out / "sitl_rover.log", 5760 + 10 * ri))
         port = args.api_port if args.api_port == 0 or _port_free(args.api_port) else 0
         settings = Settings.for_world(
             world, out_dir=out / "gcs", images_dir=images, copter_url=f"tcp:127.0.0.1:{5760 + 10 * ci}",
             rover_url=f"tcp:127.0.0.1:{5760 + 10 * ri}", survey_alt_m=args.altitude_m, api_port=port,
-            seed=args.seed,
+            seed=args.seed, telemetry_interval_s=0.2,
         )
         daemon = Daemon(settings)
         progress = _Progress(daemon, goal, args.timeout_s)
-        await run_daemon_until(daemon, progress, poll_s=1.0,
+        await run_daemon_until(daemon, progress, poll_s=0.2,
                                announce=lambda url: _say(f"status API: {url}/status (dashboard: {url}/)"))
     finally:
         for proc in procs:
@@ -297,9 +339,11 @@ def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]
     summary = {"reached_goal": progress.reached, "timed_out": progress.timed_out,
                "stuck_reason": progress.stuck_reason,
                "blockages_crossed": crossed, "track_samples": len(progress.track),
+               "track_lonlat": [[round(a, 8), round(b, 8)] for a, b in progress.track],
                "wall_s": round(time.monotonic() - progress.t0, 1),
                "pipeline": {k: v for k, v in vars(s.pipeline).items() if not k.startswith("_")}}
-    summary["pipeline"]["images_rejected"] = dict(summary["pipeline"]["images_rejected"])
+    for key in ("images_rejected", "stretches", "stretch_km"):
+        summary["pipeline"][key] = dict(summary["pipeline"].get(key) or {})
     (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
     print(json.dumps(summary, default=str))
 

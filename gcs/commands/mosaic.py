@@ -13,16 +13,23 @@ from typing import Any
 __all__ = ["register", "run"]
 
 _DESCRIPTION = """\
-Mosaic a folder of geotagged aerial JPEGs (EXIF GPS + DJI-style XMP attitude)
-into one north-up map and georeference it from the image centres and their
-geotags (a robust GPS mesh fit, residual RMS in metres).
+Mosaic a folder of geotagged aerial JPEGs into one north-up map and
+georeference it from the frames' nadir points and their GPS (a robust fit,
+residual RMS in metres). EXIF GPS is enough: attitude (DJI-style XMP) and the
+height above take-off (XMP RelativeAltitude) are used when present; otherwise
+the heading comes from the GPS track (with its 180 degree ambiguity) and the
+height from the home altitude (--ground-alt-m) or from the images themselves.
 
-Each frame is nadir-corrected from its attitude, its placement predicted from
-GPS/altitude/yaw, and refined by ORB features matched only inside the
-predicted overlap with the frames already placed (MAGSAC). A frame that cannot
-be registered is placed from its geotag (status "geotag"); a file without GPS,
-corrupt or truncated, or with absurd values is rejected, kept aside in
-OUT/rejected/ with the reason, and the run goes on.
+Each frame is nadir-corrected from its attitude (if any), its placement
+predicted, and registered by ORB features matched inside the predicted overlap
+(MAGSAC); when the prediction is wrong, by an ungated rotation- and
+scale-tolerant match against its GPS-nearest frames. All frames are then
+adjusted together over every feature link (also across flight lines) and
+their GPS (sparse least squares; a frame without a gimbal gets its tilt
+estimated). A frame that cannot be registered is placed from GPS (status
+"geotag", the reason given); a file without GPS, corrupt or truncated, or with
+absurd values is rejected, kept aside in OUT/rejected/ with the reason, and the
+run goes on. An internal error never rejects a frame. See docs/imagery.md.
 
 Writes OUT/mosaic.png, OUT/mosaic.tif (GeoTIFF), OUT/frames.json (per image:
 status, 3x3 homography image->mosaic px, estimated and EXIF centre lat/lon,
@@ -73,6 +80,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--model", choices=("similarity", "affine", "homography"), default="similarity",
                    help="frame registration model (default similarity: frames are nadir-corrected)")
     p.add_argument("--georef-model", choices=("similarity", "affine", "homography"), default="similarity")
+    p.add_argument("--ground-alt-m", type=float, default=None, metavar="M",
+                   help="ground (home) altitude AMSL: heights from EXIF GPS altitude minus this (default: estimated)")
+    p.add_argument("--no-adjust", action="store_true", help="no global adjustment (registration only)")
     p.add_argument("--roads", action=argparse.BooleanOptionalAction, default=True,
                    help="also map roads with gcs.roads (default on)")
     p.add_argument("--seed-lonlat", type=_lonlat, action="append", default=[], metavar="LON,LAT",
@@ -93,7 +103,10 @@ def _progress(i: int, n: int, outcome: Any, t0: float) -> None:
         what = f"REJECTED {outcome.field}: {outcome.reason}"
     else:
         r = outcome.result
-        what = f"{r.status} ({r.inliers} inliers)" + (f" - {r.error}" if r.error else "")
+        if outcome.result.status == "skipped_redundant":
+            what = f"skipped: {r.error}"
+        else:
+            what = f"{r.status} ({r.method + ', ' if r.method else ''}{r.inliers} inliers)" + (f" - {r.error}" if r.error else "")
     bar = f"[{'#' * int(20 * i / n):<20}] {i}/{n}" if n else f"[live] {i}"
     print(f"{bar} {outcome.file}: {what} ({time.monotonic() - t0:.1f}s)", file=sys.stderr)
 
@@ -102,12 +115,14 @@ def _build(args: argparse.Namespace) -> tuple[Any, Any]:
     from gcs.imagery.camera import parse_camera_arg
     from gcs.imagery.features import FeatureParams
     from gcs.imagery.georef_fit import GeorefFitParams
-    from gcs.imagery.mosaic import MosaicParams
+    from gcs.imagery.mosaic import AdjustParams, MosaicParams
     from gcs.imagery.pipeline import MosaicPipeline, PipelineParams
 
     camera = parse_camera_arg(args.camera) if args.camera else None
     params = PipelineParams(mosaic=MosaicParams(window_px=args.window, model=args.model,
-                                                       features=FeatureParams(n_features=args.features)),
+                                                features=FeatureParams(n_features=args.features),
+                                                ground_msl_m=args.ground_alt_m,
+                                                adjust=AdjustParams(enabled=not args.no_adjust)),
                             georef=GeorefFitParams(model=args.georef_model), camera=camera,
                             max_side_px=args.max_side or None)
     from gcs.roads.prior import load_prior_lines
@@ -194,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"gcs mosaic: {exc}", file=sys.stderr)
         return 1
+    finally:
+        pipe.mosaicker.close()
     summary["seconds"] = round(time.monotonic() - t0, 2)
     if pipe.road_mapper is None and args.roads:
         summary["roads"] = "skipped: " + ("; ".join(_ROADS_SKIPPED) or "gcs.roads.roadmap.RoadMapper not available")

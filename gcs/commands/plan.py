@@ -142,6 +142,7 @@ def _params(args: argparse.Namespace):
 
 def _write_outputs(out: pathlib.Path, plan: Any, summary: dict[str, Any]) -> dict[str, str]:
     from autopilot_bridge.missionfile import save_mission
+    from gcs.atomic import atomic_write_text
 
     out.mkdir(parents=True, exist_ok=True)
     items = plan.mission_items()
@@ -149,11 +150,9 @@ def _write_outputs(out: pathlib.Path, plan: Any, summary: dict[str, Any]) -> dic
         "waypoints": save_mission(out / "survey.waypoints", items),
         "plan": save_mission(out / "survey.plan", items, survey=plan.survey_dict(), vehicle_type=2),
     }
-    gj = out / "survey.geojson"
-    gj.write_text(json.dumps(plan.geojson()) + "\n", encoding="utf-8")
-    files["geojson"] = gj
+    files["geojson"] = atomic_write_text(out / "survey.geojson", json.dumps(plan.geojson()) + "\n")
     summary = dict(summary, files={k: str(v) for k, v in files.items()})
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 

@@ -76,15 +76,18 @@ def run(args: argparse.Namespace) -> int:
     res = detect_roads(img, args.seed, params=params, rng=args.rng_seed, model=model)
     ms = (time.perf_counter() - t0) * 1e3
     mask = res.mask.astype(np.uint8) * 255
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(args.out), mask):
-        print(f"gcs roads: cannot write {args.out}", file=sys.stderr)
-        return 2
-    if args.overlay is not None:
-        from gcs.roads.outputs import overlay
+    from gcs.atomic import atomic_write_image
+    from gcs.roads.outputs import overlay
 
-        args.overlay.parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(args.overlay), overlay(img, res.mask, np.ones_like(res.mask)))
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_image(args.out, mask)
+        if args.overlay is not None:
+            args.overlay.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_image(args.overlay, overlay(img, res.mask, np.ones_like(res.mask)))
+    except OSError as exc:  # gcs.atomic.OutputWriteError names the file
+        print(f"gcs roads: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps({
             "image": str(args.image), "out": str(args.out), "mode": args.mode, "status": res.status.value,

@@ -148,7 +148,9 @@ def _write_outputs(args: argparse.Namespace, res, path: np.ndarray, georef) -> N
                  "geometry": {"type": "LineString", "coordinates": [list(w) for w in wps]}},
                 {"type": "Feature", "properties": {"kind": "goal", "status": res.status.value},
                  "geometry": {"type": "Point", "coordinates": list(wps[-1])}}]}
-            p.write_text(json.dumps(gj, indent=1))
+            from gcs.atomic import atomic_write_text
+
+            atomic_write_text(p, json.dumps(gj, indent=1))
         else:
             raise InputError(f"--out {p}: unknown extension (use .waypoints, .plan or .geojson)")
         print(f"wrote {p}", file=sys.stderr)
@@ -196,6 +198,9 @@ def run(args: argparse.Namespace) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     except ValueError as exc:  # a core rejected a parameter
+        print(f"route: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # gcs.atomic.OutputWriteError names the file
         print(f"route: {exc}", file=sys.stderr)
         return 2
     if args.push:

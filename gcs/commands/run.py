@@ -60,6 +60,12 @@ def register(sub: Any) -> None:
     p.add_argument("--speed-ms", type=float, help="survey ground speed (default 8)")
     p.add_argument("--planner", choices=("rrt", "astar", "thesis-rrt"), help="rover route planner")
     p.add_argument("--api-port", type=int, help="status API port (default 8080; 0 = any free port)")
+    p.add_argument("--signing-key-file", type=pathlib.Path, metavar="FILE",
+                   help="MAVLink2 signing key for both links (64 hex digits or a passphrase; mode 0600)")
+    p.add_argument("--arm-timeout-s", type=float, metavar="S",
+                   help="how long to wait for a vehicle to accept arming after its boot (default 120)")
+    p.add_argument("--max-flight-replans", type=int, metavar="N",
+                   help="send the aircraft out again from the rover at most N times (default: no limit)")
     p.add_argument("--no-fly", action="store_true", help="upload the survey but do not start it")
     p.add_argument("--no-drive", action="store_true", help="upload rover routes but do not start them")
     p.set_defaults(func=run)
@@ -73,7 +79,8 @@ def _settings(args: argparse.Namespace):
                       ("start", "rover_start_lonlat"), ("goal", "rover_goal_lonlat"),
                       ("images", "images_dir"), ("out", "out_dir"), ("altitude_m", "survey_alt_m"),
                       ("speed_ms", "survey_speed_m_s"), ("planner", "route_planner"),
-                      ("api_port", "api_port")):
+                      ("api_port", "api_port"), ("signing_key_file", "signing_key_file"),
+                      ("arm_timeout_s", "arm_timeout_s"), ("max_flight_replans", "flight_replans_max")):
         value = getattr(args, key)
         if value is not None:
             overrides[name] = value
@@ -128,15 +135,24 @@ async def run_daemon_until(daemon: Any, done: Any = None, *, poll_s: float = 1.0
 
 def run(args: argparse.Namespace) -> int:
     """Handle ``gcs run``."""
+    from autopilot_bridge.signing import load_key_file
     from gcs.daemon import Daemon
     from gcs.settings import SettingsError
 
     try:
         settings = _settings(args)
+        if settings.signing_key_file is not None:
+            load_key_file(settings.signing_key_file)  # refuse a bad or world-readable key now, not per link
     except (SettingsError, ValueError) as exc:
         print(f"gcs run: {exc}", file=sys.stderr)
         return 2
+    from gcs.journal import JournalError
+
     daemon = Daemon(settings)
     print(f"gcs run: outputs in {settings.out_dir}; Ctrl-C stops", file=sys.stderr, flush=True)
-    asyncio.run(run_daemon_until(daemon))
+    try:
+        asyncio.run(run_daemon_until(daemon))
+    except (JournalError, PermissionError) as exc:  # e.g. a read-only --out: nothing was started
+        print(f"gcs run: {exc}", file=sys.stderr)
+        return 2
     return 0

@@ -70,7 +70,9 @@ class GeoTag:
 
     Angles are degrees; altitudes metres; ``time_s`` is UTC seconds since the
     epoch (GPS stamp when present, else ``DateTimeOriginal`` read as UTC).
-    Fields that the file does not carry are ``None``.
+    Fields that the file does not carry are ``None``. ``track_deg`` (EXIF
+    GPSTrack, the direction of motion) and ``img_direction_deg`` (GPSImgDirection,
+    where the camera points) are from north, clockwise.
     """
 
     lat_deg: float | None
@@ -89,6 +91,8 @@ class GeoTag:
     width_px: int | None = None
     height_px: int | None = None
     has_xmp: bool = False
+    track_deg: float | None = None
+    img_direction_deg: float | None = None
 
     @property
     def has_position(self) -> bool:
@@ -175,6 +179,15 @@ def _gps_alt(gps: dict[int, Any]) -> float | None:
     except (TypeError, ValueError, ZeroDivisionError):
         return None
     return -alt if gps.get(g.GPSAltitudeRef, 0) == 1 else alt
+
+
+def _gps_angle(gps: dict[int, Any], key: int) -> float | None:
+    """A GPS direction tag (GPSTrack, GPSImgDirection) in degrees, ``None`` if absent or unreadable."""
+    try:
+        v = _rat(gps[key])
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return None
+    return v % 360.0 if math.isfinite(v) else None
 
 
 def _gps_time(gps: dict[int, Any]) -> float | None:
@@ -341,6 +354,8 @@ def parse_geotag(
         width_px=_opt_int(exif.get(piexif.ExifIFD.PixelXDimension)),
         height_px=_opt_int(exif.get(piexif.ExifIFD.PixelYDimension)),
         has_xmp=bool(xmp),
+        track_deg=_gps_angle(gps, piexif.GPSIFD.GPSTrack),
+        img_direction_deg=_gps_angle(gps, piexif.GPSIFD.GPSImgDirection),
     )
     _check_limits(tag, limits, source)
     return tag

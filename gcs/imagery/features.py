@@ -90,7 +90,10 @@ def detect(gray: npt.NDArray[np.uint8], params: FeatureParams = FeatureParams())
         return Features(np.zeros((0, 2)), np.zeros((0, 32), np.uint8))
     resp = np.array([k.response for k in kps])
     order = np.argsort(-resp, kind="stable")
-    pts = np.array([k.pt for k in kps], float)[order]
+    pts = np.array([k.pt for k in kps], float)
+    # ORB scales pyramid-level coordinates by the level's scale; pixel centres map as (x + 0.5) s - 0.5
+    lev_scale = params.scale_factor ** np.array([k.octave for k in kps], float)
+    pts = (pts + 0.5 * (lev_scale - 1.0)[:, None])[order]
     desc = desc[order]
     if params.subpixel:
         p32 = pts.astype(np.float32).reshape(-1, 1, 2)

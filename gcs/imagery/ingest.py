@@ -8,9 +8,13 @@
 * :func:`run_batch` runs every file of a folder through a
   :class:`gcs.imagery.pipeline.MosaicPipeline`.
 * :class:`FolderWatcher` polls a folder from asyncio and yields each new file's
-  outcome once the file is complete (its size stable and the JPEG ends with
-  EOI); CPU work goes through ``asyncio.to_thread``. A file rejected for having no
-  position is tried again when a CAMERA_FEEDBACK event with its index arrives.
+  outcome once the file is complete (it ends with the JPEG EOI marker, or its
+  size stayed the same over a poll); CPU work goes through ``asyncio.to_thread``.
+  A file rejected for having no position is tried again when a CAMERA_FEEDBACK
+  event with its index arrives. When it falls behind it sheds load: files
+  whose footprint is already covered are skipped and counted
+  (``skipped_redundant``), never left in a silent backlog; ``latencies_s``
+  records each file's time from first sight to outcome.
 
 Bad files are kept aside: copied to ``quarantine_dir`` with a ``.reason.txt``
 beside them (the source folder is never modified).
@@ -24,17 +28,33 @@ import logging
 import pathlib
 import re
 import shutil
+import time
 from collections.abc import AsyncIterator, Callable, Iterable
 
 from gcs.imagery.exif import GeoTag
-from gcs.imagery.pipeline import CameraFeedback, MosaicPipeline, Placed, Rejected
+from gcs.imagery.pipeline import CameraFeedback, MosaicPipeline, Placed, Rejected, Skipped
 
-__all__ = ["FeedbackBook", "FolderWatcher", "WatchParams", "image_files", "img_idx_from_name", "quarantine", "run_batch"]
+__all__ = ["UNSUPPORTED_EXTS", "WATCHED_EXTS", "Duplicate", "FeedbackBook", "FolderWatcher", "WatchParams", "image_files", "img_idx_from_name", "quarantine", "run_batch"]
 
 logger = logging.getLogger(__name__)
 
 _NAME_IDX = re.compile(r"(\d+)\D*$")
 _EXTS = {".jpg", ".jpeg"}
+#: Image types a camera or another tool may drop in the folder that carry no geotag we read: each is
+#: reported (rejected, with the reason), never left waiting without a word.
+UNSUPPORTED_EXTS = frozenset({".png", ".tif", ".tiff", ".bmp", ".webp", ".heic", ".heif", ".dng", ".raw",
+                              ".cr2", ".cr3", ".nef", ".arw", ".orf", ".rw2"})
+#: Every suffix the watcher reports on (what the daemon counts as images written).
+WATCHED_EXTS = frozenset(_EXTS | UNSUPPORTED_EXTS)
+
+
+@dataclasses.dataclass(frozen=True)
+class Duplicate:
+    """A file written again under the name of a frame already placed (e.g. a camera whose counter
+    restarted): not placed a second time, and reported."""
+
+    file: str
+    reason: str
 
 
 def img_idx_from_name(name: str) -> int | None:
@@ -87,6 +107,18 @@ class FeedbackBook:
         return None
 
 
+def _ends_with_eoi(path: pathlib.Path, size: int) -> bool:
+    """Whether a file ends with the JPEG end-of-image marker (written completely), without reading it all."""
+    if size < 4:
+        return False
+    try:
+        with path.open("rb") as fh:
+            fh.seek(-2, 2)
+            return fh.read(2) == b"\xff\xd9"
+    except OSError:
+        return False
+
+
 def quarantine(path: pathlib.Path, rej: Rejected, folder: pathlib.Path | None) -> None:
     """Copy a rejected file to ``folder`` with ``<name>.reason.txt`` (no-op without a folder)."""
     if folder is None:
@@ -110,8 +142,9 @@ def _peek_tag(data: bytes, name: str) -> GeoTag | None:
 
 
 def process_file(pipe: MosaicPipeline, path: pathlib.Path, *, feedback: FeedbackBook | None = None,
-                 quarantine_dir: pathlib.Path | None = None) -> Placed | Rejected:
-    """Read one file and run it through the pipeline; keep it aside if rejected."""
+                 quarantine_dir: pathlib.Path | None = None, may_skip: bool = False) -> Placed | Rejected | Skipped:
+    """Read one file and run it through the pipeline; keep it aside if rejected (``may_skip``: see
+    :meth:`MosaicPipeline.process`)."""
     try:
         data = path.read_bytes()
     except OSError as exc:
@@ -120,7 +153,8 @@ def process_file(pipe: MosaicPipeline, path: pathlib.Path, *, feedback: Feedback
         quarantine(path, rej, quarantine_dir)
         return rej
     fb = feedback.match(path.name, _peek_tag(data, path.name)) if feedback is not None and len(feedback) else None
-    out = pipe.process(path.name, data, feedback=fb)
+    out = pipe.process(path.name, data, feedback=fb, may_skip=True) if may_skip else \
+        pipe.process(path.name, data, feedback=fb)
     if isinstance(out, Rejected):
         quarantine(path, out, quarantine_dir)
     elif any(r.file == path.name for r in pipe.rejected):  # an earlier, incomplete copy was rejected
@@ -149,10 +183,20 @@ def run_batch(
 
 @dataclasses.dataclass(frozen=True)
 class WatchParams:
-    """Folder-watch knobs (seconds)."""
+    """Folder-watch knobs (seconds).
+
+    ``shed``: when the watcher falls behind (``shed_backlog`` files ready after
+    the current one, or the current one waited more than ``shed_age_s``), a file
+    whose footprint placed frames already cover is skipped (counted as
+    ``skipped_redundant``, listed in ``frames.json``) instead of letting a
+    backlog grow.
+    """
 
     poll_s: float = 0.25
     settle_s: float = 0.2
+    shed: bool = True
+    shed_backlog: int = 3
+    shed_age_s: float = 1.0
 
 
 class FolderWatcher:
@@ -165,6 +209,8 @@ class FolderWatcher:
     feedback : FeedbackBook, optional
     quarantine_dir : path, optional
     params : WatchParams
+    done : iterable of str, optional
+        File names processed already (by the run this one resumes): skipped.
 
     Examples
     --------
@@ -175,7 +221,8 @@ class FolderWatcher:
     """
 
     def __init__(self, folder: pathlib.Path, pipe: MosaicPipeline, *, feedback: FeedbackBook | None = None,
-                 quarantine_dir: pathlib.Path | None = None, params: WatchParams = WatchParams()) -> None:
+                 quarantine_dir: pathlib.Path | None = None, params: WatchParams = WatchParams(),
+                 done: Iterable[str] = ()) -> None:
         self.folder = folder
         self.pipe = pipe
         self.feedback = feedback
@@ -183,8 +230,20 @@ class FolderWatcher:
         self.params = params
         self._seen: dict[str, tuple[int, int]] = {}
         self._sizes: dict[str, int] = {}
-        self._placed: set[str] = set()
+        self._placed: set[str] = set(done)  # names an earlier run processed (resume): never again
         self._waiting: dict[str, pathlib.Path] = {}  # rejected for no position: retried when its feedback comes
+        self._arrived: dict[str, float] = {}  # monotonic time the file was first seen
+        self._size_t: dict[str, tuple[int, float]] = {}  # size and when it was first seen at that size
+        self._placed_key: dict[str, tuple[int, int]] = {}  # (size, mtime) of each placed file
+        self._notes: list[Rejected | Duplicate] = []  # reports found by the last scan
+        self._reported_dups: set[tuple[str, tuple[int, int]]] = set()
+        #: ``(file, seconds)`` from first sight of each file to its outcome (placed and road-mapped, rejected, skipped).
+        self.latencies_s: list[tuple[str, float]] = []
+
+    @property
+    def skipped_redundant(self) -> int:
+        """Files skipped because already-placed frames covered them (the watcher was behind)."""
+        return self.pipe.skipped_redundant
 
     def _ready(self) -> list[pathlib.Path]:
         ready = []
@@ -193,31 +252,80 @@ class FolderWatcher:
                 if self.feedback.match(name) is not None:
                     ready.append(path)
                     del self._waiting[name]
+        self._scan_unsupported()
         for p in image_files(self.folder) if self.folder.is_dir() else []:
             try:
                 st = p.stat()
             except OSError:
                 continue
             key = (st.st_size, st.st_mtime_ns)
-            if p.name in self._placed or self._seen.get(p.name) == key:  # a rejected file is retried if it changes
+            if p.name in self._placed:
+                self._check_rewritten(p, key)
                 continue
-            if self._sizes.get(p.name) != st.st_size:  # still growing (or new): look again next poll
-                self._sizes[p.name] = st.st_size
+            if self._seen.get(p.name) == key:  # a rejected file is retried if it changes
                 continue
+            now = time.monotonic()
+            self._arrived.setdefault(p.name, now)
+            # still growing (or new, or looked at too recently to tell): look again later, unless it
+            # already ends like a complete JPEG
+            size_t = self._size_t.get(p.name)
+            stable = self._sizes.get(p.name) == st.st_size and size_t is not None and now - size_t[1] >= self.params.poll_s
+            if not stable and not _ends_with_eoi(p, st.st_size):
+                if self._sizes.get(p.name) != st.st_size:
+                    self._sizes[p.name] = st.st_size
+                    self._size_t[p.name] = (st.st_size, now)
+                continue
+            self._sizes[p.name] = st.st_size
             ready.append(p)
             self._seen[p.name] = key
         return ready
 
-    async def events(self, stop: asyncio.Event) -> AsyncIterator[Placed | Rejected]:
-        """Yield each new file's outcome until ``stop`` is set (then drain what is ready)."""
+    def _scan_unsupported(self) -> None:
+        """Report each file of an image type we cannot geotag (PNG, TIFF, raw...) once."""
+        if not self.folder.is_dir():
+            return
+        for p in self.folder.iterdir():
+            if p.suffix.lower() in UNSUPPORTED_EXTS and p.name not in self._seen and p.is_file():
+                self._seen[p.name] = (0, 0)
+                rej = Rejected(p.name, "file", f"unsupported image type {p.suffix!r}: only JPEG (.jpg/.jpeg) with GPS "
+                                              "EXIF is ingested; convert it (keeping its EXIF) to add it")
+                self.pipe.rejected.append(rej)
+                self._notes.append(rej)
+
+    def _check_rewritten(self, p: pathlib.Path, key: tuple[int, int]) -> None:
+        """A placed name whose file changed afterwards: another picture under the same name."""
+        before = self._placed_key.setdefault(p.name, key)  # a resumed run's frames: their key from now on
+        if before != key and (p.name, key) not in self._reported_dups:
+            if not _ends_with_eoi(p, key[0]):
+                return  # still being written: report the complete file
+            self._reported_dups.add((p.name, key))
+            self._notes.append(Duplicate(p.name, f"duplicate name: a second file named {p.name} ({key[0]} bytes, the placed one "
+                                                 f"{before[0]} bytes) is not placed: a frame of that name is in the "
+                                                 "map already; give it another name to add it"))
+
+    async def events(self, stop: asyncio.Event) -> AsyncIterator[Placed | Rejected | Skipped | Duplicate]:
+        """Yield each new file's outcome until ``stop`` is set (then drain what is ready); a file of an
+        unsupported type is yielded as :class:`Rejected`, a second file under a placed name as
+        :class:`Duplicate`."""
         while True:
             stopping = stop.is_set()
+            busy = False
             for _ in range(2 if stopping else 1):
-                for p in self._ready():
+                ready = self._ready()
+                notes, self._notes = self._notes, []
+                for note in notes:
+                    yield note
+                busy = busy or bool(ready)
+                for i, p in enumerate(ready):
+                    arrived = self._arrived.get(p.name, time.monotonic())
+                    behind = self.params.shed and (len(ready) - i - 1 >= self.params.shed_backlog
+                                                   or time.monotonic() - arrived > self.params.shed_age_s)
                     outcome = await asyncio.to_thread(process_file, self.pipe, p, feedback=self.feedback,
-                                                      quarantine_dir=self.quarantine_dir)
-                    if isinstance(outcome, Placed):
+                                                      quarantine_dir=self.quarantine_dir, may_skip=behind)
+                    self.latencies_s.append((p.name, time.monotonic() - arrived))
+                    if isinstance(outcome, (Placed, Skipped)):
                         self._placed.add(p.name)
+                        self._placed_key[p.name] = self._seen[p.name]
                     elif outcome.field.startswith("GPSLatitude") and self.feedback is not None:
                         self._waiting[p.name] = p
                     yield outcome
@@ -225,6 +333,9 @@ class FolderWatcher:
                     await asyncio.sleep(self.params.settle_s)
             if stopping:
                 return
+            if busy:  # files may have landed while these were processed: look again at once
+                await asyncio.sleep(0)
+                continue
             try:
                 await asyncio.wait_for(stop.wait(), timeout=self.params.poll_s)
             except TimeoutError:

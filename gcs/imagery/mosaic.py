@@ -1,26 +1,27 @@
-"""Incremental mosaic: geotag-predicted, feature-refined placement in one global grid.
+"""Incremental mosaic: metadata-predicted, feature-registered, globally adjusted placement in one grid.
 
 For each new frame (:meth:`Mosaicker.add`):
 
-1. **Predict** its placement from the geotag: the nadir correction
-   ``K·R·K⁻¹`` (:func:`gcs.imagery.nadir.nadir_homography`) and the similarity
-   from the nadir image to the global grid given by position, altitude above
-   ground and yaw, corrected by the running offset between GPS and the mosaic
-   seen on the previous frames.
-2. **Pick neighbours**: previously placed frames whose footprints overlap the
-   predicted one (ranked by overlap), whatever their age, so a frame matches
-   the map and not only its predecessor (no chain drift, and loops close).
-3. **Coarse match** (ratio test, only features inside the predicted overlap,
-   only matches landing within ``gate_m`` of the prediction) and a MAGSAC
-   homography; then **guided match**: every feature looks only within
-   ``guided_radius_px`` of where the coarse model puts it, in each neighbour
-   separately, and a final MAGSAC fit.
-4. **Sanity-check** the result against the prediction (shift, scale,
-   rotation, shape); on failure, too few inliers or no overlap the frame is
-   placed from its geotag with ``status="geotag"`` and the reason in ``error``.
+1. **Predict** its placement (:mod:`gcs.imagery.predict`): the nadir
+   correction from the tagged attitude (none without one), position, height
+   above ground and heading, the last two estimated when the tag lacks them
+   (heading from the GPS track with its 180 degree ambiguity, height from the
+   home/ground altitude or from the registered frames' image scale), shifted
+   by the running offset between GPS and the mosaic.
+2. **Register** it (:mod:`gcs.imagery.register`): guided by each heading
+   hypothesis; when all fail, ungated (rotation- and scale-tolerant) against
+   the GPS-nearest frames. Only when that fails too is the frame placed from
+   GPS (``status="geotag"``, the reason in ``error``). An exception inside
+   matching is a defect, never a rejection: the frame is placed from GPS and
+   the error names it.
+3. **Store** its features in global coordinates and its feature links to
+   every neighbour it matched (also across flight lines).
+4. **Adjust** (:mod:`gcs.imagery.adjuster`): all frames over all links plus
+   GPS priors, every frame while the mosaic is small, later every
+   ``every_frames`` frames in a background thread; the adjusted transforms
+   replace the stored ones (and a first adjustment re-scales a grid that was
+   started from an assumed height).
 
-Features are kept in global mosaic coordinates per frame (positions + ORB
-descriptors + a KD-tree), so matching against several neighbours is cheap.
 The global grid is north-up and metric: ``x = (E - E0) / res``,
 ``y = (N0 - N) / res`` in the UTM zone of the first frame. It is only the
 working frame; the georeference of the output is *fitted* by
@@ -32,164 +33,35 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import cKDTree
 
 from gcs.geo.crs import LocalFrame
-from gcs.imagery.camera import Camera
-from gcs.imagery.exif import GeoTag
-from gcs.imagery.features import FeatureParams, Features, detect, match_guided, match_ratio
+from gcs.imagery.adjust import AdjustResult
+from gcs.imagery.adjuster import AdjustJob, LiveAdjuster, adjusted_homographies
+from gcs.imagery.features import detect
+from gcs.imagery.framestore import Frame, FrameResult, PlacedFrame
+from gcs.imagery.geometry import local_similarity, wrap_deg
+from gcs.imagery.gps_lag import exposure_positions
 from gcs.imagery.nadir import apply_h, nadir_homography, nadir_to_global
-from gcs.imagery.window import TravellingWindow, footprint_bbox
+from gcs.imagery.params import AdjustParams, MosaicParams
+from gcs.imagery.predict import Prediction, Prior, PriorParams
+from gcs.imagery.register import RegFailed, Registrar, Registration
+from gcs.imagery.window import TravellingWindow
 
-__all__ = ["Frame", "FrameResult", "MosaicParams", "Mosaicker", "PlacedFrame"]
+__all__ = ["AdjustParams", "BadFrame", "Frame", "FrameResult", "MosaicParams", "Mosaicker", "PlacedFrame"]
 
 logger = logging.getLogger(__name__)
 
 Mat = npt.NDArray[np.float64]
+_TRUSTED_AGL = ("relative altitude", "ground altitude")
 
 
-@dataclasses.dataclass(frozen=True)
-class MosaicParams:
-    """Knobs of the incremental mosaic (metres, pixels of the global grid)."""
-
-    res_m_px: float | None = None
-    window_px: tuple[int, int] = (1920, 1080)
-    features: FeatureParams = dataclasses.field(default_factory=FeatureParams)
-    max_neighbours: int = 5
-    coarse_features: int = 300
-    gate_m: float = 15.0
-    coarse_ratio: float = 0.8
-    coarse_thresh_px: float = 5.0
-    guided_radius_px: float = 5.0
-    fine_thresh_px: float = 2.0
-    min_inliers: int = 20
-    model: str = "similarity"
-    max_shift_m: float = 30.0
-    max_scale_dev: float = 0.25
-    max_rot_dev_deg: float = 20.0
-    max_shape_dev: float = 0.06
-    bias_alpha: float = 0.3
-    default_agl_m: float = 60.0
-    feather_px: int = 24
-    keep_window: bool = True
-
-    def __post_init__(self) -> None:
-        if self.model not in ("homography", "affine", "similarity"):
-            raise ValueError(f"MosaicParams.model must be 'homography', 'affine' or 'similarity', got {self.model!r}")
-        if self.res_m_px is not None and not self.res_m_px > 0:
-            raise ValueError(f"MosaicParams.res_m_px must be positive, got {self.res_m_px}")
-
-
-@dataclasses.dataclass(frozen=True)
-class Frame:
-    """One decoded frame with its geotag and intrinsics (``camera`` matches the image size)."""
-
-    name: str
-    image_bgr: npt.NDArray[np.uint8]
-    tag: GeoTag
-    camera: Camera
-
-
-@dataclasses.dataclass(frozen=True)
-class FrameResult:
-    """Where a frame went.
-
-    ``H_img_to_global`` maps the *nadir-corrected* frame's pixels to global px
-    (INTERFACES.md §5); ``H_raw_to_global = H_img_to_global @ H_nadir`` maps the
-    file's own pixels. ``centre_global_px`` is the nadir point (principal point
-    of the nadir image).
-    """
-
-    name: str
-    status: str
-    H_img_to_global: Mat
-    H_nadir: Mat
-    inliers: int
-    n_matches: int
-    error: str | None
-    centre_global_px: tuple[float, float]
-    predicted_centre_px: tuple[float, float]
-    neighbours: tuple[str, ...]
-    attitude_known: bool
-    yaw_source: str = "exif"
-
-    @property
-    def H_raw_to_global(self) -> Mat:
-        """File pixels -> global px."""
-        return self.H_img_to_global @ self.H_nadir
-
-
-@dataclasses.dataclass
-class PlacedFrame:
-    """A placed frame's stored state: transform, footprint and features in global px."""
-
-    result: FrameResult
-    tag: GeoTag
-    en_m: tuple[float, float]
-    size_px: tuple[int, int]
-    bbox: tuple[float, float, float, float]
-    pos: npt.NDArray[np.float64]
-    desc: npt.NDArray[np.uint8]
-    tree: cKDTree | None
-    yaw_deg: float
-
-
-@dataclasses.dataclass(frozen=True)
-class _Prediction:
-    H_nadir: Mat
-    H_pred: Mat
-    H_pred_raw: Mat
-    en_m: tuple[float, float]
-    yaw_deg: float
-    attitude_known: bool
-    yaw_source: str = "exif"
-
-
-class _RegFailed(Exception):
-    """Registration failed: args are (reason, inliers, matches, neighbour names[, measured yaw deg])."""
-
-
-def _rms_corner_shift(a: Mat, b: Mat, w: int, h: int) -> float:
-    c = [[0, 0], [w, 0], [w, h], [0, h]]
-    return float(np.sqrt(np.mean(np.sum((apply_h(a, c) - apply_h(b, c)) ** 2, axis=1))))
-
-
-def _umeyama(src: Mat, dst: Mat) -> Mat:
-    """Least-squares similarity (rotation, uniform scale, shift) src -> dst."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    u, sig, vt = np.linalg.svd(b.T @ a / len(a))
-    d = np.diag([1.0, float(np.sign(np.linalg.det(u @ vt)) or 1.0)])
-    r = u @ d @ vt
-    scale = float(np.trace(np.diag(sig) @ d) / (a**2).sum(1).mean())
-    m = np.eye(3)
-    m[:2, :2] = scale * r
-    m[:2, 2] = md - scale * r @ ms
-    return m
-
-
-def _local_similarity(H: Mat, x: float, y: float) -> tuple[float, float]:
-    """Return (scale, rotation deg) of ``H`` around ``(x, y)``."""
-    p = apply_h(H, [[x, y], [x + 1.0, y], [x, y + 1.0]])
-    jx, jy = p[1] - p[0], p[2] - p[0]
-    scale = math.sqrt(abs(jx[0] * jy[1] - jx[1] * jy[0]))
-    return scale, math.degrees(math.atan2(jx[1], jx[0]))
-
-
-def _shape_dev(H: Mat, w: int, h: int) -> float:
-    """Corner misfit of ``H`` against its best similarity, relative to the mapped diagonal."""
-    src = np.array([[0, 0], [w, 0], [w, h], [0, h], [w / 2, h / 2]], np.float32)
-    dst = apply_h(H, src).astype(np.float32)
-    m, _ = cv2.estimateAffinePartial2D(src, dst, method=cv2.LMEDS)
-    if m is None:
-        return float("inf")
-    fit = src @ m[:, :2].T + m[:, 2]
-    diag = float(np.hypot(*(dst.max(0) - dst.min(0)))) or 1.0
-    return float(np.max(np.linalg.norm(fit - dst, axis=1)) / diag)
+class BadFrame(ValueError):
+    """The input cannot be placed at all (no position, no pixels): a rejection, not a defect."""
 
 
 class Mosaicker:
@@ -199,6 +71,14 @@ class Mosaicker:
     ----------
     params : MosaicParams
 
+    Attributes
+    ----------
+    version : int
+        Bumped whenever stored transforms change after the fact (an adjustment).
+    listeners : list of callable
+        Each is called with the indices of the frames whose transforms an
+        adjustment changed (after it is applied).
+
     Examples
     --------
     >>> m = Mosaicker(MosaicParams(window_px=(800, 600)))
@@ -206,16 +86,22 @@ class Mosaicker:
     0
     """
 
-    def __init__(self, params: MosaicParams = MosaicParams()) -> None:
+    def __init__(self, params: MosaicParams | None = None) -> None:
+        params = params or MosaicParams()
         self.params = params
         self.frames: list[PlacedFrame] = []
         self.local: LocalFrame | None = None
         self.origin_en_m: tuple[float, float] = (0.0, 0.0)
         self.res_m_px: float = params.res_m_px or 0.0
         self.window = TravellingWindow(params.window_px, feather_px=params.feather_px) if params.keep_window else None
+        self.prior = Prior(PriorParams(default_agl_m=params.default_agl_m, ground_msl_m=params.ground_msl_m))
+        self.registrar = Registrar(params, self.frames)
+        self.adjuster = LiveAdjuster(params.adjust)
+        self.version = 0
+        self.listeners: list[Callable[[list[int]], None]] = []
+        self.rescales = 0
+        self._grid_trusted = params.res_m_px is not None
         self._bias_px = np.zeros(2)
-        self._ground_msl_m: float | None = None
-        self._last_yaw_deg = 0.0
         self._prefer_image_yaw = False
 
     # -- public -----------------------------------------------------------------------
@@ -239,7 +125,7 @@ class Mosaicker:
         return self.window.canvas, self.window.offset_px
 
     def results(self) -> list[FrameResult]:
-        """The placement of every frame so far, in order."""
+        """The placement of every frame so far, in order (adjusted where an adjustment ran)."""
         return [f.result for f in self.frames]
 
     def extent_px(self) -> tuple[int, int, int, int]:
@@ -254,39 +140,148 @@ class Mosaicker:
         e0, n0 = self.origin_en_m
         return e0 + np.asarray(x, float) * self.res_m_px, n0 - np.asarray(y, float) * self.res_m_px
 
+    def gps_px(self, f: PlacedFrame) -> tuple[float, float]:
+        """A frame's GPS position in nominal global px."""
+        e0, n0 = self.origin_en_m
+        return (f.en_m[0] - e0) / self.res_m_px, (n0 - f.en_m[1]) / self.res_m_px
+
+    @property
+    def gps_lag_s(self) -> float:
+        """The time offset between the GPS and the exposures the last adjustment found (0: none)."""
+        last = self.adjuster.last
+        return last.gps_lag_s if last is not None else 0.0
+
+    def exposure_en_m(self) -> Mat:
+        """Every frame's GPS position (E, N) at its exposure (:func:`gcs.imagery.gps_lag.exposure_positions`)."""
+        t = [np.nan if f.tag.time_s is None else f.tag.time_s for f in self.frames]
+        return exposure_positions(t, [f.en_m for f in self.frames], [f.result.centre_global_px for f in self.frames],
+                                  self.res_m_px, self.gps_lag_s)
+
     def add(self, frame: Frame) -> FrameResult:
-        """Place one frame, update the feature map and the travelling window.
+        """Place one frame, update the feature map, the travelling window and (when due) the adjustment.
 
         Parameters
         ----------
         frame : Frame
-            Needs ``tag.lat_deg``/``lon_deg``; attitude and altitude may be missing.
+            Needs ``tag.lat_deg``/``lon_deg``; attitude and altitudes may be missing.
 
         Returns
         -------
         FrameResult
+            Its placement (already adjusted when an adjustment ran right after it).
 
         Raises
         ------
-        ValueError
+        BadFrame
             The frame has no position or no pixels (the caller reports it and goes on).
         """
         if not frame.tag.has_position:
-            raise ValueError(f"{frame.name}: no position (lat/lon) to place the frame from")
+            raise BadFrame(f"{frame.name}: no position (lat/lon) to place the frame from")
         if frame.image_bgr.ndim != 3 or frame.image_bgr.shape[0] < 16 or frame.image_bgr.shape[1] < 16:
-            raise ValueError(f"{frame.name}: image must be HxWx3 and at least 16x16, got {frame.image_bgr.shape}")
+            raise BadFrame(f"{frame.name}: image must be HxWx3 and at least 16x16, got {frame.image_bgr.shape}")
         self._init_grid(frame)
         hyps = self._hypotheses(frame)
-        pred = hyps[0]
         gray = cv2.cvtColor(frame.image_bgr, cv2.COLOR_BGR2GRAY)
         feats = detect(gray, self.params.features)
-        nadir_pts = apply_h(pred.H_nadir, feats.pts_px) if len(feats) else np.zeros((0, 2))
+        nadir_pts = apply_h(hyps[0].H_nadir, feats.pts_px) if len(feats) else np.zeros((0, 2))
         h, w = frame.image_bgr.shape[:2]
-        result, pred = self._place(frame, hyps, feats, nadir_pts, (w, h))
-        self._store(frame, pred, result, feats, nadir_pts, (w, h))
+        q = Registrar.query(feats, nadir_pts, (w, h), hyps[0].en_m)
+        reg, pred, err = None, hyps[0], None
+        if self.frames:
+            try:
+                reg, pred = self._register(frame, hyps, q)
+                extra = self.registrar.extra_links(reg.H, q, {lk.other for lk in reg.links})
+                if extra:
+                    reg = dataclasses.replace(reg, links=reg.links + tuple(extra))
+            except RegFailed as exc:
+                err = exc
+            except Exception as exc:  # a defect in matching: never a rejection, place from GPS and say so
+                logger.exception("mosaic: internal error registering %s", frame.name)
+                err = RegFailed(f"internal error in registration: {type(exc).__name__}: {exc}")
+        result = self._result(frame, pred, reg, err)
+        self._store(frame, pred, result, reg, feats, nadir_pts, (w, h))
+        idx = len(self.frames) - 1
+        try:  # the frame is placed: a defect past this point must not lose it
+            if self.window is not None:
+                self.window.add(frame.image_bgr, result.H_raw_to_global)
+            self.adjuster.after_add(self, self._apply)
+        except Exception:
+            logger.exception("mosaic: internal error after placing %s (window or adjustment); frame kept", frame.name)
+        return self.frames[idx].result
+
+    def adjust_now(self) -> AdjustResult | None:
+        """Adjust every linked frame now (waits for a running background job first)."""
+        return self.adjuster.run_now(self, self._apply)
+
+    def restore(self, frame: Frame, result: FrameResult, *, links: list | tuple = (),
+                params: npt.NDArray[np.float64] | None = None) -> FrameResult:
+        """Put back a frame placed by an earlier run (resume after a crash) at its stored ``result``.
+
+        No prediction, no registration and no adjustment: the features are detected again
+        (deterministic) so later frames register against it, ``links`` (its
+        :class:`~gcs.imagery.framestore.Link` values as stored) and ``params`` (its adjustment
+        parameters) are kept for the next adjustment. Frames must come back in their original order.
+        """
+        self._init_grid(frame)
+        gray = cv2.cvtColor(frame.image_bgr, cv2.COLOR_BGR2GRAY)
+        feats = detect(gray, self.params.features)
+        nadir_pts = apply_h(result.H_nadir, feats.pts_px) if len(feats) else np.zeros((0, 2))
+        h, w = frame.image_bgr.shape[:2]
+        assert self.local is not None
+        e, n = self.local.to_xy(frame.tag.lon_deg, frame.tag.lat_deg)
+        _, rot = local_similarity(result.H_img_to_global, w / 2.0, h / 2.0)
+        yaw = (rot + 360.0) % 360.0
+        registered = result.status == "registered"
+        self.prior.observe_frame(frame.tag, (float(e), float(n)),
+                                 image_yaw_deg=yaw if registered or not self.frames else None, track_deg=None)
+        self.frames.append(PlacedFrame(result, frame.tag, frame.camera, (float(e), float(n)), (w, h), feats.pts_px,
+                                       nadir_pts, feats.desc, yaw, result.agl_source in _TRUSTED_AGL, list(links),
+                                       None if params is None else np.asarray(params, float)))
         if self.window is not None:
             self.window.add(frame.image_bgr, result.H_raw_to_global)
         return result
+
+    def footprint_px(self, lat_deg: float, lon_deg: float, size_px: tuple[int, int],
+                     camera_fx_px: float) -> tuple[float, float, float]:
+        """Predicted nadir footprint of a frame taken at (lat, lon): centre (global px) and half
+        side (px) of a centred square of the shorter side, at the current height estimate."""
+        assert self.local is not None
+        e, n = self.local.to_xy(lon_deg, lat_deg)
+        agl = self.prior.last_agl_m or self.params.default_agl_m
+        half = 0.5 * min(size_px) * agl / camera_fx_px / self.res_m_px
+        e0, n0 = self.origin_en_m
+        cx, cy = (float(e) - e0) / self.res_m_px + self._bias_px[0], (n0 - float(n)) / self.res_m_px + self._bias_px[1]
+        return cx, cy, float(half)
+
+    def coverage(self, lat_deg: float, lon_deg: float, size_px: tuple[int, int], camera_fx_px: float,
+                 *, samples: int = 7) -> float:
+        """Share of a frame's predicted footprint already covered by placed frames (0..1).
+
+        The footprint is the nadir footprint at the current height estimate,
+        any heading (a centred square of the shorter side), sampled on a
+        ``samples x samples`` grid.
+        """
+        if not self.frames or self.local is None:
+            return 0.0
+        cx, cy, half = self.footprint_px(lat_deg, lon_deg, size_px, camera_fx_px)
+        g = np.linspace(-half, half, samples)
+        pts = np.array([(cx + a, cy + b) for a in g for b in g])
+        covered = np.zeros(len(pts), bool)
+        for f in self.frames:
+            x0, y0, x1, y1 = f.bbox
+            near = ~covered & (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+            if not near.any():
+                continue
+            u = apply_h(np.linalg.inv(f.result.H_raw_to_global), pts[near])
+            w, h = f.size_px
+            covered[np.flatnonzero(near)] = (u[:, 0] >= 0) & (u[:, 0] < w) & (u[:, 1] >= 0) & (u[:, 1] < h)
+            if covered.all():
+                break
+        return float(covered.mean())
+
+    def close(self) -> None:
+        """Stop the background adjustment worker."""
+        self.adjuster.close()
 
     # -- prediction -------------------------------------------------------------------
     def _init_grid(self, frame: Frame) -> None:
@@ -298,20 +293,12 @@ class Mosaicker:
         e, n = self.local.to_xy(t.lon_deg, t.lat_deg)
         self.origin_en_m = (float(e), float(n))
         if not self.res_m_px:
-            agl = self._agl_m(t)
+            agl, src = self.prior.agl(t)
+            self._grid_trusted = src in _TRUSTED_AGL
             self.res_m_px = agl / math.sqrt(frame.camera.fx_px * frame.camera.fy_px)
-            logger.info("mosaic: global grid EPSG:%d, %.4f m/px (first frame GSD)", self.local.epsg, self.res_m_px)
-
-    def _agl_m(self, tag: GeoTag) -> float:
-        if tag.alt_rel_m is not None:
-            if tag.alt_msl_m is not None and self._ground_msl_m is None:
-                self._ground_msl_m = tag.alt_msl_m - tag.alt_rel_m
-            return tag.alt_rel_m
-        if tag.alt_msl_m is not None and self._ground_msl_m is not None:
-            return max(1.0, tag.alt_msl_m - self._ground_msl_m)
-        if self.frames:
-            return self.frames[-1].tag.alt_rel_m or self.params.default_agl_m
-        return self.params.default_agl_m
+            logger.info("mosaic: global grid EPSG:%d, %.4f m/px (first frame GSD, height %s)", self.local.epsg,
+                        self.res_m_px, src)
+        self.registrar.res_m_px = self.res_m_px
 
     def _convergence_deg(self, lon_deg: float, lat_deg: float) -> float:
         """Angle of true north clockwise from grid north at a point."""
@@ -319,201 +306,190 @@ class Mosaicker:
         e, n = self.local.to_xy([lon_deg, lon_deg], [lat_deg, min(lat_deg + 1e-4, 90.0)])
         return math.degrees(math.atan2(float(e[1] - e[0]), float(n[1] - n[0])))
 
-    def _predict(self, frame: Frame, yaw_deg: float | None = None) -> _Prediction:
+    def _predict(self, frame: Frame, yaw_deg: float | None = None, yaw_source: str = "exif",
+                 track_deg: float | None = None) -> Prediction:
         """Geotag placement; ``yaw_deg`` (grid yaw) overrides the tag's yaw."""
         assert self.local is not None
         t = frame.tag
         att = t.camera_attitude_deg
-        roll, pitch, yaw = att if att is not None else (0.0, 0.0, self._last_yaw_deg)
         e, n = self.local.to_xy(t.lon_deg, t.lat_deg)
-        # yaw tags are from true north; the grid is UTM: add the meridian convergence
-        yaw = yaw + self._convergence_deg(t.lon_deg, t.lat_deg) if yaw_deg is None else yaw_deg
+        if yaw_deg is None:
+            # yaw tags are from true north; the grid is UTM: add the meridian convergence
+            yaw_deg = (att[2] if att is not None else 0.0) + self._convergence_deg(t.lon_deg, t.lat_deg)
         k = frame.camera.K
-        h_nadir = nadir_homography(k, roll, pitch)
-        h_raw = nadir_to_global(
-            k, yaw_deg=yaw, alt_agl_m=self._agl_m(t), east_m=float(e), north_m=float(n),
-            origin_en_m=self.origin_en_m, res_m_px=self.res_m_px,
-        )
+        h_nadir = nadir_homography(k, att[0], att[1]) if att is not None else np.eye(3)
+        agl, agl_src = self.prior.agl(t)
+        h_raw = nadir_to_global(k, yaw_deg=yaw_deg, alt_agl_m=agl, east_m=float(e), north_m=float(n),
+                                origin_en_m=self.origin_en_m, res_m_px=self.res_m_px)
         shift = np.array([[1.0, 0.0, self._bias_px[0]], [0.0, 1.0, self._bias_px[1]], [0.0, 0.0, 1.0]])
-        return _Prediction(h_nadir, shift @ h_raw, h_raw, (float(e), float(n)), yaw, att is not None,
-                           "exif" if att is not None and yaw_deg is None else "previous frame")
+        return Prediction(h_nadir, shift @ h_raw, h_raw, (float(e), float(n)), yaw_deg % 360.0, att is not None,
+                          yaw_source, agl, agl_src, track_deg)
 
-    # -- registration -----------------------------------------------------------------
-    def _neighbours(self, bbox: tuple[float, float, float, float]) -> list[PlacedFrame]:
-        if not self.frames:
-            return []
-        b = np.array([f.bbox for f in self.frames])
-        ix = np.clip(np.minimum(b[:, 2], bbox[2]) - np.maximum(b[:, 0], bbox[0]), 0, None)
-        iy = np.clip(np.minimum(b[:, 3], bbox[3]) - np.maximum(b[:, 1], bbox[1]), 0, None)
-        area = ix * iy
-        # a frame with almost no features (water, blur) is no reference for anything
-        order = [i for i in np.argsort(-area, kind="stable")
-                 if area[i] > 0 and len(self.frames[i].pos) >= self.params.min_inliers]
-        # frames placed only from their geotag (off by the GPS error) are used when nothing better overlaps
-        trusted = [i for i in order if i == 0 or self.frames[i].result.status == "registered"]
-        return [self.frames[i] for i in (trusted or order)[: self.params.max_neighbours]]
-
-    def _coarse(self, nb: PlacedFrame, q_pred: Mat, desc: npt.NDArray[np.uint8], bbox: tuple[float, ...], gate_px: float,
-                n_query: int | None) -> tuple[Mat, Mat]:
-        """Ratio-test matches of the strongest features against one neighbour, gated by the prediction."""
-        x0, y0, x1, y1 = bbox[0] - gate_px, bbox[1] - gate_px, bbox[2] + gate_px, bbox[3] + gate_px
-        inside = (nb.pos[:, 0] > x0) & (nb.pos[:, 0] < x1) & (nb.pos[:, 1] > y0) & (nb.pos[:, 1] < y1)
-        ti_all = np.flatnonzero(inside)
-        bx0, by0, bx1, by1 = nb.bbox
-        q_in = np.flatnonzero((q_pred[:, 0] > bx0 - gate_px) & (q_pred[:, 0] < bx1 + gate_px)
-                              & (q_pred[:, 1] > by0 - gate_px) & (q_pred[:, 1] < by1 + gate_px))
-        q_in = q_in[:n_query]
-        qi, ti = match_ratio(desc[q_in], nb.desc[ti_all], ratio=self.params.coarse_ratio)
-        qi, ti = q_in[qi], ti_all[ti]
-        ok = np.linalg.norm(q_pred[qi] - nb.pos[ti], axis=1) < gate_px
-        return qi[ok], nb.pos[ti[ok]]
-
-    def _fit(self, src: Mat, dst: Mat, thresh_px: float, model: str | None = None) -> tuple[Mat | None, npt.NDArray[np.bool_]]:
-        model = model or self.params.model
-        if len(src) < 6:
-            return None, np.zeros(len(src), bool)
-        s, d = src.astype(np.float32), dst.astype(np.float32)
-        if model == "homography":
-            h, mask = cv2.findHomography(s, d, cv2.USAC_MAGSAC, thresh_px, maxIters=2000, confidence=0.999)
-        else:
-            a, mask = cv2.estimateAffine2D(s, d, method=cv2.USAC_MAGSAC, ransacReprojThreshold=thresh_px,
-                                           maxIters=2000, confidence=0.999)
-            h = None if a is None else np.vstack([a, [0.0, 0.0, 1.0]])
-        if h is None or mask is None or not np.all(np.isfinite(h)):
-            return None, np.zeros(len(src), bool)
-        inl = mask.ravel().astype(bool)
-        if model == "similarity" and inl.sum() >= 3:
-            h = _umeyama(src[inl], dst[inl])
-        return h / h[2, 2], inl
-
-    def _guided(self, nbrs: list[PlacedFrame], q_pos: Mat, desc: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.intp], Mat]:
-        src_i, dst = [], []
-        r = self.params.guided_radius_px
-        for nb in nbrs:
-            bx0, by0, bx1, by1 = nb.bbox
-            q_in = np.flatnonzero((q_pos[:, 0] > bx0 - r) & (q_pos[:, 0] < bx1 + r)
-                                  & (q_pos[:, 1] > by0 - r) & (q_pos[:, 1] < by1 + r))
-            qi, ti = match_guided(q_pos[q_in], desc[q_in], nb.pos, nb.desc, radius_px=r, tree=nb.tree)
-            src_i.append(q_in[qi])
-            dst.append(nb.pos[ti])
-        return np.concatenate(src_i), np.concatenate(dst)
-
-    def _register(self, pred: _Prediction, feats: Features, nadir_pts: Mat, size: tuple[int, int]) -> tuple[Mat, int, int, tuple[str, ...]]:
-        p = self.params
-        bbox = footprint_bbox(pred.H_pred, *size)
-        gate_px = p.gate_m / self.res_m_px * (1.0 if pred.attitude_known else 2.0)
-        nbrs = self._neighbours((bbox[0] - gate_px, bbox[1] - gate_px, bbox[2] + gate_px, bbox[3] + gate_px))
-        names = tuple(nb.result.name for nb in nbrs)
-        if not nbrs:
-            raise _RegFailed("no placed frame overlaps the predicted footprint", 0, 0, names)
-        if len(feats) < p.min_inliers:
-            raise _RegFailed(f"only {len(feats)} features detected (blank, blurred or water?)", 0, 0, names)
-        q_pred = apply_h(pred.H_pred, nadir_pts)
-        h_c, inl, qi = None, np.zeros(0, bool), np.zeros(0, np.intp)
-        need = max(8, p.min_inliers // 2)
-        # the strongest features against the best-overlapping neighbour; then all of them; then the next neighbour
-        tries = [(nb, n) for nb in nbrs[:2] for n in (p.coarse_features, None)]
-        for nb, n_query in tries:
-            qi, dst = self._coarse(nb, q_pred, feats.desc, bbox, gate_px, n_query)
-            h_c, inl = self._fit(nadir_pts[qi], dst, p.coarse_thresh_px)
-            # count distinct reference points: many queries on one train feature fit anything
-            if h_c is not None and len(np.unique(np.round(dst[inl]), axis=0)) >= need:
-                break
-        if h_c is None or len(np.unique(np.round(dst[inl]), axis=0)) < need:
-            raise _RegFailed(f"coarse match: {int(inl.sum())} inliers of {len(qi)} ratio-test matches", int(inl.sum()), len(qi), names)
-        qg, dg = self._guided(nbrs, apply_h(h_c, nadir_pts), feats.desc)
-        # without attitude the frame's tilt is still in it: let a homography take it up
-        h_f, inl_f = self._fit(nadir_pts[qg], dg, p.fine_thresh_px, None if pred.attitude_known else "homography")
-        n_in = int(inl_f.sum())
-        if h_f is None or n_in < p.min_inliers:
-            raise _RegFailed(f"guided match: {n_in} inliers of {len(qg)} (need {p.min_inliers})", n_in, len(qg), names)
-        self._sanity(h_f, pred, size, n_in, len(qg), names)
-        return h_f, n_in, len(qg), names
-
-    def _sanity(self, H: Mat, pred: _Prediction, size: tuple[int, int], n_in: int, n_m: int, names: tuple[str, ...]) -> None:
-        p = self.params
-        w, h = size
-        cx, cy = w / 2.0, h / 2.0
-        c_reg, c_pred = apply_h(H, [[cx, cy]])[0], apply_h(pred.H_pred, [[cx, cy]])[0]
-        shift_m = float(np.linalg.norm(c_reg - c_pred)) * self.res_m_px
-        s_reg, r_reg = _local_similarity(H, cx, cy)
-        s_pred, r_pred = _local_similarity(pred.H_pred, cx, cy)
-        dr = (r_reg - r_pred + 180.0) % 360.0 - 180.0
-        problems = []
-        if shift_m > p.max_shift_m:
-            problems.append(f"shift {shift_m:.1f} m from the geotag > {p.max_shift_m} m")
-        if abs(math.log(s_reg / s_pred)) > math.log1p(p.max_scale_dev):
-            problems.append(f"scale {s_reg / s_pred:.2f}x the altitude's")
-        rot_only = not problems
-        if pred.attitude_known and abs(dr) > p.max_rot_dev_deg:
-            problems.append(f"rotation {dr:.1f} deg off the yaw")
-        else:
-            rot_only = False
-        dev = _shape_dev(H, w, h)
-        if dev > p.max_shape_dev:
-            problems.append(f"shape {dev:.3f} off a similarity (skew/perspective)")
-        if problems:
-            raise _RegFailed("homography rejected: " + "; ".join(problems), n_in, n_m, names,
-                             (r_reg + 360.0) % 360.0 if rot_only and len(problems) == 1 else None)
-
-    def _hypotheses(self, frame: Frame) -> list[_Prediction]:
-        """The tag's yaw, and the previous frame's image yaw when it differs (untrustworthy yaw tags)."""
+    def _hypotheses(self, frame: Frame) -> list[Prediction]:
+        """Heading hypotheses: the tag's yaw (and the previous image yaw when it differs), or the track's."""
+        t = frame.tag
+        assert self.local is not None and t.lon_deg is not None and t.lat_deg is not None
+        conv = self._convergence_deg(t.lon_deg, t.lat_deg)
+        if t.camera_attitude_deg is None:
+            e, n = self.local.to_xy(t.lon_deg, t.lat_deg)
+            hs, track = self.prior.headings(t, (float(e), float(n)), conv)
+            return [self._predict(frame, h.yaw_deg, h.source, track) for h in hs]
         first = self._predict(frame)
-        if not self.frames or not first.attitude_known:
+        last = self.prior.last_image_yaw_deg
+        if not self.frames or last is None or abs(wrap_deg(last - first.yaw_deg)) < 10.0:
             return [first]
-        if abs((self._last_yaw_deg - first.yaw_deg + 180.0) % 360.0 - 180.0) < 10.0:
-            return [first]
-        alt = self._predict(frame, self._last_yaw_deg)
+        alt = self._predict(frame, last, "previous frame")
         return [alt, first] if self._prefer_image_yaw else [first, alt]
 
-    def _place(self, frame: Frame, hyps: list[_Prediction], feats: Features, nadir_pts: Mat,
-               size: tuple[int, int]) -> tuple[FrameResult, _Prediction]:
+    # -- registration -----------------------------------------------------------------
+    def _register(self, frame: Frame, hyps: list[Prediction], q: object) -> tuple[Registration, Prediction]:
+        errors: list[tuple[RegFailed, str]] = []
+        for hyp in hyps:
+            try:
+                return self.registrar.guided(hyp, q), hyp  # type: ignore[arg-type]
+            except cv2.error as exc:  # degenerate point sets: a failed registration
+                errors.append((RegFailed(f"OpenCV: {str(exc).strip().splitlines()[-1]}"), hyp.yaw_source))
+            except RegFailed as exc:
+                errors.append((exc, hyp.yaw_source))
+                if exc.measured_yaw_deg is not None and len(hyps) < 4:  # consistent matches, only the yaw tag disagrees
+                    hyps.append(self._predict(frame, exc.measured_yaw_deg, "image (yaw tag off)"))
+        if self.params.ungated:
+            try:
+                reg = self.registrar.ungated(hyps[0], q)  # type: ignore[arg-type]
+                return reg, dataclasses.replace(hyps[0], yaw_source="image (ungated match)")
+            except cv2.error as exc:
+                errors.append((RegFailed(f"OpenCV: {str(exc).strip().splitlines()[-1]}"), "ungated"))
+            except RegFailed as exc:
+                errors.append((exc, "ungated"))
+        best = max(errors, key=lambda e: e[0].inliers)[0]
+        reason = errors[0][0].reason if len(errors) == 1 else "; ".join(f"{e.reason} (yaw from {s})" for e, s in errors)
+        raise RegFailed(reason, best.inliers, best.matches, best.neighbours)
+
+    def _result(self, frame: Frame, pred: Prediction, reg: Registration | None, err: RegFailed | None) -> FrameResult:
         cam = frame.camera
         centre = (cam.cx_px, cam.cy_px)
-        pred = hyps[0]
-        if not self.frames:
-            hm, status, n_in, n_m, err, names = pred.H_pred, "geotag", 0, 0, None, ()
+        if reg is not None:
+            hm, status, n_in, n_m, names, method, msg = reg.H, "registered", reg.inliers, reg.n_matches, reg.neighbours, reg.method, None
         else:
-            errors: list[tuple[object, ...]] = []
-            for hyp in hyps:
-                try:
-                    hm, n_in, n_m, names = self._register(hyp, feats, nadir_pts, size)
-                    status, err, pred = "registered", None, hyp
-                    break
-                except cv2.error as exc:  # degenerate point sets: treat as a failed registration
-                    errors.append((f"OpenCV: {str(exc).strip().splitlines()[-1]}", 0, 0, ()))
-                    continue
-                except _RegFailed as exc:
-                    errors.append(exc.args)
-                    measured = exc.args[4] if len(exc.args) > 4 else None
-                    if measured is not None and len(hyps) < 4:  # consistent matches, only the yaw tag disagrees
-                        hyps.append(dataclasses.replace(self._predict(frame, measured), yaw_source="image (yaw tag off)"))
-            else:
-                err, n_in, n_m, names = errors[0]
-                if len(errors) > 1:
-                    err = "; ".join(f"{e[0]} (yaw from {h.yaw_source})" for e, h in zip(errors, hyps))
-                hm, status = pred.H_pred, "geotag"
-                logger.info("mosaic: %s placed from its geotag: %s", frame.name, err)
+            hm, status, method = pred.H_pred, "geotag", ""
+            n_in, n_m, names, msg = (err.inliers, err.matches, err.neighbours, err.reason) if err else (0, 0, (), None)
+            if err is not None:
+                logger.info("mosaic: %s placed from its geotag: %s", frame.name, err.reason)
         c = tuple(float(v) for v in apply_h(hm, [centre])[0])
         c_pred = tuple(float(v) for v in apply_h(pred.H_pred, [centre])[0])
-        res = FrameResult(frame.name, status, hm, pred.H_nadir, int(n_in), int(n_m), err, c, c_pred,  # type: ignore[arg-type]
-                          names, pred.attitude_known, pred.yaw_source)
-        return res, pred
+        return FrameResult(frame.name, status, hm, pred.H_nadir, int(n_in), int(n_m), msg, c, c_pred,  # type: ignore[arg-type]
+                           names, pred.attitude_known, pred.yaw_source, method, pred.agl_m, pred.agl_source)
 
     # -- bookkeeping ------------------------------------------------------------------
-    def _store(self, frame: Frame, pred: _Prediction, res: FrameResult, feats: Features, nadir_pts: Mat, size: tuple[int, int]) -> None:
-        pos = apply_h(res.H_img_to_global, nadir_pts) if len(feats) else np.zeros((0, 2))
-        # the nadir image's +x axis points along global angle `rot`, which equals the camera yaw
-        _, rot = _local_similarity(res.H_img_to_global, size[0] / 2.0, size[1] / 2.0)
-        if res.status == "registered" or not self.frames:
-            self._last_yaw_deg = (rot + 360.0) % 360.0
-        if res.status == "registered":
+    def _store(self, frame: Frame, pred: Prediction, res: FrameResult, reg: Registration | None, feats: object,
+               nadir_pts: Mat, size: tuple[int, int]) -> None:
+        # the nadir image's +x axis points along global angle `rot`, which equals the camera's grid yaw
+        scale, rot = local_similarity(res.H_img_to_global, size[0] / 2.0, size[1] / 2.0)
+        registered = res.status == "registered"
+        if registered:
             self._prefer_image_yaw = res.yaw_source != "exif"
-        if res.status == "registered":
             c_raw = apply_h(pred.H_pred_raw, [[frame.camera.cx_px, frame.camera.cy_px]])[0]
             a = self.params.bias_alpha
             self._bias_px = (1 - a) * self._bias_px + a * (np.asarray(res.centre_global_px) - c_raw)
-        self.frames.append(
-            PlacedFrame(res, frame.tag, pred.en_m, size, footprint_bbox(res.H_raw_to_global, *size), pos,
-                        feats.desc, cKDTree(pos) if len(pos) else None, self._last_yaw_deg)
-        )
+            f_px = math.sqrt(frame.camera.fx_px * frame.camera.fy_px)
+            self.prior.observe_agl(frame.tag, scale * self.res_m_px * f_px)
+        yaw = (rot + 360.0) % 360.0
+        self.prior.observe_frame(frame.tag, pred.en_m, image_yaw_deg=yaw if registered or not self.frames else None,
+                                 track_deg=pred.track_deg if registered else None)
+        self.frames.append(PlacedFrame(res, frame.tag, frame.camera, pred.en_m, size, feats.pts_px, nadir_pts,  # type: ignore[attr-defined]
+                                       feats.desc, yaw, pred.agl_source in _TRUSTED_AGL,  # type: ignore[attr-defined]
+                                       list(reg.links) if reg is not None else []))
+
+    # -- adjustment -------------------------------------------------------------------
+    def _apply(self, job: AdjustJob) -> None:
+        """Replace the transforms of the job's frames by the adjusted ones; move frames placed meanwhile."""
+        res = job.result
+        assert res is not None
+        hs = adjusted_homographies(job)
+        delta: dict[int, Mat] = {}
+        for i, k in enumerate(job.index):
+            f = self.frames[k]
+            delta[k] = hs[i] @ np.linalg.inv(job.H_before[i])
+            h_img = hs[i] @ np.linalg.inv(f.result.H_nadir)
+            f.params = res.params[i].copy()
+            linked = int(res.links_per_frame[i])
+            att0 = job.frames[i].att0_deg
+            upd = {"adjusted": True, "gps_residual_m": float(res.gps_residual_px[i] * self.res_m_px),
+                   "pair_rms_px": None if math.isnan(res.pair_rms_px[i]) else float(res.pair_rms_px[i]), "links": linked,
+                   "tilt_deg": (att0[0] + math.degrees(res.params[i, 4]), att0[1] + math.degrees(res.params[i, 5]))}
+            if linked and f.result.status != "registered":
+                upd.update(status="registered", error=None)
+            elif not linked and f.result.status == "registered":
+                upd.update(status="geotag", error=f"feature links rejected by the global adjustment (> "
+                                                  f"{self.params.adjust.max_link_rms_px} px)")
+            moved = self._moved(f.result, h_img / h_img[2, 2], **upd)
+            # the adjusted camera's nadir point (what GPS measures), not the tilted image's centre
+            f.set_result(dataclasses.replace(moved, centre_global_px=(float(res.params[i, 0]), float(res.params[i, 1]))))
+        changed = list(job.index)
+        in_job = set(job.index)
+        for k in range(job.n_at_start, len(self.frames)):  # placed while the job ran: follow their reference
+            f = self.frames[k]
+            refs = [lk.other for lk in f.links if lk.other in delta]
+            ref = refs[0] if refs else max((j for j in in_job if j < k), default=None)
+            if ref is None:
+                continue
+            delta[k] = delta[ref]
+            f.set_result(self._moved(f.result, delta[ref] @ f.result.H_img_to_global))
+            changed.append(k)
+        self._relearn(job)
+        self.registrar.noise_px = res.sigmas[0]
+        self.version += 1
+        if self._maybe_rescale(job):
+            changed = list(range(len(self.frames)))
+        for cb in self.listeners:
+            cb(sorted(set(changed)))
+
+    def _moved(self, r: FrameResult, h_img: Mat, **upd: object) -> FrameResult:
+        c = tuple(float(v) for v in apply_h(h_img @ np.linalg.inv(r.H_img_to_global), [r.centre_global_px])[0])
+        return dataclasses.replace(r, H_img_to_global=h_img, centre_global_px=c, **upd)  # type: ignore[arg-type]
+
+    def _relearn(self, job: AdjustJob) -> None:
+        """Heights and the GPS-vs-mosaic offset from the adjusted frames (their scale is now pinned to GPS)."""
+        res = job.result
+        assert res is not None
+        self.prior.reset_heights()
+        recent = list(zip(job.index, res.params))[-self.prior.params.history:]
+        offs = []
+        for k, p in recent:
+            f = self.frames[k]
+            f_px = math.sqrt(f.camera.fx_px * f.camera.fy_px)
+            self.prior.observe_agl(f.tag, math.exp(p[2]) * self.res_m_px * f_px)
+            gx, gy = self.gps_px(f)
+            offs.append((p[0] - gx, p[1] - gy))
+        if offs:
+            self._bias_px = np.median(np.asarray(offs), axis=0)
+
+    def _maybe_rescale(self, job: AdjustJob) -> bool:
+        """Re-scale a grid started from an assumed height once the adjustment knows the frames' scale."""
+        res = job.result
+        if self._grid_trusted or res is None or self.rescales >= 2 or len(self.frames) > 40 or len(job.index) < 3:
+            return False
+        en = np.array([self.frames[k].en_m for k in job.index])
+        if float(np.max(np.ptp(en, axis=0))) < 5.0 * self.params.adjust.gps_sigma_m:
+            return False
+        s_med = float(np.exp(np.median(res.params[:, 2])))
+        if abs(math.log(s_med)) < math.log(1.1):
+            return False
+        k = 1.0 / s_med
+        sk = np.diag([k, k, 1.0])
+        for f in self.frames:
+            r = f.result
+            f.set_result(dataclasses.replace(r, H_img_to_global=sk @ r.H_img_to_global,
+                                             centre_global_px=(r.centre_global_px[0] * k, r.centre_global_px[1] * k),
+                                             predicted_centre_px=(r.predicted_centre_px[0] * k, r.predicted_centre_px[1] * k)))
+            if f.params is not None:
+                f.params = f.params + np.array([0.0, 0.0, math.log(k), 0.0, 0.0, 0.0])
+                f.params[:2] *= k
+        self._bias_px = self._bias_px * k
+        self.res_m_px *= s_med
+        self.registrar.res_m_px = self.res_m_px
+        self.rescales += 1
+        if self.window is not None:
+            self.window = TravellingWindow(self.params.window_px, feather_px=self.params.feather_px)
+        logger.info("mosaic: grid re-scaled by %.3f to %.4f m/px (heights measured against GPS baselines)", k, self.res_m_px)
+        return True

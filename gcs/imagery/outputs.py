@@ -1,9 +1,16 @@
 """Write a pipeline's products: ``mosaic.png``, ``mosaic.tif``, ``frames.json``, ``georef.json``.
 
-``frames.json`` is ``{"frames": [...], "rejected": [{"file", "field", "reason"}], "summary": {...}}``;
-each frame entry carries ``file``, ``status`` (registered | geotag),
-``H_image_to_mosaic`` (the file's pixels -> ``mosaic.png`` pixels), the
-estimated and EXIF centre lat/lon, ``inliers`` and ``error``.
+``frames.json`` is ``{"frames": [...], "rejected": [{"file", "field", "reason"}],
+"skipped": [{"file", "coverage"}], "summary": {...}}``; each frame entry carries
+``file``, ``status`` (registered | geotag), ``H_image_to_mosaic`` (the file's
+pixels -> ``mosaic.png`` pixels), the estimated and EXIF centre lat/lon,
+``inliers`` and ``error``, and from the registration and the global adjustment
+``match_method`` (guided | ungated), ``yaw_source``, ``agl_m``/``agl_source``,
+``adjusted``, ``links`` (frames it is linked to by features), ``link_rms_px``
+(its feature residual), ``adjusted_gps_residual_m`` (its GPS fix against the
+adjusted image track at the fix's time: the nadir point, or the track the GPS lag
+before it) and ``tilt_deg``; the summary's ``adjustment.gps_lag_s`` is that lag. Before
+writing, every frame is adjusted over every link (:meth:`MosaicPipeline.adjust`).
 """
 
 from __future__ import annotations
@@ -19,7 +26,9 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from gcs.atomic import atomic_write_bytes, atomic_write_text
 from gcs.geo.georef import GeoReference
+from gcs.imagery.framestore import FrameResult
 from gcs.imagery.pipeline import MosaicPipeline
 
 __all__ = ["write_geotiff", "write_mosaic_outputs"]
@@ -30,6 +39,7 @@ logger = logging.getLogger(__name__)
 def write_geotiff(path: pathlib.Path, image_bgr: npt.NDArray[np.uint8], georef: GeoReference) -> None:
     """Write an RGB GeoTIFF (alpha = painted pixels) with the georeference's affine transform."""
     import rasterio
+    from rasterio.io import MemoryFile
     from rasterio.transform import Affine
 
     if not georef.is_affine:
@@ -39,13 +49,17 @@ def write_geotiff(path: pathlib.Path, image_bgr: npt.NDArray[np.uint8], georef: 
     rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
     alpha = np.where(image_bgr.any(axis=2), 255, 0).astype(np.uint8)
     h, w = rgb.shape[:2]
-    with rasterio.open(path, "w", driver="GTiff", width=w, height=h, count=4, dtype="uint8",
-                       crs=f"EPSG:{georef.epsg}", transform=transform, compress="deflate", photometric="RGB") as ds:
-        for b in range(3):
-            ds.write(rgb[:, :, b], b + 1)
-        ds.write(alpha, 4)
-        ds.colorinterp = [rasterio.enums.ColorInterp.red, rasterio.enums.ColorInterp.green,
-                          rasterio.enums.ColorInterp.blue, rasterio.enums.ColorInterp.alpha]
+    # encoded in memory, then written atomically: GDAL only warns when the disk is full
+    with MemoryFile() as mem:
+        with mem.open(driver="GTiff", width=w, height=h, count=4, dtype="uint8", crs=f"EPSG:{georef.epsg}",
+                      transform=transform, compress="deflate", zlevel=1, predictor=2, tiled=True,
+                      photometric="RGB") as ds:  # zlevel 1 + horizontal predictor: 3x faster, 40 % smaller
+            for b in range(3):
+                ds.write(rgb[:, :, b], b + 1)
+            ds.write(alpha, 4)
+            ds.colorinterp = [rasterio.enums.ColorInterp.red, rasterio.enums.ColorInterp.green,
+                              rasterio.enums.ColorInterp.blue, rasterio.enums.ColorInterp.alpha]
+        atomic_write_bytes(path, mem.read())
 
 
 def write_mosaic_outputs(
@@ -79,15 +93,21 @@ def write_mosaic_outputs(
     out_dir.mkdir(parents=True, exist_ok=True)
     if not pipe.placed:
         raise ValueError("no frame could be placed (see the rejected list)")
+    pipe.adjust()  # every frame over every link, then render from the adjusted transforms
     fit = pipe.fit_georef(scale=scale)
     mosaic = pipe.render(load, scale=scale)
-    cv2.imwrite(str(out_dir / "mosaic.png"), mosaic)
+    ok, png = cv2.imencode(".png", mosaic, [cv2.IMWRITE_PNG_COMPRESSION, 1])  # level 1: a third of the time of 3
+    if not ok:
+        raise ValueError("mosaic.png: OpenCV could not encode the mosaic")
+    atomic_write_bytes(out_dir / "mosaic.png", png.tobytes())
     write_geotiff(out_dir / "mosaic.tif", mosaic, fit.georef)
-    (out_dir / "georef.json").write_text(fit.georef.dumps())
-    records = pipe.frame_records(fit.georef, scale=scale)
+    atomic_write_text(out_dir / "georef.json", fit.georef.dumps())
+    records = [{**rec, **_adjust_fields(p.result)}
+               for rec, p in zip(pipe.frame_records(fit.georef, scale=scale), pipe.placed)]
     summary = _summary(pipe, fit.georef, records, mosaic.shape)
-    doc = {"frames": records, "rejected": [r.__dict__ for r in pipe.rejected], "summary": summary}
-    (out_dir / "frames.json").write_text(json.dumps(doc, indent=1))
+    doc = {"frames": records, "rejected": [r.__dict__ for r in pipe.rejected],
+           "skipped": [{"file": k.file, "coverage": k.coverage} for k in pipe.skipped], "summary": summary}
+    atomic_write_text(out_dir / "frames.json", json.dumps(doc, indent=1))
     if pipe.road_mapper is not None:
         g2m = pipe.global_to_mosaic(scale=scale)
         canvas = (-g2m[0, 2], -g2m[1, 2], mosaic.shape[1], mosaic.shape[0])
@@ -113,15 +133,44 @@ def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[fl
     return pipe.road_mapper.write_outputs(out_dir, canvas, georef, mosaic, **kw)  # type: ignore[union-attr]
 
 
+def _adjust_fields(r: FrameResult) -> dict[str, Any]:
+    """The ``frames.json`` fields of the registration method, the prior and the global adjustment."""
+    return {
+        "match_method": r.method or None, "yaw_source": r.yaw_source,
+        "agl_m": r.agl_m, "agl_source": r.agl_source,
+        "adjusted": r.adjusted, "links": r.links, "link_rms_px": r.pair_rms_px,
+        "adjusted_gps_residual_m": r.gps_residual_m,
+        "tilt_deg": list(r.tilt_deg) if r.tilt_deg is not None else None,
+    }
+
+
+def _adjust_summary(pipe: MosaicPipeline) -> dict[str, Any] | None:
+    adj = pipe.mosaicker.adjuster
+    last = adj.last
+    if last is None:
+        return None
+    g = [p.result.gps_residual_m for p in pipe.placed if p.result.gps_residual_m is not None]
+    return {
+        "runs": adj.runs, "cpu_s": round(adj.cpu_s, 3), "frames": len(last.params), "links": int(last.kept.sum()),
+        "links_dropped": int((~last.kept).sum()), "sigma_match_px": last.sigmas[0], "sigma_gps_m": last.sigmas[1],
+        "gps_residual_rms_m": float(np.sqrt(np.mean(np.square(g)))) if g else None,
+        "gps_residual_max_m": max(g) if g else None,
+        "gps_lag_s": last.gps_lag_s,
+    }
+
+
 def _summary(pipe: MosaicPipeline, georef: GeoReference, records: list[dict[str, Any]], shape: tuple[int, ...]) -> dict[str, Any]:
     n_reg = sum(r["status"] == "registered" for r in records)
     res = [r["gps_residual_m"] for r in records]
     return {
-        "frames_in": len(pipe.placed) + len(pipe.rejected),
+        "frames_in": len(pipe.placed) + len(pipe.rejected) + len(pipe.skipped),
         "placed": len(pipe.placed),
         "registered": n_reg,
+        "registered_fraction": n_reg / len(records) if records else 0.0,
         "geotag_placed": len(pipe.placed) - n_reg,
         "rejected": len(pipe.rejected),
+        "skipped_redundant": pipe.skipped_redundant,
+        "adjustment": _adjust_summary(pipe),
         "mosaic_size_px": [int(shape[1]), int(shape[0])],
         "epsg": georef.epsg,
         "gsd_m": georef.gsd_m,

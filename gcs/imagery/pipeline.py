@@ -26,11 +26,11 @@ from gcs.geo.georef import GeoReference
 from gcs.imagery.camera import Camera, CameraProfile, intrinsics_for
 from gcs.imagery.exif import GeoTag, GeotagError, GeotagLimits, parse_geotag
 from gcs.imagery.georef_fit import GeorefFit, GeorefFitParams, fit_georeference
-from gcs.imagery.mosaic import Frame, FrameResult, Mosaicker, MosaicParams
+from gcs.imagery.mosaic import BadFrame, Frame, FrameResult, Mosaicker, MosaicParams
 from gcs.imagery.nadir import apply_h
 from gcs.imagery.window import render_frames
 
-__all__ = ["CameraFeedback", "MosaicPipeline", "PipelineParams", "Placed", "Rejected", "merge_feedback"]
+__all__ = ["CameraFeedback", "MosaicPipeline", "PipelineParams", "Placed", "Rejected", "Skipped", "merge_feedback"]
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +44,7 @@ class PipelineParams:
     camera: Camera | CameraProfile | None = None
     max_side_px: int | None = 1024
     limits: GeotagLimits = dataclasses.field(default_factory=GeotagLimits)
+    redundant_coverage: float = 0.95
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,6 +69,29 @@ class Rejected:
     file: str
     field: str
     reason: str
+
+
+@dataclasses.dataclass(frozen=True)
+class _SkipStatus:
+    status: str
+    error: str | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Skipped:
+    """A file not placed because its footprint was already covered (shed under load); counted, never silent.
+
+    ``result.status`` is ``"skipped_redundant"`` and ``result.error`` the reason,
+    so consumers that read ``outcome.result.status`` see it for what it is.
+    """
+
+    file: str
+    coverage: float
+
+    @property
+    def result(self) -> _SkipStatus:
+        """Status view (``status``, ``error``) like a placed frame's result."""
+        return _SkipStatus("skipped_redundant", f"footprint {self.coverage:.0%} covered by placed frames")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,32 +167,108 @@ class MosaicPipeline:
         self.seeds_lonlat = list(seeds_lonlat)
         self.placed: list[Placed] = []
         self.rejected: list[Rejected] = []
+        self.skipped: list[Skipped] = []
         self.road_errors: list[str] = []
+        self._synced_version = 0
+        self.mosaicker.listeners.append(self._after_adjust)
+
+    @property
+    def skipped_redundant(self) -> int:
+        """Frames skipped because already-placed frames covered them (load shedding)."""
+        return len(self.skipped)
 
     # -- per frame --------------------------------------------------------------------
-    def process(self, name: str, data: bytes, *, feedback: CameraFeedback | None = None) -> Placed | Rejected:
-        """Place one file; never raises for bad input (returns and records a :class:`Rejected`)."""
+    def process(self, name: str, data: bytes, *, feedback: CameraFeedback | None = None,
+                may_skip: bool = False) -> Placed | Rejected | Skipped:
+        """Place one file; never raises for bad input (returns and records a :class:`Rejected`).
+
+        With ``may_skip`` (the caller is behind), a file whose footprint is at
+        least ``redundant_coverage`` covered by placed frames is not decoded nor
+        placed: it is returned and recorded as :class:`Skipped`.
+        """
         try:
             tag = parse_geotag(data, source=name, require_position=False, limits=self.params.limits)
             tag = merge_feedback(tag, feedback)
             if not tag.has_position:
                 raise GeotagError("GPSLatitude/GPSLongitude",
                                   "no GPS position in EXIF and no CAMERA_FEEDBACK event for this image", name)
+            if may_skip and (skip := self._redundant(name, tag)) is not None:
+                return skip
             img = _decode(data, name)
             img, scale = self._downscale(img)
             cam = intrinsics_for(tag, img.shape[1], img.shape[0], camera=self.params.camera)
+        except GeotagError as exc:
+            return self._reject(Rejected(name, exc.field, exc.message))
+        except ValueError as exc:  # intrinsics from absurd EXIF focal values
+            return self._reject(Rejected(name, "camera", str(exc)))
+        try:
             res = self.mosaicker.add(Frame(name, img, tag, cam))
-        except (GeotagError, ValueError) as exc:
-            field = exc.field if isinstance(exc, GeotagError) else "image"
-            return self._reject(Rejected(name, field, exc.message if isinstance(exc, GeotagError) else str(exc)))
-        except Exception as exc:
+        except BadFrame as exc:
+            return self._reject(Rejected(name, "image", str(exc)))
+        except Exception as exc:  # a defect; the mosaic keeps the frame when it can (see Mosaicker.add)
             logger.exception("imagery: internal error on %s", name)
             return self._reject(Rejected(name, "internal", f"{type(exc).__name__}: {exc}"))
         placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res)
         self.placed.append(placed)
+        self._sync()
         if self.road_mapper is not None:
             self._roads(img, res)
         return placed
+
+    def restore(self, name: str, data: bytes, tag: GeoTag, result: FrameResult, *,
+                road_H: npt.NDArray[np.float64] | None = None, links: list | tuple = (),
+                params: npt.NDArray[np.float64] | None = None) -> Placed:
+        """Put back a frame an earlier run placed (resume): decode, no registration.
+
+        ``tag`` is the geotag as that run merged it, ``result`` its last placement, ``road_H`` the
+        ``H_img_to_global`` the road mapper was given then (default ``result``'s). Frames must come
+        back in their original order. Raises :class:`GeotagError` when the file no longer decodes.
+        """
+        img, scale = self._downscale(_decode(data, name))
+        cam = intrinsics_for(tag, img.shape[1], img.shape[0], camera=self.params.camera)
+        res = self.mosaicker.restore(Frame(name, img, tag, cam), result, links=links, params=params)
+        placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res)
+        self.placed.append(placed)
+        self._synced_version = self.mosaicker.version
+        if self.road_mapper is not None:
+            self._roads(img, res if road_H is None else dataclasses.replace(res, H_img_to_global=road_H))
+        return placed
+
+    def _redundant(self, name: str, tag: GeoTag) -> Skipped | None:
+        w, h = tag.width_px or 1024, tag.height_px or 768
+        cam = intrinsics_for(tag, w, h, camera=self.params.camera)
+        cover = self.mosaicker.coverage(tag.lat_deg, tag.lon_deg, (w, h), cam.fx_px)  # type: ignore[arg-type]
+        if cover < self.params.redundant_coverage:
+            return None
+        # covered for the mosaic, but another look may still settle a road stretch (a revisit)
+        wants = getattr(self.road_mapper, "wants_views", None)
+        if wants is not None and wants(*self.mosaicker.footprint_px(tag.lat_deg, tag.lon_deg, (w, h), cam.fx_px)):
+            return None
+        skip = Skipped(name, cover)
+        self.skipped.append(skip)
+        logger.info("imagery: skipped %s: %s", name, skip.result.error)
+        return skip
+
+    def _after_adjust(self, changed: list[int]) -> None:
+        """An adjustment moved frames: take their new results (and re-project the road prior after a re-scale)."""
+        if self.mosaicker.rescales and self._prior_set and len(changed) == self.mosaicker.n_frames:
+            self._prior_set = False
+        self._sync()
+
+    def _sync(self) -> None:
+        m = self.mosaicker
+        if m.version == self._synced_version:
+            return
+        for i, (p, f) in enumerate(zip(self.placed, m.frames)):
+            if p.result is not f.result:
+                self.placed[i] = dataclasses.replace(p, result=f.result)
+        if len(self.placed) == m.n_frames:
+            self._synced_version = m.version
+
+    def adjust(self) -> None:
+        """Run the global adjustment over every frame now and take its transforms (before outputs)."""
+        self.mosaicker.adjust_now()
+        self._sync()
 
     def _reject(self, rej: Rejected) -> Rejected:
         self.rejected.append(rej)
@@ -191,18 +291,21 @@ class MosaicPipeline:
         return np.column_stack([(e - e0) / m.res_m_px, (n0 - n) / m.res_m_px])
 
     def _roads(self, img: npt.NDArray[np.uint8], res: FrameResult) -> None:
-        h, w = img.shape[:2]
         if self.prior_lines_lonlat and not self._prior_set and hasattr(self.road_mapper, "set_prior_px"):
             lines = [(self._lonlat_to_global(c), wm) for c, wm in self.prior_lines_lonlat]
             self.road_mapper.set_prior_px(lines, self.mosaicker.res_m_px)  # type: ignore[union-attr]
         self._prior_set = True
-        nadir = cv2.warpPerspective(img, res.H_nadir, (w, h), flags=cv2.INTER_LINEAR)
+        # The file's own pixels with their homography to the map (tilt included), not a nadir warp
+        # of them: warping into the frame's size fills its cropped corners with black and blurs
+        # the texture, and the road evidence along the border then read as obstructions
+        # (a sunlit gravel road came out blocked in a demo world).
+        h_raw = res.H_raw_to_global
         seeds = []
         if self.seeds_lonlat:
             gxy = self._lonlat_to_global(np.asarray(self.seeds_lonlat, float))
-            seeds = [(float(x), float(y)) for x, y in apply_h(np.linalg.inv(res.H_img_to_global), gxy)]
+            seeds = [(float(x), float(y)) for x, y in apply_h(np.linalg.inv(h_raw), gxy)]
         try:
-            self.road_mapper.add_frame(nadir, res.H_img_to_global, seeds_px=seeds)  # type: ignore[union-attr]
+            self.road_mapper.add_frame(img, h_raw, seeds_px=seeds)  # type: ignore[union-attr]
         except Exception as exc:  # a road-detection bug must not stop the mosaic
             logger.exception("imagery: road mapper failed on %s", res.name)
             self.road_errors.append(f"{res.name}: {type(exc).__name__}: {exc}")
@@ -221,6 +324,8 @@ class MosaicPipeline:
     def fit_georef(self, *, scale: float = 1.0) -> GeorefFit:
         """Fit the mosaic raster's georeference from the placed frames' centres and geotags.
 
+        Each frame's geotag is taken at its exposure: the GPS track shifted by the
+        time offset the adjustment found (:attr:`Mosaicker.gps_lag_s`, 0 without one).
         Frames placed from their geotag after a failed registration carry no
         independent information and are left out (the first frame is kept).
 
@@ -231,14 +336,14 @@ class MosaicPipeline:
         """
         g2m = self.global_to_mosaic(scale=scale)
         _, (w, h) = self.extent_px(scale=scale)
-        use = [p for i, p in enumerate(self.placed) if p.result.status == "registered" or i == 0]
-        if len(use) < 3 and len(self.placed) >= 3:
-            use = list(self.placed)
+        idx = [i for i, p in enumerate(self.placed) if p.result.status == "registered" or i == 0]
+        if len(idx) < 3 and len(self.placed) >= 3:
+            idx = list(range(len(self.placed)))
+        use = [self.placed[i] for i in idx]
         local = self.mosaicker.local
         assert local is not None
         px = apply_h(g2m, [p.result.centre_global_px for p in use])
-        e, n = local.to_xy([p.tag.lon_deg for p in use], [p.tag.lat_deg for p in use])
-        en = np.column_stack([e, n])
+        en = self.mosaicker.exposure_en_m()[idx]  # the GPS at the exposures (the lag the adjustment found)
         params = self.params.georef
         if len(use) < {"similarity": 2, "affine": 3, "homography": 4}[params.model]:
             params = dataclasses.replace(params, model="similarity")

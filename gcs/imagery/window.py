@@ -7,8 +7,9 @@ what is there: the weight rises from 0 at the frame's edge to 1 at
 
 :class:`TravellingWindow` is the thesis's dynamic cropping (§3.1.3): a raster of
 bounded size placed at an integer offset in the global mosaic grid; when a new
-frame falls outside it the window shifts (by the least amount, so the newest
-frames stay in and the oldest fall out). Frames keep their global transform, so
+frame falls outside it the window shifts (by a little more than the least amount,
+so the newest frames stay in, the oldest fall out, and the next frames along
+the line fit without another shift). Frames keep their global transform, so
 :func:`render_frames` can re-render any extent at the end.
 """
 
@@ -66,17 +67,18 @@ def paste(
     tile = cv2.warpPerspective(image_bgr, t, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     wt = cv2.warpPerspective(_feather(w_img, h_img, feather_px), t, size, flags=cv2.INTER_LINEAR)
     region = canvas[y0:y1, x0:x1]
-    fill = filled[y0:y1, x0:x1]
-    cover = wt > 0
+    fill = filled[y0:y1, x0:x1].view(np.uint8)  # 0/1, written through
+    # OpenCV mask arithmetic (0/1 uint8) is several times faster than numpy booleans here
+    cover = cv2.threshold(wt, 0, 1, cv2.THRESH_BINARY)[1]
+    full = cv2.threshold(wt, 254, 1, cv2.THRESH_BINARY)[1]
     # interior of the frame, or pixels nothing covered yet: plain copy; the feather band over old pixels: blend
-    copy = (wt == 255) | (cover & ~fill)
-    cv2.copyTo(tile, copy.view(np.uint8), region)
-    band = np.nonzero(cover & ~copy)
-    if band[0].size:
-        a = wt[band].astype(np.float32)[:, None] * (1.0 / 255.0)
-        old = region[band].astype(np.float32)
-        region[band] = (old + (tile[band].astype(np.float32) - old) * a + 0.5).astype(np.uint8)
-    fill |= cover
+    copy = cv2.max(full, cv2.subtract(cover, fill))
+    cv2.copyTo(tile, copy, region)
+    band = cv2.subtract(cover, copy)
+    if cv2.countNonZero(band):
+        w_new = cv2.multiply(wt, band, dtype=cv2.CV_32F, scale=1.0 / 255.0)
+        cv2.copyTo(cv2.blendLinear(tile, region, w_new, 1.0 - w_new), band, region)
+    cv2.max(fill, cover, dst=fill)
     return x0, y0, x1, y1
 
 
@@ -110,8 +112,11 @@ class TravellingWindow:
             self.offset_px = (cx - w // 2, cy - h // 2)
             return
         ox, oy = self.offset_px
-        nx = bx1 - w if bx1 > ox + w else (min(ox, bx0))
-        ny = by1 - h if by1 > oy + h else (min(oy, by0))
+        # shift a little further than needed (an eighth of the window, never past the frame), so the
+        # next frames along the same line fit without another copy of the whole raster
+        mx, my = w // 8, h // 8
+        nx = min(bx1 - w + mx, bx0) if bx1 > ox + w else (max(bx0 - mx, bx1 - w) if bx0 < ox else ox)
+        ny = min(by1 - h + my, by0) if by1 > oy + h else (max(by0 - my, by1 - h) if by0 < oy else oy)
         if (nx, ny) != (ox, oy):
             self._shift(nx - ox, ny - oy)
             self.offset_px = (nx, ny)

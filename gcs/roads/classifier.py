@@ -279,7 +279,8 @@ class RoadModel:
         )
 
 
-def load_model(path: str | pathlib.Path | None = None) -> RoadModel:
+def load_model(path: str | pathlib.Path | None = None, *,
+               feature_names: tuple[str, ...] = FEATURE_NAMES) -> RoadModel:
     """Load a model file (default: the versioned ``model_v1.npz`` beside this module).
 
     Raises
@@ -288,11 +289,11 @@ def load_model(path: str | pathlib.Path | None = None) -> RoadModel:
         Naming the file and the missing/mismatched field.
     """
     path = pathlib.Path(path) if path is not None else DEFAULT_MODEL_PATH
-    return _load_cached(str(path.resolve()))
+    return _load_cached(str(path.resolve()), tuple(feature_names))
 
 
 @functools.lru_cache(maxsize=4)
-def _load_cached(path: str) -> RoadModel:
+def _load_cached(path: str, expected: tuple[str, ...] = FEATURE_NAMES) -> RoadModel:
     try:
         z = np.load(path, allow_pickle=False)
         names = tuple(str(n) for n in z["feature_names"])
@@ -308,6 +309,6 @@ def _load_cached(path: str) -> RoadModel:
         )
     except (OSError, KeyError, ValueError) as exc:
         raise ValueError(f"road model {path}: cannot read ({exc})") from exc
-    if names != FEATURE_NAMES:
-        raise ValueError(f"road model {path}: feature_names {names} do not match this code's {FEATURE_NAMES}")
+    if names != expected:
+        raise ValueError(f"road model {path}: feature_names {names} do not match this code's {expected}")
     return model

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from gcs.atomic import atomic_write_bytes, atomic_write_image, atomic_write_text
 from gcs.geo.georef import GeoReference
 from gcs.roads import vectorize
 
@@ -44,20 +45,37 @@ def _gdal_transform(georef: GeoReference, w: int, h: int) -> tuple[float, ...]:
 
 def write_geotiff(path: pathlib.Path, raster: npt.NDArray[np.uint8], georef: GeoReference) -> None:
     """Single-band uint8 GeoTIFF (0 = no road, 255 = road) in ``EPSG:georef.epsg``."""
-    import rasterio
+    from rasterio.io import MemoryFile
     from rasterio.transform import Affine
 
     h, w = raster.shape
     transform = Affine.from_gdal(*_gdal_transform(georef, w, h))
-    with rasterio.open(
-        path, "w", driver="GTiff", width=w, height=h, count=1, dtype="uint8",
-        crs=f"EPSG:{georef.epsg}", transform=transform, compress="deflate", nodata=None,
-    ) as dst:
-        dst.write(raster, 1)
+    # encoded in memory, then written atomically: GDAL only warns when the disk is full
+    with MemoryFile() as mem:
+        with mem.open(driver="GTiff", width=w, height=h, count=1, dtype="uint8", crs=f"EPSG:{georef.epsg}",
+                      transform=transform, compress="deflate", nodata=None) as dst:
+            dst.write(raster, 1)
+        atomic_write_bytes(path, mem.read())
 
 
-def overlay(mosaic_bgr: npt.ArrayLike | None, road: npt.NDArray[np.bool_], seen: npt.NDArray[np.bool_]) -> npt.NDArray[np.uint8]:
-    """Roads in green (observed non-road darkened slightly) over the mosaic."""
+#: Overlay colours (BGR): drivable road, blocked stretch, unknown stretch.
+ROAD_BGR, BLOCKED_BGR, UNKNOWN_BGR = (40, 220, 40), (40, 40, 235), (0, 190, 255)
+
+
+def _state_masks(mapper: RoadMapper, canvas: Any) -> dict[str, npt.NDArray[np.bool_]] | None:
+    pm = mapper.passability
+    if pm is None or pm.model is None:
+        return None
+    from gcs.roads.roadmap import canvas_box
+    from gcs.roads.routable import state_masks
+
+    return state_masks(pm, canvas_box(canvas))
+
+
+def overlay(mosaic_bgr: npt.ArrayLike | None, road: npt.NDArray[np.bool_], seen: npt.NDArray[np.bool_],
+            states: dict[str, npt.NDArray[np.bool_]] | None = None) -> npt.NDArray[np.uint8]:
+    """Drivable roads in green over the mosaic; with ``states`` (see
+    :func:`gcs.roads.routable.state_masks`) blocked prior stretches in red and unknown ones in amber."""
     h, w = road.shape
     if mosaic_bgr is None:
         base = np.full((h, w, 3), 96, np.uint8)
@@ -67,9 +85,21 @@ def overlay(mosaic_bgr: npt.ArrayLike | None, road: npt.NDArray[np.bool_], seen:
         if base.shape[:2] != (h, w):
             raise ValueError(f"mosaic shape {base.shape[:2]} does not match canvas {(h, w)}")
     out = base.copy()
-    colour = np.array([40, 220, 40], np.float32)
-    out[road] = (0.45 * base[road].astype(np.float32) + 0.55 * colour).astype(np.uint8)
+    layers = [(road, ROAD_BGR)]
+    if states is not None:
+        layers += [(states["unknown_seen"] & ~road & ~states["blocked_core"], UNKNOWN_BGR),
+                   (states["blocked_core"], BLOCKED_BGR)]
+    for mask, bgr in layers:
+        colour = np.array(bgr, np.float32)
+        out[mask] = (0.45 * base[mask].astype(np.float32) + 0.55 * colour).astype(np.uint8)
     return out
+
+
+def _global_to_lonlat(canvas: Any, georef: GeoReference):
+    from gcs.roads.roadmap import canvas_box
+
+    x0, y0, _, _ = canvas_box(canvas)
+    return lambda x, y: georef.pixel_to_lonlat(np.asarray(x) - x0, np.asarray(y) - y0)
 
 
 def write_road_outputs(
@@ -84,19 +114,18 @@ def write_road_outputs(
     """See :meth:`gcs.roads.roadmap.RoadMapper.write_outputs`."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    road = mapper.raster(canvas)
+    road = mapper.raster(canvas)  # the detector's fused map (roads.png/.tif/centrelines)
     seen = mapper.seen(canvas) > 0
+    drivable, _ = mapper.routable(canvas)  # what the rover is routed on (overlay)
     h, w = road.shape
     road_u8 = road.astype(np.uint8) * 255
     files = {}
     files["roads.png"] = out / "roads.png"
-    if not cv2.imwrite(str(files["roads.png"]), road_u8):
-        raise OSError(f"{files['roads.png']}: cannot write")
+    atomic_write_image(files["roads.png"], road_u8)
     files["roads.tif"] = out / "roads.tif"
     write_geotiff(files["roads.tif"], road_u8, georef)
     files["roads_overlay.png"] = out / "roads_overlay.png"
-    if not cv2.imwrite(str(files["roads_overlay.png"]), overlay(mosaic_bgr, road, seen)):
-        raise OSError(f"{files['roads_overlay.png']}: cannot write")
+    atomic_write_image(files["roads_overlay.png"], overlay(mosaic_bgr, drivable, seen, _state_masks(mapper, canvas)))
 
     # vectors on a bounded raster, mapped back to full-resolution pixels
     f = min(1.0, VECTOR_MAX_PX / max(h, w, 1))
@@ -120,8 +149,13 @@ def write_road_outputs(
     if prior_geojson is not None:
         prior = vectorize.prior_lines_px(prior_geojson, georef)
         stats.update(vectorize.prior_coverage(prior, road, seen, georef).to_dict())
+    if mapper.passability is not None and mapper.passability.model is not None:
+        stats["stretches"] = mapper.passability.counts()
+        stats["stretch_km"] = mapper.passability.km()
     fc = vectorize.roads_geojson(lines, polys, georef, properties=stats)
+    if mapper.passability is not None and mapper.passability.model is not None:
+        fc["features"] += mapper.passability.geojson_features(_global_to_lonlat(canvas, georef))
     files["roads.geojson"] = out / "roads.geojson"
-    files["roads.geojson"].write_text(json.dumps(fc))
+    atomic_write_text(files["roads.geojson"], json.dumps(fc))
     stats["files"] = {k: str(v) for k, v in files.items()}
     return stats

@@ -34,6 +34,7 @@ import numpy.typing as npt
 from gcs.geo.georef import GeoReference
 from gcs.roads.classifier import RoadModel
 from gcs.roads.detect import DetectParams, RoadDetector, RoadResult, RoadStatus, as_bgr
+from gcs.roads.passability import PassabilityMap, PassabilityParams
 
 logger = logging.getLogger(__name__)
 
@@ -160,9 +161,14 @@ class RoadMapper:
     """
 
     def __init__(
-        self, params: RoadMapParams | None = None, *, rng: np.random.Generator | int = 0, model: RoadModel | None = None
+        self, params: RoadMapParams | None = None, *, rng: np.random.Generator | int = 0, model: RoadModel | None = None,
+        passability: PassabilityParams | None = None, passability_model: RoadModel | None | bool = None,
     ) -> None:
         self.params = params or RoadMapParams()
+        self._pass_params = passability
+        self._pass_model = passability_model
+        #: Passability of the prior stretches (set with the prior network, see :meth:`set_prior_px`).
+        self.passability: PassabilityMap | None = None
         self._detector = RoadDetector(self.params.detect, rng=rng, model=model)
         self._logodds: dict[tuple[int, int], npt.NDArray[np.float32]] = {}
         self._seen: dict[tuple[int, int], npt.NDArray[np.uint16]] = {}
@@ -180,10 +186,18 @@ class RoadMapper:
         """The per-frame detector."""
         return self._detector
 
+    def wants_views(self, cx_px: float, cy_px: float, half_px: float) -> bool:
+        """Whether a frame over this square (global px) could still settle a prior stretch: one
+        whose passability is unknown and that few frames have seen (the imagery stage does not
+        shed such a frame as redundant)."""
+        return self.passability is not None and self.passability.wants_views(cx_px, cy_px, half_px)
+
     def set_prior_px(self, lines_px: Sequence[tuple[npt.ArrayLike, float]], gsd_m: float) -> None:
         """Prior road centrelines in global pixels with their widths (m); used as prior masks per frame."""
         self._prior_px = [(np.asarray(xy, float), float(wm)) for xy, wm in lines_px]
         self._prior_gsd_m = float(gsd_m)
+        self.passability = PassabilityMap(self._prior_px, self._prior_gsd_m, self._pass_params,
+                                          model=self._pass_model) if self._prior_px else None
 
     # -- storage --------------------------------------------------------------------------
     def bounds(self) -> tuple[int, int, int, int] | None:
@@ -239,8 +253,19 @@ class RoadMapper:
         return self._window(x0, y0, w, h, self._seen, np.uint16)
 
     def raster(self, canvas: Any) -> npt.NDArray[np.bool_]:
-        """Passable-road raster aligned with the mosaic raster described by ``canvas``."""
+        """The detector's fused road raster aligned with the mosaic raster described by ``canvas``."""
         return self.logodds(canvas) > self.params.road_logodds
+
+    def routable(self, canvas: Any) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """``(road, known)`` for the rover over ``canvas``: the prior stretches by their passability
+        (:func:`gcs.roads.routable.routing_layers`) plus detected roads off the prior network; without
+        a prior network (or stretch model) the detector's raster and the seen pixels."""
+        road, known = self.raster(canvas), self.seen(canvas) > 0
+        if self.passability is None or self.passability.model is None:
+            return road, known
+        from gcs.roads.routable import routing_layers
+
+        return routing_layers(self.passability, canvas_box(canvas), road, known)
 
     # -- frames ---------------------------------------------------------------------------
     def _map_seeds(self, h_g2i: npt.NDArray[np.float64], bbox: tuple[int, int, int, int], w: int, h: int) -> list[tuple[float, float]]:
@@ -265,10 +290,16 @@ class RoadMapper:
             return None
         m = np.zeros((h, w), np.uint8)
         scale = abs(np.linalg.det(h_g2i[:2, :2])) ** 0.5
+        lim = 4.0 * max(w, h)
         for xy, width_m in self._prior_px:
             q = h_g2i @ np.vstack([xy.T, np.ones(len(xy))])
-            pts = np.round(np.stack([q[0] / q[2], q[1] / q[2]], -1)).astype(np.int32)
-            th = max(1, int(round(width_m / self._prior_gsd_m * scale)))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = np.stack([q[0] / q[2], q[1] / q[2]], -1)
+            ok = np.all(np.isfinite(uv), axis=1) & (q[2] > 0) & np.all(np.abs(uv) < lim, axis=1)
+            if ok.sum() < 2:  # behind the camera or far outside the frame
+                continue
+            pts = np.round(uv[ok]).astype(np.int32)
+            th = int(np.clip(round(width_m / self._prior_gsd_m * scale), 1, 255))
             cv2.polylines(m, [pts.reshape(-1, 1, 2)], False, 1, thickness=th)
         return m.astype(bool) if m.any() else None
 
@@ -322,6 +353,11 @@ class RoadMapper:
         res = self._detect(img, given + from_map, self._prior_mask(h_g2i, w, h) if h * w else None)
         if res.status in (RoadStatus.OK, RoadStatus.NO_ROAD_AT_SEED) and h * w:
             self._fuse(res.mask, res.prob, hmat, bbox)
+        if self.passability is not None and res.prob is not None and h * w:
+            try:
+                self.passability.add_frame(img, res.prob, h_g2i)
+            except Exception:  # a passability defect must not lose the frame's road evidence
+                logger.exception("passability failed on frame %d", len(self._frames))
         fr = FrameRoads(len(self._frames), res.status, res, bbox, len(given), len(from_map), int(res.mask.sum()))
         self._frames.append(fr)
         logger.debug("frame %d: %s, %d road px, seeds %d+%d", fr.index, fr.status.value, fr.road_px, len(given), len(from_map))

@@ -197,6 +197,10 @@ class CameraGeometry:
         Time between shots at the cruise speed.
     warnings : tuple of str
         E.g. the shot interval is below the camera's minimum.
+    look_margin_m : float
+        Taken off :attr:`cover_radius_m`: how far the image centre may land from the aircraft
+        (a camera without a gimbal, pitched at the ends of legs) when a point must be seen with
+        room around it (a road stretch to look at again). 0 for a plain survey.
     """
 
     camera: Camera
@@ -211,6 +215,7 @@ class CameraGeometry:
     lane_spacing_m: float
     shot_interval_s: float
     warnings: tuple[str, ...] = ()
+    look_margin_m: float = 0.0
 
     @property
     def cover_radius_m(self) -> float:
@@ -222,7 +227,7 @@ class CameraGeometry:
         within ``(min(footprint) - trigger) / 2`` of the path is imaged.
         """
         short = min(self.footprint_across_m, self.footprint_along_m)
-        return max(0.5 * (short - self.trigger_distance_m), 0.05 * short)
+        return max(0.5 * (short - self.trigger_distance_m) - self.look_margin_m, 0.05 * short)
 
 
 def _check_fraction(name: str, value: float) -> None:

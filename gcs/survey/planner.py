@@ -311,10 +311,25 @@ def plan_from_corridor(
         band, pattern, length = wave.band_of, "wave", wave.length_m
     else:
         wps, band, pattern, length = np.zeros((0, 2)), np.zeros(0, np.int64), params.pattern, 0.0
+    wps, band = _from_start(np.asarray(wps, float).reshape(-1, 2), np.asarray(band, np.int64), start)
     logger.info("survey: %s, %d waypoints, %.0f m (wave %s m, lawnmower %s m)", pattern, wps.shape[0], length,
                 None if wave is None else round(wave.length_m), None if lawn is None else round(lawn.length_m))
     return SurveyPlan(corridor.network, corridor, geometry, pts, np.asarray(wps, float).reshape(-1, 2), band,
                       pattern, float(length), wave, lawn, params, excluded_points, blocked_edges)
+
+
+#: A first survey waypoint this close to the start needs no leg of its own.
+START_LEG_MIN_M = 2.0
+
+
+def _from_start(wps: npt.NDArray[np.float64], band: npt.NDArray[np.int64],
+                start: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """The waypoints with the start first: the path (and the pruning that counted points near its
+    first leg as covered) begins there, while the aircraft comes from its own home, which may be far
+    off (a replan from the rover): without it the first leg, and what only it covers, is never flown."""
+    if not wps.shape[0] or float(np.hypot(*(wps[0] - start))) < START_LEG_MIN_M:
+        return wps, band
+    return np.vstack((np.asarray(start, float)[None, :], wps)), np.concatenate((band[:1], band))
 
 
 def _thin_wave(wave: WavePlan, points: npt.NDArray[np.float64], radius_m: float) -> WavePlan:

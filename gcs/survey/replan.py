@@ -18,7 +18,10 @@ Examples
 >>> mapped = shapely.box(9.99, 47.99, 10.005, 48.01)      # west half already mapped
 >>> plan = replan_survey(net, current_lonlat=(10.004, 48.0), goal_lonlat=(10.01, 48.0),
 ...                      geometry=geo, mapped_lonlat=mapped)
->>> bool(all(lon > 10.005 for lon, _ in plan.waypoints_lonlat()))
+>>> first, *rest = plan.waypoints_lonlat()      # the flight starts over the rover ...
+>>> round(first[0], 4), round(first[1], 4)
+(10.004, 48.0)
+>>> bool(rest) and all(lon > 10.005 for lon, _ in rest)   # ... then maps only the unmapped half
 True
 """
 
@@ -49,9 +52,12 @@ class ReplanParams:
     ----------
     blocked_radius_m : float
         Road edges within this distance of a blocked point/polygon are removed.
+    revisit_radius_m : float
+        Mapped road points this close to a point to look at again are kept in the survey.
     """
 
     blocked_radius_m: float = 15.0
+    revisit_radius_m: float = 12.0
 
 
 def project_geometry(network: RoadNetwork, geom_lonlat: object) -> object:
@@ -80,6 +86,7 @@ def replan_survey(
     geometry: CameraGeometry,
     mapped_lonlat: object | None = None,
     blocked_lonlat: Sequence[object] = (),
+    revisit_lonlat: Sequence[tuple[float, float]] = (),
     params: SurveyParams = SurveyParams(),
     replan: ReplanParams = ReplanParams(),
 ) -> SurveyPlan:
@@ -96,6 +103,10 @@ def replan_survey(
         Area already imaged and mapped (e.g. the union of image footprints): its road points are left out.
     blocked_lonlat : sequence of shapely geometries (lon, lat)
         Blocked spots (points or polygons): nearby roads are removed from the network.
+    revisit_lonlat : sequence of (lon, lat)
+        Points to photograph again although they are in the mapped area (road stretches whose
+        passability is still unknown): corridor road points within ``replan.revisit_radius_m``
+        of one are kept.
     params : SurveyParams
         ``corridor.require_path`` is ignored: when blockages cut start from goal the
         plan keeps the corridor box only (``plan.corridor.connected`` is False).
@@ -125,6 +136,10 @@ def replan_survey(
         inside = np.zeros(0, bool)
         if pts.size:
             inside = np.asarray(shapely.contains_xy(mapped_xy, pts[:, 0], pts[:, 1]), bool)
+            if len(revisit_lonlat) and inside.any():
+                rv = network.to_xy(*np.asarray(revisit_lonlat, float).reshape(-1, 2).T).reshape(-1, 2)
+                d2 = ((pts[:, None, :] - rv[None, :, :]) ** 2).sum(-1).min(1)
+                inside &= d2 > replan.revisit_radius_m ** 2
         excluded = int(inside.sum())
         corridor = dataclasses.replace(corridor, points_xy_m=pts[~inside], on_path=corridor.on_path[~inside])
     logger.info("replan: %d blocked edges removed, %d mapped points left out, connected=%s",

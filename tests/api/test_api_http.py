@@ -140,7 +140,7 @@ def test_bad_requests_get_clear_errors(api):
     _error(api.client.get("/events", params={"keepalive_s": "0"}), 422, "invalid_request", "keepalive_s")
     _error(api.client.get("/events", headers={"Last-Event-ID": "x1"}), 422, "invalid_request", "Last-Event-ID")
     _error(api.client.get("/no/such/thing"), 404, "not_found", "/no/such/thing")
-    r = api.client.post("/status")
+    r = api.client.post("/status", headers=api.auth)
     assert r.status_code == 405 and r.json()["error"] == "method_not_allowed"
 
 
@@ -154,15 +154,45 @@ class _Services:
 
 def test_actions_need_services_and_closed_store_is_503(make_api):
     plain = make_api()
-    _error(plain.client.post("/route/replan"), 503, "unavailable", "no GCS daemon")
+    _error(plain.client.post("/route/replan", headers=plain.auth), 503, "unavailable", "no GCS daemon")
     services = _Services()
     live = make_api(services=services)
-    r = live.client.post("/route/replan", params={"reason": "operator"})
+    r = live.client.post("/route/replan", params={"reason": "operator"}, headers=live.auth)
     assert r.status_code == 202 and r.json() == {"accepted": True, "detail": "replan requested: operator"}
     assert services.replans == ["operator"]
     live.store.close()
     _error(live.client.get("/status"), 503, "unavailable", "stopped")
     _error(live.client.get("/mission/survey.plan"), 503, "unavailable")
+
+
+class _StretchServices:
+    """A daemon's stretch verdicts over a real PassabilityMap (a 40 m prior road)."""
+
+    def __init__(self):
+        import numpy as np
+
+        from gcs.roads.passability import PassabilityMap
+
+        self.pm = PassabilityMap([(np.array([[0.0, 0.0], [400.0, 0.0]]), 6.0)], 0.1, model=False)
+
+    async def set_stretch_state(self, stretch_id: int, state: str | None) -> None:
+        self.pm.set_override(stretch_id, state)
+
+
+def test_operator_sets_a_stretch_verdict(make_api):
+    services = _StretchServices()
+    api = make_api(services=services)
+    _error(api.client.post("/stretches/2", params={"state": "blocked"}), 401, "unauthorized")
+    r = api.client.post("/stretches/2", params={"state": "blocked"}, headers=api.auth)
+    assert r.status_code == 202 and r.json()["detail"] == "road stretch 2: blocked"
+    assert [s.state for s in services.pm.states()] == ["unknown", "unknown", "blocked", "unknown", "unknown"]
+    r = api.client.post("/stretches/2", params={"state": "auto"}, headers=api.auth)
+    assert r.status_code == 202 and services.pm.states()[2].state == "unknown" and not services.pm.overrides
+    _error(api.client.post("/stretches/99", params={"state": "passable"}, headers=api.auth), 404, "not_found",
+           "no road stretch 99")
+    _error(api.client.post("/stretches/1", params={"state": "open"}, headers=api.auth), 422, "invalid_request")
+    plain = make_api()
+    _error(plain.client.post("/stretches/1", params={"state": "passable"}, headers=plain.auth), 503, "unavailable")
 
 
 def _read_events(lines, n: int) -> list[dict]:

@@ -72,6 +72,19 @@ def _route_geojson() -> dict:
     ]}
 
 
+BLOCKED_PX = [(300.0, 240.0), (340.0, 240.0)]  # a blocked stretch on the east-west road
+UNKNOWN_PX = [(560.0, 160.0), (560.0, 120.0)]  # an unknown one on the east spur
+
+
+def _roads_geojson() -> dict:
+    def stretch(pts, state, i):
+        return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": [list(_lonlat_of_px(*p)) for p in pts]},
+                "properties": {"kind": "stretch", "stretch": i, "state": state, "confidence": 0.9, "frames": 4}}
+    return {"type": "FeatureCollection", "features": [
+        stretch([(60.0, 240.0), (290.0, 240.0)], "passable", 0), stretch(BLOCKED_PX, "blocked", 1),
+        stretch(UNKNOWN_PX, "unknown", 2)]}
+
+
 def _fill(store, out: pathlib.Path) -> None:
     """The store as the daemon fills it mid-mission."""
     rlon, rlat = _lonlat_of_px(*ROVER_PX)
@@ -95,7 +108,10 @@ def _fill(store, out: pathlib.Path) -> None:
                 for i, (lon, lat) in enumerate(_lonlat_of_px(*p) for p in ROUTE_PX[1:]))
     store.set_mission("rover_route", MissionFile(items=(home,) + wps, vehicle_type=10))
     (out / "route.geojson").write_text(json.dumps(_route_geojson()))
-    for name in ("mosaic.png", "roads.png", "route.geojson"):
+    (out / "roads.geojson").write_text(json.dumps(_roads_geojson()))
+    store.update_pipeline(stretches={"passable": 30, "blocked": 1, "unknown": 4, "unseen": 2},
+                          stretch_km={"passable": 0.24, "blocked": 0.008, "unknown": 0.032}, images_pending=3)
+    for name in ("mosaic.png", "roads.png", "route.geojson", "roads.geojson"):
         store.set_artifact(name, out / name)
     store.note("survey uploaded: 21 items")
     store.note("route approximate: the road map ends 95 m before the goal")
@@ -127,6 +143,15 @@ def test_overlay_gives_route_goal_and_vehicles_in_mosaic_pixels(filled):
     assert doc["route"]["status"] == "approximate" and doc["route"]["length_m"] == 371.0
 
 
+def test_overlay_gives_known_road_stretches_by_state(filled):
+    api, _ = filled
+    st = api.client.get("/overlay.json").json()["stretches"]
+    assert [len(st[k]) for k in ("passable", "blocked", "unknown")] == [1, 1, 1]
+    assert np.allclose(st["blocked"][0], BLOCKED_PX, atol=0.02) and np.allclose(st["unknown"][0], UNKNOWN_PX, atol=0.02)
+    p = api.client.get("/status").json()["pipeline"]
+    assert p["stretches"]["blocked"] == 1 and p["stretch_km"]["passable"] == 0.24 and p["images_pending"] == 3
+
+
 def test_overlay_marks_off_map_and_skips_unpositioned_vehicles(filled):
     api, _ = filled
     lon, lat = _lonlat_of_px(W_PX + 500.0, -40.0)
@@ -141,7 +166,7 @@ def test_overlay_marks_off_map_and_skips_unpositioned_vehicles(filled):
 def test_artifact_stamps_change_when_the_mosaic_is_replaced(filled):
     api, out = filled
     before = api.client.get("/overlay.json").json()["stamps"]
-    assert set(before) == {"mosaic.png", "roads.png", "route.geojson"} and all(before.values())
+    assert set(before) == {"mosaic.png", "roads.png", "route.geojson", "roads.geojson"} and all(before.values())
     tmp = out / ".mosaic.png.tmp"
     Image.new("RGB", (W_PX, H_PX + 10), (10, 20, 30)).save(tmp, format="PNG")
     os.utime(tmp, ns=(1, 10**18))
@@ -210,6 +235,7 @@ def test_browser_renders_the_store_and_follows_events(filled, tmp_path):
         assert "1 × blurred" in dom and "1 × no GPS EXIF" in dom
         assert 'href="/mission/rover_route.waypoints"' in dom and 'href="/mission/rover_route.plan"' in dom
         assert "route approximate: the road map ends" in dom
+        assert "30 passable (0.24 km) · 1 blocked · 4 unknown · 3 images pending" in dom
         shot = browser.screenshot(tmp_path / "dashboard.png")
         _assert_map_drawn(shot)
         if os.environ.get("GCS_DASHBOARD_SHOT"):
@@ -241,7 +267,9 @@ def _assert_map_drawn(shot: pathlib.Path) -> None:
     route_blue = (abs(r - 0x1E) < 30) & (abs(g - 0x6B) < 30) & (b > 200)
     road_amber = (r > 180) & (g > 120) & (g < 190) & (b < 90)
     mosaic_green = (g > r + 10) & (g > b + 20) & (g < 170)
+    blocked_red = (r > 180) & (abs(g - 0x34) < 40) & (abs(b - 0x2C) < 40)
     map_part = np.s_[60:, 420:]
+    assert blocked_red[map_part].sum() > 40, "blocked stretch not drawn"
     assert route_blue[map_part].sum() > 500, "route not drawn"
     assert road_amber[map_part].sum() > 2000, "roads overlay not drawn"
     assert mosaic_green[map_part].sum() > 50_000, "mosaic not drawn"

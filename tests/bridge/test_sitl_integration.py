@@ -153,11 +153,8 @@ async def test_rover_guided_goto_moves_it():
             v = await link.wait_vehicle(timeout=10)
             await v.request_telemetry(10)
             await v.set_mode("GUIDED")
-            await v.arm(force=True)
-            for _ in range(50):
-                if not math.isnan(v.state.lat_deg) and v.state.lat_deg != 0:
-                    break
-                await asyncio.sleep(0.05)
+            await v.arm(force=True)           # a rover force-arms without a position ...
+            assert (await v.wait_ready(timeout_s=30)).ready  # ... but GUIDED needs the EKF's
             start = v.state
             goal = (start.lat_deg + 2.0e-4, start.lon_deg)          # ~22 m north
             await v.goto(*goal)
@@ -174,10 +171,7 @@ async def test_rover_auto_mission_reports_progress_stream():
         async with await connect(rov.url) as link:
             v = await link.wait_vehicle(timeout=10)
             await v.request_telemetry(10)
-            for _ in range(50):
-                if not math.isnan(v.state.lat_deg) and v.state.lat_deg != 0:
-                    break
-                await asyncio.sleep(0.05)
+            assert (await v.wait_ready(timeout_s=30)).ready
             lat, lon = v.state.lat_deg, v.state.lon_deg
             wps = [MissionItem(seq=0, command=16, frame=0, x=lat, y=lon, z=0)]
             for k, (dn, de) in enumerate([(1.5e-4, 0), (1.5e-4, 1.5e-4)], start=1):

@@ -164,6 +164,8 @@ async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
                     break
             await asyncio.sleep(0.1)
         assert json.loads(frames_json.read_text())["summary"]["placed"] == 6
+        # the store is updated once the outputs (written just before) are all on disk
+        await daemon.store.wait_for(lambda s: s.pipeline.road_km > 0, timeout=20)
         async with httpx.AsyncClient(base_url=daemon.api_url, timeout=10) as client:
             body = (await client.get("/status")).json()
             p = body["pipeline"]

@@ -216,3 +216,51 @@ def shift_gps(data: bytes, o: Ortho, de_m: float, dn_m: float) -> bytes:
     out = __import__("io").BytesIO()
     piexif.insert(piexif.dump(ex), data, out)
     return out.getvalue()
+
+
+def with_xmp(data: bytes, **changes: float) -> bytes:
+    """The same JPEG with its XMP packet rewritten (``alt_msl``, ``alt_rel``, ``roll``, ``pitch``, ``yaw`` changed)."""
+    from gcs.imagery.exif import parse_xmp
+
+    x = parse_xmp(data)
+    vals = {"alt_msl": x["AbsoluteAltitude"], "alt_rel": x["RelativeAltitude"], "roll": x["FlightRollDegree"],
+            "pitch": x["FlightPitchDegree"], "yaw": x["FlightYawDegree"]}
+    vals.update(changes)
+    bare = strip_xmp(data)
+    i = bare.find(b"\xff\xe1")  # after the EXIF APP1 (piexif puts it first)
+    seg_len = int.from_bytes(bare[i + 2 : i + 4], "big")
+    j = i + 2 + seg_len
+    pkt = xmp_packet(vals["alt_msl"], vals["alt_rel"], vals["roll"], vals["pitch"], vals["yaw"])
+    return bare[:j] + b"\xff\xe1" + (len(pkt) + 2).to_bytes(2, "big") + pkt + bare[j:]
+
+
+def set_gps(data: bytes, lat: float, lon: float) -> bytes:
+    """The same JPEG with its EXIF GPS position replaced (latitude/longitude and their hemispheres)."""
+    ex = piexif.load(data)
+    g = ex["GPS"]
+    g[piexif.GPSIFD.GPSLatitude], g[piexif.GPSIFD.GPSLatitudeRef] = _dms(lat), b"N" if lat >= 0 else b"S"
+    g[piexif.GPSIFD.GPSLongitude], g[piexif.GPSIFD.GPSLongitudeRef] = _dms(lon), b"E" if lon >= 0 else b"W"
+    ex.pop("thumbnail", None)
+    out = __import__("io").BytesIO()
+    piexif.insert(piexif.dump(ex), data, out)
+    return out.getvalue()
+
+
+def lag_gps(datas: list[bytes], truths: list[dict], lag_s: float) -> list[bytes]:
+    """sitl frames whose GPS reports where the camera was ``lag_s`` before the exposure (their GPS noise kept).
+
+    ``truths`` are the frames' truth files (``time_usec``, ``lat_deg``/``lon_deg``, ``exif_*``), in flight
+    order; the flight path runs straight between the frames, and on along the first and last legs.
+    """
+    t = np.array([tr["time_usec"] for tr in truths], float) * 1e-6
+    ll = np.array([[tr["lat_deg"], tr["lon_deg"]] for tr in truths], float)
+
+    def at(tq: float) -> np.ndarray:
+        k = int(np.clip(np.searchsorted(t, tq) - 1, 0, len(t) - 2))  # the leg holding tq (or the end legs)
+        return ll[k] + (tq - t[k]) / (t[k + 1] - t[k]) * (ll[k + 1] - ll[k])
+
+    out = []
+    for d, tr, tk, p in zip(datas, truths, t, ll):
+        shift = at(tk - lag_s) - p
+        out.append(set_gps(d, tr["exif_lat_deg"] + float(shift[0]), tr["exif_lon_deg"] + float(shift[1])))
+    return out

@@ -69,6 +69,13 @@ def test_cli_writes_every_output_and_keeps_bad_files_aside(run_dir, capsys) -> N
     assert np.asarray(f["H_image_to_mosaic"]).shape == (3, 3) and f["inliers"] > 50
     assert abs(f["est_lat_deg"] - f["exif_lat_deg"]) < 1e-4 and f["gps_residual_m"] < 8.0
     assert not frames["IMG_00009.jpg"]["attitude_from_exif"]
+    # the global adjustment's per-frame residuals
+    assert all(f["adjusted"] and f["links"] >= 1 and f["link_rms_px"] < 3.0 for f in frames.values())
+    assert all(f["adjusted_gps_residual_m"] < 8.0 and len(f["tilt_deg"]) == 2 for f in frames.values())
+    assert frames["IMG_00003.jpg"]["match_method"] == "guided" and frames["IMG_00003.jpg"]["agl_source"] == "relative altitude"
+    s = doc["summary"]
+    assert s["registered_fraction"] == 1.0 and s["skipped_redundant"] == 0 and doc["skipped"] == []
+    assert s["adjustment"]["links"] >= 8 and 0.5 < s["adjustment"]["sigma_gps_m"] < 5.0
     g = GeoReference.loads((out / "georef.json").read_text())
     assert g.epsg == 32615 and 0.5 < g.residual_rms_m < 5.0 and g.n_points >= 8
 

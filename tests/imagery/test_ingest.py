@@ -52,7 +52,8 @@ async def test_watcher_picks_up_files_written_while_it_runs(sequence, tmp_path: 
     placed = [o.file for o in seen if isinstance(o, Placed)]
     assert placed == [s.path.name for s in sequence[:4]]
     assert not pipe.rejected  # a half-written file that was looked at early is not left as rejected
-    assert [p.result.status for p in pipe.placed] == ["geotag", "registered", "registered", "registered"]
+    # the first frame is linked by features to the next ones (the global adjustment counts it registered)
+    assert [p.result.status for p in pipe.placed] == ["registered"] * 4
 
 
 def _without_gps(data: bytes) -> bytes:

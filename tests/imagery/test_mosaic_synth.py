@@ -15,6 +15,7 @@ def _run(shots, datas=None, **mosaic_kw) -> MosaicPipeline:
     pipe = MosaicPipeline(PipelineParams(mosaic=MosaicParams(**mosaic_kw)))
     for i, s in enumerate(shots):
         pipe.process(s.path.name, s.path.read_bytes() if datas is None or datas[i] is None else datas[i])
+    pipe.adjust()  # the end of the batch: every frame adjusted (as before writing outputs)
     return pipe
 
 
@@ -32,7 +33,8 @@ def clean(sequence) -> MosaicPipeline:
 
 
 def test_every_frame_registers_with_drift_below_3px(clean, sequence, ortho) -> None:
-    assert [p.result.status for p in clean.placed] == ["geotag"] + ["registered"] * (len(sequence) - 1)
+    assert [p.result.status for p in clean.placed] == ["registered"] * len(sequence)
+    assert all(p.result.adjusted and p.result.links >= 1 for p in clean.placed)
     assert min(p.result.inliers for p in clean.placed[1:]) >= 50
     err = _errors(clean, sequence, ortho)
     assert err.max() < 3.0, err.round(2)

@@ -59,3 +59,37 @@ def test_sitl_georef_error_below_2m_with_2m_gps_noise(flown) -> None:
     assert np.sqrt(np.mean(np.sum((est - true_en) ** 2, 1))) < 2.0
     # the mosaic grid's pixel is the camera's ground pixel, north-up
     assert fit.georef.gsd_m == pytest.approx(60.0 / truth[0]["K"][0][0], rel=0.02)
+
+
+class _RecordingRoadMapper:
+    """Keeps what the pipeline hands a road mapper (the seam between imagery and roads)."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.pipe: MosaicPipeline | None = None
+
+    def add_frame(self, image_bgr, H_img_to_global, seeds_px=()) -> None:
+        res = self.pipe.placed[-1].result  # the frame being added, as placed at this moment
+        self.calls.append((np.array(image_bgr), np.asarray(H_img_to_global, float), res.H_raw_to_global, res.H_nadir))
+
+
+def test_road_evidence_gets_the_files_own_pixels_not_a_nadir_warp(flown) -> None:
+    """A nadir warp into the frame's size fills the cropped corners with black, and road evidence
+    there read as obstructions (a sunlit road came out blocked): the road mapper gets the decoded
+    file and the homography of the file's own pixels, tilt included."""
+    import cv2
+
+    seq, _, _ = flown
+    files = image_files(seq / "images")[:6]
+    rec = _RecordingRoadMapper()
+    pipe = MosaicPipeline(road_mapper=rec)
+    rec.pipe = pipe
+    run_batch(pipe, files)
+    assert len(rec.calls) == len(pipe.placed) == len(files)
+    tilted = 0
+    for (img, h, h_raw, h_nadir), path in zip(rec.calls, files):
+        decoded = cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == decoded.shape and np.array_equal(img, decoded), path.name
+        np.testing.assert_allclose(h, h_raw, rtol=1e-9, atol=1e-9)
+        tilted += not np.allclose(h_nadir, np.eye(3), atol=1e-6)
+    assert tilted >= 3  # the sequence has attitude noise: a warp would have cropped these frames

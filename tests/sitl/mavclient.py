@@ -11,7 +11,9 @@ import time
 from typing import Any
 
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # mavutil switches to MAVLink2 on the first v2 frame
+from pymavlink.dialects.v20 import (
+    ardupilotmega as mavlink,  # mavutil switches to MAVLink2 on the first v2 frame
+)
 
 CMAC = (-35.363261, 149.165230, 584.0)
 
@@ -60,10 +62,39 @@ def request_streams(conn: Any, rate_hz: int = 10) -> None:
     conn.mav.request_data_stream_send(conn.target_system, 1, mavlink.MAV_DATA_STREAM_ALL, rate_hz, 1)
 
 
-def wait_fix(conn: Any, timeout: float = 15.0) -> Any:
-    """Wait for a 3-D GPS fix and home (HOME_POSITION or GLOBAL_POSITION_INT non-zero)."""
+EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128
+
+
+def ekf_has_position(m: Any) -> bool:
+    """EKF_STATUS_REPORT: absolute horizontal position, not in constant-position mode."""
+    return bool(m.flags & EKF_POS_HORIZ_ABS) and not m.flags & EKF_CONST_POS_MODE
+
+
+def wait_fix(conn: Any, timeout: float = 40.0) -> Any:
+    """Wait until the vehicle can navigate, as a GCS must after a boot: a 3-D GPS fix, the
+    EKF using it (EKF_STATUS_REPORT), home set (HOME_POSITION); return a GLOBAL_POSITION_INT.
+
+    ``timeout`` is wall seconds; ArduPilot's EKF3 needs 10+ simulated s of good GPS.
+    """
+    for msgid in (193, 242):  # EKF_STATUS_REPORT, HOME_POSITION at 2 Hz
+        conn.mav.command_long_send(conn.target_system, 1, 511, 0, msgid, 500000, 0, 0, 0, 0, 0)
     wait(conn, "GPS_RAW_INT", lambda m: m.fix_type >= 3, timeout)
+    wait(conn, "EKF_STATUS_REPORT", ekf_has_position, timeout)
+    wait(conn, "HOME_POSITION", None, timeout)
     return wait(conn, "GLOBAL_POSITION_INT", lambda m: m.lat != 0, timeout)
+
+
+def arm_when_ready(conn: Any, timeout: float = 40.0) -> list[str]:
+    """Send MAV_CMD_COMPONENT_ARM_DISARM until accepted; return the refusal texts seen."""
+    deadline = time.monotonic() + timeout
+    texts: list[str] = []
+    while time.monotonic() < deadline:
+        conn.mav.command_long_send(conn.target_system, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack = wait(conn, "COMMAND_ACK", lambda m: m.command == 400, 5.0)
+        if ack.result == 0:
+            return texts
+        texts += [m.text for m in collect(conn, "STATUSTEXT", 0.3)]
+    raise AssertionError(f"not armed within {timeout} s; texts {texts[-5:]}")
 
 
 def command(conn: Any, cmd: int, *params: float, timeout: float = 5.0) -> int:

@@ -6,8 +6,21 @@ import socket
 import time
 
 from tests.helpers.sitl_proc import start_sitl
-from tests.sitl.mavclient import (CMAC, collect, command, connect, distance_m, item_int, mavlink,
-                                  offset, request_streams, set_mode, upload, wait, wait_fix)
+from tests.sitl.mavclient import (
+    CMAC,
+    collect,
+    command,
+    connect,
+    distance_m,
+    item_int,
+    mavlink,
+    offset,
+    request_streams,
+    set_mode,
+    upload,
+    wait,
+    wait_fix,
+)
 
 FAILED, ACCEPTED, DENIED = 4, 0, 2
 
@@ -19,14 +32,20 @@ def _texts(conn, duration=0.15):
 def test_copter_arming_checks_force_arm_and_missing_takeoff_cmd():
     with start_sitl("copter", speedup=10, extra=["--gps-warmup", "20"]) as sim:
         conn = connect(sim.url)
-        # before the GPS fix: refused with a PreArm text; 21196 (MAVLink's value) is no force-arm
+        # before the GPS fix: refused with an "Arm: " text; 21196 (MAVLink's value) is no force-arm
         assert command(conn, 400, 1) == FAILED
-        assert any(t.startswith("PreArm: ") for t in _texts(conn))
+        assert any(t.startswith("Arm: ") for t in _texts(conn))
         assert command(conn, 400, 1, 21196) == FAILED
-        assert set_mode(conn, 4) == FAILED  # GUIDED needs a position estimate
-        assert "Mode change to GUIDED failed: requires position" in _texts(conn)
+        assert set_mode(conn, 4) == ACCEPTED  # disarmed: any mode (Copter::set_mode ignore_checks)
+        assert command(conn, 400, 1, 2989) == FAILED  # force-arm keeps the mandatory checks ...
+        assert any(t.startswith("Arm: AHRS: ") for t in _texts(conn))  # AHRS aligned, a position
+        assert set_mode(conn, 0) == ACCEPTED  # STABILIZE: only a healthy AHRS is mandatory
+        conn.mav.command_long_send(1, 1, 511, 0, 193, 100000, 0, 0, 0, 0, 0)
+        wait(conn, "EKF_STATUS_REPORT", lambda m: m.flags & 1, 10)  # attitude aligned
         assert command(conn, 400, 1, 2989) == ACCEPTED  # ArduPilot's magic force-arm
         assert wait(conn, "HEARTBEAT").base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert set_mode(conn, 4) == FAILED  # armed: GUIDED needs a position estimate
+        assert "Mode change to GUIDED failed: requires position" in _texts(conn)
         assert command(conn, 400, 0) == ACCEPTED
         request_streams(conn, 5)
         wait_fix(conn)

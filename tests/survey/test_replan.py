@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -69,7 +70,9 @@ def test_mapped_area_is_left_out_and_the_wave_starts_at_the_rover(ladder):
                          mapped_lonlat=mapped, params=PARAMS)
     assert plan.excluded_points > 0
     ll = np.asarray(plan.waypoints_lonlat())
-    assert not np.any(shapely.contains_xy(mapped, ll[:, 0], ll[:, 1]))
+    # the aircraft comes from its own home: it flies to the rover first, then only over unmapped roads
+    np.testing.assert_allclose(ll[0], rover, atol=1e-6)
+    assert len(ll) > 1 and not np.any(shapely.contains_xy(mapped, ll[1:, 0], ll[1:, 1]))
     np.testing.assert_allclose(plan.start_xy_m, ladder.to_xy(*rover), atol=0.5)
     assert np.all(np.diff(plan.band_of) >= 0)
 
@@ -92,3 +95,21 @@ def test_world_blockages_push_the_path_off_the_blocked_road(world_roads):
 
     blocked_xy = project_geometry(net, shapely.union_all(blocks))
     assert shapely.distance(shapely.LineString(plan.corridor.path_xy_m), blocked_xy) > 10.0
+
+
+@pytest.mark.parametrize("look_margin_m", [0.0, 10.6])
+def test_a_revisit_point_covered_only_by_the_leg_from_the_rover_is_flown_over(ladder, look_margin_m):
+    """The planner's path starts at the rover, and its pruning counts points near that first leg as
+    covered; the aircraft comes from elsewhere (its home), so the mission must fly that leg too."""
+    mapped = shapely.box(LON0 - 0.001, LAT0 - 0.001, LON0 + 0.013, LAT0 + 0.005)   # all of it mapped
+    rover = (LON0 + 0.004, LAT0)
+    look = (LON0 + 0.0042, LAT0)          # an unknown stretch beside the rover, looked at again
+    far = (LON0 + 0.009, LAT0)            # and one farther on
+    geo = dataclasses.replace(GEO, look_margin_m=look_margin_m)  # a pitched camera's frames land off the aircraft
+    assert geo.cover_radius_m == pytest.approx(GEO.cover_radius_m - look_margin_m)
+    plan = replan_survey(ladder, current_lonlat=rover, goal_lonlat=(LON0 + 0.012, LAT0), geometry=geo,
+                         mapped_lonlat=mapped, revisit_lonlat=[look, far], params=PARAMS)
+    wp = np.asarray(plan.waypoints_lonlat())
+    path = shapely.LineString(np.asarray(ladder.to_xy(wp[:, 0], wp[:, 1])).reshape(-1, 2))  # as flown
+    for ll in (look, far):
+        assert path.distance(shapely.Point(ladder.to_xy(*ll))) <= geo.cover_radius_m

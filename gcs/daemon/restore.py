@@ -1,0 +1,172 @@
+"""Frames in and out of the journal: a placed frame as JSON + a links blob, and back into a pipeline.
+
+A frame's *placement* is what the pipeline computed for it: the merged geotag (EXIF plus the
+CAMERA_FEEDBACK it was matched with, which a resumed run no longer has), the scale applied to
+its pixels, the raster size, its :class:`~gcs.imagery.framestore.FrameResult` (kept up to date
+after global adjustments move it) and ``road_H``, the ``H_img_to_global`` the road mapper fused
+its road evidence with (never changed afterwards, so a restored road map is the same map).
+Feature links (index pairs into the frame's features, which are detected again deterministically)
+go in a compact ``numpy.savez`` blob.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import logging
+import pathlib
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["links_blob", "links_from_blob", "placement_doc", "restore_frames", "result_doc", "result_from_doc",
+           "tag_from_doc"]
+
+logger = logging.getLogger(__name__)
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def result_doc(result: Any) -> dict[str, Any]:
+    """A :class:`FrameResult` as a JSON-able dict (every field)."""
+    return {f.name: _plain(getattr(result, f.name)) for f in dataclasses.fields(result)}
+
+
+def result_from_doc(doc: dict[str, Any]) -> Any:
+    """The inverse of :func:`result_doc`."""
+    from gcs.imagery.framestore import FrameResult
+
+    d = dict(doc)
+    for k in ("H_img_to_global", "H_nadir"):
+        d[k] = np.asarray(d[k], float)
+    for k in ("centre_global_px", "predicted_centre_px", "neighbours", "tilt_deg"):
+        if d.get(k) is not None:
+            d[k] = tuple(d[k])
+    names = {f.name for f in dataclasses.fields(FrameResult)}
+    return FrameResult(**{k: v for k, v in d.items() if k in names})
+
+
+def tag_from_doc(doc: dict[str, Any]) -> Any:
+    """A :class:`GeoTag` from its JSON dict."""
+    from gcs.imagery.exif import GeoTag
+
+    names = {f.name for f in dataclasses.fields(GeoTag)}
+    return GeoTag(**{k: tuple(v) if isinstance(v, list) else v for k, v in doc.items() if k in names})
+
+
+def placement_doc(placed: Any) -> dict[str, Any]:
+    """The journal's placement of a just-placed :class:`~gcs.imagery.pipeline.Placed` frame."""
+    tag = {f.name: _plain(getattr(placed.tag, f.name)) for f in dataclasses.fields(placed.tag)}
+    return {"tag": tag, "scale": float(placed.scale), "size": list(placed.size_px), "result": result_doc(placed.result),
+            "road_H": _plain(placed.result.H_img_to_global)}
+
+
+def links_blob(links: Sequence[Any], params: Any = None) -> bytes:
+    """Feature links (and the adjustment parameters) of a placed frame as one ``.npz`` blob."""
+    arrays: dict[str, np.ndarray] = {"other": np.array([lk.other for lk in links], np.int64)}
+    for i, lk in enumerate(links):
+        arrays[f"q{i}"] = np.asarray(lk.q_idx, np.int32)
+        arrays[f"t{i}"] = np.asarray(lk.t_idx, np.int32)
+    if params is not None:
+        arrays["params"] = np.asarray(params, float)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def links_from_blob(blob: bytes | None) -> tuple[list[Any], np.ndarray | None]:
+    """The inverse of :func:`links_blob`: ``(links, params)``."""
+    from gcs.imagery.framestore import Link
+
+    if not blob:
+        return [], None
+    with np.load(io.BytesIO(blob)) as z:
+        links = [Link(int(o), z[f"q{i}"].astype(np.intp), z[f"t{i}"].astype(np.intp)) for i, o in enumerate(z["other"])]
+        params = z["params"] if "params" in z.files else None
+    return links, params
+
+
+def restore_frames(pipe: Any, rows: Iterable[Any], read: Callable[[str], bytes]) -> tuple[list[str], list[str]]:
+    """Re-place the journal's placed frames into ``pipe`` (a MosaicPipeline) in their order.
+
+    Parameters
+    ----------
+    pipe : MosaicPipeline
+    rows : iterable of :class:`gcs.journal.FrameRow`
+    read : callable
+        ``read(name) -> bytes`` of the image file.
+
+    Returns
+    -------
+    (restored, lost) : lists of str
+        Names put back, and ``"name: why"`` of placed frames whose file can no longer be read.
+    """
+    restored, lost = [], []
+    index: dict[int, int] = {}  # frame index in the earlier run -> index now (a lost file shifts the rest)
+    old = -1
+    for row in rows:
+        if row.placement is None:
+            continue
+        old += 1
+        try:
+            data = read(row.name)
+            pl = row.placement
+            links, params = links_from_blob(row.links)
+            links = [dataclasses.replace(lk, other=index[lk.other]) for lk in links if lk.other in index]
+            pipe.restore(row.name, data, tag_from_doc(pl["tag"]), result_from_doc(pl["result"]),
+                         road_H=np.asarray(pl["road_H"], float), links=links, params=params)
+        except Exception as exc:  # noqa: BLE001 - one unreadable file must not stop the resume
+            logger.warning("resume: %s not restored: %s", row.name, exc)
+            lost.append(f"{row.name}: {type(exc).__name__}: {exc}")
+            continue
+        index[old] = len(restored)
+        restored.append(row.name)
+    return restored, lost
+
+
+def read_from(folder: pathlib.Path) -> Callable[[str], bytes]:
+    """``read(name)`` for image files of ``folder``."""
+    return lambda name: (folder / pathlib.Path(name).name).read_bytes()
+
+
+class ResumableStages:
+    """Mixin of :class:`gcs.daemon.stages.DefaultStages`: journal records of frames and their restore.
+
+    Uses the host's ``_pipeline()``, ``_lock`` (frame placement vs outputs) and ``settings``.
+    """
+
+    #: Names an earlier run processed (the folder watcher skips them).
+    done_names: frozenset[str] = frozenset()
+
+    def frame_record(self, outcome: Any) -> dict[str, Any] | None:
+        """``{"placement", "links"}`` of a just-placed frame (None for rejected/skipped ones)."""
+        if not hasattr(outcome, "tag"):
+            return None
+        with self._lock:  # type: ignore[attr-defined]
+            frames = self._pipeline().mosaicker.frames  # type: ignore[attr-defined]
+            f = next((f for f in reversed(frames) if f.name == outcome.file), None)
+            links = links_blob(f.links, f.params) if f is not None else None
+        return {"placement": placement_doc(outcome), "links": links}
+
+    def placements(self) -> list[tuple[str, str, dict[str, Any], bytes | None]]:
+        """Every placed frame's current ``(name, status, result doc, links blob)`` (after adjustments)."""
+        with self._lock:  # type: ignore[attr-defined]
+            pipe = self._pipeline()  # type: ignore[attr-defined]
+            return [(p.file, p.result.status, result_doc(p.result), links_blob(f.links, f.params))
+                    for p, f in zip(pipe.placed, pipe.mosaicker.frames)]
+
+    def restore_frames(self, rows: Sequence[Any], folder: pathlib.Path) -> tuple[list[str], list[str]]:
+        """Put the journal's frames back (see :func:`restore_frames`); every recorded name is done."""
+        with self._lock:  # type: ignore[attr-defined]
+            out = restore_frames(self._pipeline(), rows, read_from(folder))  # type: ignore[attr-defined]
+        self.done_names = frozenset(r.name for r in rows)
+        return out

@@ -1,0 +1,312 @@
+"""The default domain steps of the daemon, built from gcs.survey, gcs.imagery, gcs.roads and gcs.routing."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from gcs.daemon.restore import ResumableStages
+from gcs.daemon.types import FrameOutcome, RoadSnapshot, RoutePlan, SurveyJob
+from gcs.settings import Settings
+
+__all__ = ["DefaultStages"]
+
+logger = logging.getLogger(__name__)
+
+#: Pitch (deg) of a survey copter where a leg starts or ends: a body-fixed camera's frame then lands
+#: alt * tan(pitch) off the aircraft (sitl and ArduPilot copters pitch 10-18 deg at 8 m/s legs).
+REVISIT_PITCH_DEG = 10.0
+
+
+def _stretch_centres(pipe, georef, code: int, min_frames: int = 0) -> tuple[tuple[float, float], ...]:
+    """Centres (lon, lat) of the (first-layer) prior stretches with verdict ``code`` (0 unknown:
+    to look at again; -1 blocked: for the flight replan to go round) seen by >= ``min_frames``."""
+    pm = getattr(pipe.road_mapper, "passability", None)
+    if pm is None or pm.model is None:
+        return ()
+    codes = pm.reported_codes()
+    first = [s for s in pm.stretches if s.layer == 0]
+    g2m = pipe.global_to_mosaic()
+    x0, y0 = -g2m[0, 2], -g2m[1, 2]
+    pts = np.array([s.centre_px for s, c in zip(first, codes)
+                    if c == code and pm.frames[s.id] >= min_frames]).reshape(-1, 2)
+    if not len(pts):
+        return ()
+    lon, lat = georef.pixel_to_lonlat(pts[:, 0] - x0, pts[:, 1] - y0)
+    return tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
+
+
+class _LockedPipe:
+    """A MosaicPipeline whose ``process`` holds a lock, so outputs can be written from another thread."""
+
+    def __init__(self, pipe: Any, lock: Any):
+        self._pipe = pipe
+        self._lock = lock
+
+    def process(self, *args: Any, **kwargs: Any) -> Any:
+        with self._lock:
+            return self._pipe.process(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pipe, name)
+
+
+class DefaultStages(ResumableStages):
+    """The real pipeline: ``gcs.survey`` planner, ``gcs.imagery`` mosaic, ``gcs.roads`` map, grid A* routing.
+
+    Parameters
+    ----------
+    settings : Settings
+    """
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self._network = None
+        self._pipe = None
+        self._images_dir: pathlib.Path | None = None
+        self._feedback = None
+        self._watcher = None
+        import threading
+
+        self._lock = threading.Lock()  # frame placement (worker thread) vs outputs (another worker thread)
+        #: Why road detection is off (None when it works); the daemon publishes it.
+        self.road_error: str | None = None
+        #: Ground altitude AMSL (the copter's home) for frames without a height above take-off;
+        #: set by the daemon before the first image, else the imagery estimates it.
+        self.ground_msl_m: float | None = None
+
+    # -- camera feedback -------------------------------------------------------------------------
+    def _feedback_book(self):
+        if self._feedback is None:
+            import threading
+
+            from gcs.imagery.ingest import FeedbackBook
+
+            class _LockedFeedbackBook(FeedbackBook):
+                """Filled from the event loop, read from the image worker thread."""
+
+                def __init__(self) -> None:
+                    super().__init__()
+                    self._lock = threading.Lock()
+
+                def add(self, ev) -> None:
+                    with self._lock:
+                        super().add(ev)
+
+                def match(self, name, tag=None):
+                    with self._lock:
+                        return super().match(name, tag)
+
+            self._feedback = _LockedFeedbackBook()
+        return self._feedback
+
+    def add_camera_feedback(self, msg: Any) -> None:
+        """Record a CAMERA_FEEDBACK (pymavlink message: lat/lng degE7) for geotagging images."""
+        from gcs.imagery.pipeline import CameraFeedback
+
+        self._feedback_book().add(CameraFeedback(
+            img_idx=int(msg.img_idx), time_usec=int(msg.time_usec), lat_deg=msg.lat * 1e-7, lon_deg=msg.lng * 1e-7,
+            alt_msl_m=float(msg.alt_msl), alt_rel_m=float(msg.alt_rel), roll_deg=float(msg.roll),
+            pitch_deg=float(msg.pitch), yaw_deg=float(msg.yaw)))
+
+    # -- survey ----------------------------------------------------------------------------------
+    def _road_network(self):
+        if self._network is None:
+            from gcs.survey.roadnet import load_road_network
+
+            if self.settings.prior_roads is None:
+                raise ValueError("no prior road network: set 'prior_roads' to plan the survey")
+            self._network = load_road_network(self.settings.prior_roads)
+        return self._network
+
+    def _geometry(self):
+        from gcs.survey.camera import camera_by_name, survey_geometry
+
+        s = self.settings
+        return survey_geometry(camera_by_name(s.camera), alt_m=s.survey_alt_m, overlap=s.overlap,
+                               sidelap=s.sidelap, speed_m_s=s.survey_speed_m_s)
+
+    def plan_survey(self, start_lonlat, goal_lonlat, *, home_lonlat, home_alt_msl_m, mapped_lonlat=(),
+                    revisit_lonlat=(), blocked_lonlat=()):
+        """Plan with :func:`gcs.survey.planner.plan_survey` (first flight) or
+        :func:`gcs.survey.replan.replan_survey` (from the rover, without the mapped area)."""
+        net = self._road_network()
+        geometry = self._geometry()
+        if mapped_lonlat:
+            import dataclasses
+            import math
+
+            import shapely
+
+            from gcs.survey.replan import ReplanParams, replan_survey
+
+            # a replan looks at given stretches again: frames from a camera without a gimbal land up to
+            # alt * tan(pitch) off the aircraft where it speeds up or slows down (the ends of short legs)
+            geometry = dataclasses.replace(geometry, look_margin_m=geometry.alt_m * math.tan(math.radians(
+                REVISIT_PITCH_DEG)))
+
+            # blocked stretch centres lie on their road: 3 m takes that road's edge out, not a crossing one
+            plan = replan_survey(net, current_lonlat=tuple(start_lonlat), goal_lonlat=tuple(goal_lonlat),
+                                 geometry=geometry, mapped_lonlat=shapely.Polygon(list(mapped_lonlat)),
+                                 revisit_lonlat=tuple(revisit_lonlat),
+                                 blocked_lonlat=[shapely.Point(p) for p in blocked_lonlat],
+                                 replan=ReplanParams(blocked_radius_m=3.0))
+        else:
+            from gcs.survey.planner import plan_survey
+
+            plan = plan_survey(net, net.to_xy(*start_lonlat), net.to_xy(*goal_lonlat), geometry)
+        if plan.waypoints_xy_m.size == 0:  # every road point near the corridor is mapped already
+            return SurveyJob(items=(), survey=None, summary=plan.summary())
+        items = plan.mission_items(home_lonlat=tuple(home_lonlat), home_alt_msl_m=home_alt_msl_m)
+        return SurveyJob(items=tuple(items), survey=plan.survey_dict(), summary=plan.summary())
+
+    # -- imagery ---------------------------------------------------------------------------------
+    def _pipeline(self):
+        if self._pipe is None:
+            from gcs.imagery.pipeline import MosaicPipeline, PipelineParams
+            from gcs.roads.roadmap import RoadMapper
+
+            s = self.settings
+            seeds = [s.rover_start_lonlat] if s.rover_start_lonlat else []
+            try:
+                mapper = RoadMapper(rng=s.seed)
+            except Exception as exc:
+                logger.exception("road mapper unavailable; mosaicking without road detection")
+                self.road_error = f"road mapper unavailable: {type(exc).__name__}: {exc}"
+                mapper = None
+            prior = []
+            if s.prior_roads is not None:
+                from gcs.roads.prior import load_prior_lines
+
+                try:
+                    prior = load_prior_lines(s.prior_roads)
+                except (OSError, ValueError) as exc:
+                    logger.warning("prior roads not used by the road detector: %s", exc)
+            params = PipelineParams() if s.max_side_px is None else PipelineParams(max_side_px=s.max_side_px)
+            if self.ground_msl_m is not None:  # height above ground for cameras that only give AMSL
+                params = dataclasses.replace(params, mosaic=dataclasses.replace(params.mosaic,
+                                                                                ground_msl_m=self.ground_msl_m))
+            self._pipe = MosaicPipeline(params, road_mapper=mapper,
+                                        seeds_lonlat=seeds, prior_lines_lonlat=prior)
+        return self._pipe
+
+    async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event):
+        """Yield a :class:`FrameOutcome` per new file (via :class:`gcs.imagery.ingest.FolderWatcher`)."""
+        from gcs.imagery.ingest import Duplicate, FolderWatcher, WatchParams
+        from gcs.imagery.pipeline import Rejected
+
+        self._images_dir = folder
+        if self._watcher is None:  # kept across restarts of the imagery task: no file is placed twice
+            quarantine = self.settings.out_dir / "quarantine"
+            self._watcher = FolderWatcher(folder, _LockedPipe(self._pipeline(), self._lock),
+                                          feedback=self._feedback_book(),
+                                          quarantine_dir=quarantine,
+                                          params=WatchParams(poll_s=self.settings.poll_interval_s),
+                                          done=self.done_names)
+        async for outcome in self._watcher.events(stop):
+            if isinstance(outcome, Duplicate):
+                yield FrameOutcome(outcome.file, "duplicate", outcome.reason)
+            elif isinstance(outcome, Rejected):
+                yield FrameOutcome(pathlib.Path(outcome.file).name, "rejected", f"{outcome.field}: {outcome.reason}")
+            else:
+                yield FrameOutcome(pathlib.Path(outcome.file).name, outcome.result.status, outcome.result.error,
+                                   record=self.frame_record(outcome))
+
+    def _load(self, name: str):
+        import cv2
+
+        path = pathlib.Path(name)
+        if not path.is_absolute() and self._images_dir is not None:
+            path = self._images_dir / path.name
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise ValueError(f"cannot decode {path}")
+        return img
+
+    def write_outputs(self, out_dir):
+        """:func:`gcs.imagery.outputs.write_mosaic_outputs` plus a road snapshot for routing."""
+        from gcs.imagery.outputs import write_mosaic_outputs
+
+        with self._lock:
+            return self._write_outputs_locked(out_dir, write_mosaic_outputs)
+
+    def _write_outputs_locked(self, out_dir, write_mosaic_outputs):
+        pipe = self._pipeline()
+        summary = write_mosaic_outputs(out_dir, pipe, self._load)
+        files = {name: out_dir / name for name in ("mosaic.png", "roads.png", "roads.geojson")
+                 if (out_dir / name).is_file()}
+        roads = summary.get("roads") or {}
+        road_km = float(roads.get("centreline_km") or 0.0)
+        snapshot = self._snapshot_locked() if "roads" in summary else None
+        return files, road_km, snapshot
+
+    def set_stretch_state(self, stretch_id: int, state: str | None) -> None:
+        """An operator's verdict on a prior road stretch (``None``: back to the evidence).
+
+        Raises
+        ------
+        LookupError
+            No road map yet, or no such stretch.
+        ValueError
+            Unknown state.
+        """
+        with self._lock:
+            pm = getattr(self._pipe.road_mapper, "passability", None) if self._pipe is not None else None
+            if pm is None:
+                raise LookupError("no road map with the prior network yet")
+            pm.set_override(int(stretch_id), state)
+
+    def road_snapshot(self) -> RoadSnapshot | None:
+        """The road map for routing now, without writing any file (cheap next to :meth:`write_outputs`)."""
+        with self._lock:
+            return self._snapshot_locked()
+
+    def _snapshot_locked(self) -> RoadSnapshot | None:
+        pipe = self._pipeline()
+        if pipe.road_mapper is None or not pipe.placed:
+            return None
+        georef = pipe.fit_georef().georef
+        g2m = pipe.global_to_mosaic()
+        _, (w, h) = pipe.extent_px()
+        canvas = (-g2m[0, 2], -g2m[1, 2], w, h)
+        road, known = (np.asarray(a, bool) for a in pipe.road_mapper.routable(canvas))
+        lon, lat = georef.pixel_to_lonlat(np.array([0, w - 1, w - 1, 0]), np.array([0, 0, h - 1, h - 1]))
+        outline = tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
+        pm = getattr(pipe.road_mapper, "passability", None)
+        counted = pm is not None and pm.model is not None
+        return RoadSnapshot(road, georef, len(pipe.placed), outline, known,
+                            stretches=pm.counts() if counted else {}, stretch_km=pm.km() if counted else {},
+                            unknown_lonlat=_stretch_centres(pipe, georef, 0),
+                            blocked_lonlat=_stretch_centres(pipe, georef, -1),
+                            doubtful_lonlat=_stretch_centres(pipe, georef, 0, min_frames=2))
+
+    # -- routing ---------------------------------------------------------------------------------
+    def plan_route(self, snapshot, start_lonlat, goal_lonlat):
+        """:func:`gcs.routing.frontier.plan_route` on the snapshot (exact, or approximate to the map's
+        frontier nearest the goal, or unreachable), thinned, in lon/lat."""
+        from gcs.routing.frontier import RouteParams, plan_route
+        from gcs.routing.smooth import thin
+
+        g = snapshot.georef
+        gsd = float(g.gsd_m)
+        px = []
+        for ll in (start_lonlat, goal_lonlat):
+            col, row = g.lonlat_to_pixel(ll[0], ll[1])
+            px.append((float(col), float(row)))
+        params = RouteParams(planner=self.settings.route_planner, snap_px=self.settings.route_snap_m / gsd,
+                             goal_snap_px=self.settings.route_snap_m / gsd)
+        res = plan_route(snapshot.road, px[0], px[1], known=snapshot.known, params=params, rng=self.settings.seed)
+        if not res.ok:
+            return RoutePlan("unreachable", reason=str(res.stats.get("reason") or "no road path"))
+        drivable = snapshot.road if snapshot.known is None else snapshot.road & snapshot.known
+        path = thin(drivable, res.array)
+        lon, lat = g.pixel_to_lonlat(path[:, 0], path[:, 1])
+        pts = tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
+        status = str(getattr(res.status, "value", res.status))
+        reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
+        return RoutePlan(status, pts, float(res.length_px) * gsd, reason)

@@ -1,0 +1,264 @@
+"""The survey task: plan, export, upload and fly the camera survey; flight replans."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+
+import numpy as np
+
+from autopilot_bridge.missionfile import MissionFile, save_mission
+from gcs.daemon.types import VEHICLE_TYPE_QUAD, RoadSnapshot, finite_lonlat, wait_reporter
+from gcs.store import VehicleStatus
+
+logger = logging.getLogger(__name__)
+
+#: Height above home (m) that shows the copter took off.
+TAKEOFF_SEEN_M = 1.5
+
+#: Distance (m) from the flight line within which a stretch counts as looked at, when the plan
+#: does not say its camera's cover radius.
+DEFAULT_LOOK_RADIUS_M = 15.0
+
+
+def look_radius_m(job) -> float:
+    """How close a planned replan flies to each stretch it looks at again: it keeps the road points
+    within ``revisit_radius_m`` of the stretch and flies within its cover radius of each kept point."""
+    from gcs.survey.replan import ReplanParams
+
+    cover = float((job.summary or {}).get("cover_radius_m") or DEFAULT_LOOK_RADIUS_M)
+    return cover + ReplanParams().revisit_radius_m
+
+
+def _distance_to_path_m(points_lonlat: np.ndarray, path_lonlat: np.ndarray) -> np.ndarray:
+    """Distance (m) of each (lon, lat) point to the polyline ``path_lonlat``, in the local UTM
+    frame of :mod:`gcs.geo.crs`."""
+    import shapely
+
+    from gcs.geo.crs import LocalFrame
+
+    frame = LocalFrame.around(*path_lonlat[0])
+    path = np.column_stack(frame.to_xy(path_lonlat[:, 0], path_lonlat[:, 1]))
+    pts = np.column_stack(frame.to_xy(points_lonlat[:, 0], points_lonlat[:, 1]))
+    line = shapely.LineString(path) if len(path) > 1 else shapely.Point(path[0])
+    return np.asarray(shapely.distance(line, shapely.points(pts)), float)
+
+
+class SurveyTasks:
+    """Mixin of :class:`gcs.daemon.core.Daemon`: the survey task: plan, export, upload and fly the camera survey; flight replans."""
+
+    #: False from a survey start until the copter is seen in the air (True after a resume: unknown).
+    _survey_airborne = True
+    _survey_started_at = 0.0
+    _copter_restart: asyncio.Task | None = None
+
+    def _check_survey_done(self, copter: VehicleStatus) -> None:
+        """"flying" -> "done" once the copter reaches the end of the survey (or lands and disarms);
+        a copter that disarmed on the ground before taking off is started again."""
+        p = self.store.snapshot.pipeline
+        if p.survey_status != "flying":
+            return
+        seq, total = copter.mission_seq, copter.mission_total
+        if (copter.alt_rel_m or 0.0) > TAKEOFF_SEEN_M or (seq or 0) > 1:
+            self._survey_airborne = True
+        at_end = seq is not None and total is not None and total > 1 and seq >= total - 1
+        if not (at_end or not copter.armed):
+            return
+        if not (at_end or self._survey_airborne):
+            self._restart_copter()
+            return
+        self.store.update_pipeline(survey_status="done")
+        self.store.note("survey flight finished")
+        if p.route_status in ("approximate", "unreachable") or (p.route_status in ("uploaded", "driving")
+                                                                 and self._last_route_status == "approximate"):
+            start, snap = self._rover_lonlat(), self._snapshot
+            if start is not None and snap is not None:
+                self._request_flight_replan(start, snap)
+
+    async def _survey_task(self) -> None:
+        while not self._stop.is_set():
+            get = asyncio.ensure_future(self._survey_request.get())
+            stop = asyncio.ensure_future(self._stop.wait())
+            done, _ = await asyncio.wait({get, stop}, return_when=asyncio.FIRST_COMPLETED)
+            stop.cancel()
+            if get not in done:
+                get.cancel()
+                return
+            start, mapped, *more = get.result()
+            try:
+                await self._fly_survey(start, mapped, *more)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                logger.exception("survey failed")
+                self.store.update_pipeline(survey_status="failed", last_error=f"survey: {type(exc).__name__}: {exc}")
+                self.store.note(f"survey failed: {exc}")
+
+    async def _fly_survey(self, start: tuple[float, float] | None,
+                          mapped: tuple[tuple[float, float], ...],
+                          revisit: tuple[tuple[float, float], ...] = (),
+                          blocked: tuple[tuple[float, float], ...] = ()) -> None:
+        s = self.settings
+        self.store.update_pipeline(survey_status="waiting for copter")
+        copter = await self._wait_vehicle("copter")
+        if copter is None:
+            return
+        fallback = start or s.rover_start_lonlat
+        cs = await self._wait_position("copter", timeout_s=2.0 if fallback else s.connect_timeout_s)
+        home = finite_lonlat(cs) or start or s.rover_start_lonlat
+        start = start or self._rover_lonlat() or home
+        if home is None or start is None:
+            raise ValueError("no start position: the copter has no GPS fix and 'rover_start_lonlat' is not set")
+        self.store.update_pipeline(survey_status="planning")
+        home_alt = cs.alt_msl_m if cs is not None and cs.alt_msl_m is not None else 0.0
+        if cs is not None and cs.alt_msl_m is not None and getattr(self.stages, "ground_msl_m", 0.0) is None:
+            self.stages.ground_msl_m = float(cs.alt_msl_m)  # the copter on the ground at home
+        extra = {k: v for k, v in (("revisit_lonlat", revisit), ("blocked_lonlat", blocked)) if v}
+        job = await asyncio.to_thread(self.stages.plan_survey, start, s.rover_goal_lonlat, home_lonlat=home,
+                                      home_alt_msl_m=home_alt, mapped_lonlat=mapped, **extra)
+        if not job.items:
+            self.store.update_pipeline(survey_status="complete")
+            self.store.note("nothing left to survey between the rover and the goal")
+            return
+        if revisit:
+            from gcs.survey.mission import survey_waypoints
+
+            looked = self._count_looks(revisit, survey_waypoints(job.items), look_radius_m(job))
+            self.store.note(f"the survey flies over {looked} of the {len(revisit)} unknown stretches to look at")
+        mf = MissionFile.from_items(job.items, vehicle_type=VEHICLE_TYPE_QUAD, cruise_speed_m_s=s.survey_speed_m_s)
+        self.store.set_mission("survey", mf, survey=job.survey, vehicle_type=VEHICLE_TYPE_QUAD)
+        await asyncio.to_thread(self._export_mission, "survey", mf, job.survey, VEHICLE_TYPE_QUAD)
+        self.store.update_pipeline(survey_status="uploading")
+        await self._upload_mission("copter", copter, mf.items, vehicle_type=VEHICLE_TYPE_QUAD, survey=job.survey)
+        self.store.note(f"survey uploaded: {len(mf.items) - 1} items")
+        if not s.fly_survey:
+            self.store.update_pipeline(survey_status="uploaded")
+            return
+        self._survey_airborne = False  # until the copter is seen climbing (see _check_survey_done)
+        self._survey_started_at = asyncio.get_running_loop().time()
+        await self._start_copter(copter)
+        self.store.update_pipeline(survey_status="flying")
+
+    def _restart_copter(self) -> None:
+        """The copter disarmed before taking off: ArduPilot's DISARM_DELAY ran out before AUTO and
+        MISSION_START got through (a lossy link). Start it again, for up to ``arm_timeout_s``."""
+        copter = self._vehicles.get("copter")
+        if copter is None or (self._copter_restart is not None and not self._copter_restart.done()):
+            return
+        if asyncio.get_running_loop().time() - self._survey_started_at > self.settings.arm_timeout_s:
+            why = f"the copter disarmed before taking off, again for {self.settings.arm_timeout_s:.0f} s"
+            self.store.update_pipeline(survey_status="failed", last_error=f"survey: {why}")
+            self.store.note(f"survey failed: {why}")
+            return
+        self._error("copter disarmed on the ground before taking off: starting the survey flight again")
+
+        async def restart() -> None:
+            from autopilot_bridge import NotReadyError
+
+            try:
+                await self._start_copter(copter)
+            except NotReadyError as exc:  # refused for arm_timeout_s: the survey is over
+                why = f"copter start: {exc}"
+                self.store.update_pipeline(survey_status="failed", last_error=f"survey: {why}")
+                self.store.note(f"survey failed: {why}")
+                return
+            except Exception as exc:  # noqa: BLE001 - published; the next telemetry decides again
+                self._error(f"copter start: {type(exc).__name__}: {exc}")
+            # a wait reported on the way ("waiting for pre-arm") is over: back to "flying", where
+            # _check_survey_done follows the flight to its end (or starts it again, within arm_timeout_s)
+            self.store.update_pipeline(survey_status="flying")
+
+        self._copter_restart = asyncio.create_task(restart())
+
+    async def _start_copter(self, copter) -> None:
+        """GUIDED, arm, AUTO and MAV_CMD_MISSION_START: the survey's TAKEOFF item lifts off.
+
+        A freshly booted ArduPilot refuses to arm until its EKF is ready (tens of seconds,
+        again after a reboot); ``arm_when_ready`` retries with backoff for ``arm_timeout_s``
+        and every new reason is published ("copter: waiting for pre-arm: Arm: Gyros
+        inconsistent"). After the timeout the start fails with the vehicle's own text.
+        """
+        from autopilot_bridge import CommandError
+
+        if copter.state.armed and copter.state.mode == "AUTO":
+            await copter.set_current(1)
+            return
+        timeout = self.settings.arm_timeout_s
+
+        waiting = wait_reporter(self.store, "copter", "survey_status", "last_error")
+
+        await copter.set_mode("GUIDED", timeout=timeout, on_wait=waiting("GUIDED"))  # disarmed: at once
+        if not copter.state.armed:
+            await copter.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"))
+        await copter.set_mode("AUTO", timeout=timeout, on_wait=waiting("AUTO"))
+        if (self.store.snapshot.pipeline.last_error or "").startswith("copter: waiting for"):
+            self.store.update_pipeline(last_error=None)
+        with contextlib.suppress(CommandError, TimeoutError):
+            await copter.command_long(300, 0, 0)  # MAV_CMD_MISSION_START
+
+    def _export_mission(self, name: str, mf: MissionFile, survey: dict | None, vehicle_type: int) -> None:
+        out = self.settings.out_dir
+        save_mission(out / f"{name}.waypoints", mf)
+        save_mission(out / f"{name}.plan", mf, survey=survey, vehicle_type=vehicle_type)
+
+    def _survey_finished(self) -> bool:
+        return self.store.snapshot.pipeline.survey_status in ("done", "failed")
+
+    def _request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None:
+        """Goal unreachable on the map: survey again from the rover, skipping the mapped area (once per map)."""
+        if not self.settings.copter_url or self._replanned_for_frames == snapshot.frames:
+            return
+        if self.store.snapshot.pipeline.survey_status in ("planning", "uploading", "waiting for copter"):
+            return  # a survey is being set up already
+        self._replanned_for_frames = snapshot.frames
+        p = self.store.snapshot.pipeline
+        limit = self.settings.flight_replans_max
+        if limit is not None and p.replans >= limit:
+            self.store.note(f"goal not reached on the map; no flight replan: flight_replans_max ({limit}) used up")
+            return
+        self.store.update_pipeline(replans=p.replans + 1)
+        settled_doubt = self._doubt_looked_at(snapshot)  # before this replan's revisits are counted
+        revisit = self._revisit_targets(snapshot)
+        self.store.note(f"replanning the survey from the rover at ({start[0]:.6f}, {start[1]:.6f})"
+                        + (f", looking again at {len(revisit)} unknown road stretches" if revisit else "")
+                        + (f", going round {len(settled_doubt)} still unknown after {self.settings.revisit_max} "
+                           "looks" if settled_doubt else ""))
+        # blocked stretches, and unknown ones looked at again revisit_max times, go out of the prior
+        # network: the new corridor runs round them, over the next candidate route
+        avoid = tuple(snapshot.blocked_lonlat) + settled_doubt
+        self._survey_request.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid))
+
+    def _doubt_looked_at(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
+        """Seen stretches still unknown after ``revisit_max`` looks (a canopy lane, a faint track):
+        a route over them can never be driven, so the next survey maps another way."""
+        out = []
+        for ll in getattr(snapshot, "doubtful_lonlat", ()):
+            if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) >= self.settings.revisit_max:
+                out.append(ll)
+        return tuple(out)
+
+    def _revisit_targets(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
+        """Unknown stretches to photograph again: each until a flight has passed over it
+        ``revisit_max`` times (it may stay unknown); see :meth:`_count_looks`."""
+        return tuple(ll for ll in snapshot.unknown_lonlat
+                     if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < self.settings.revisit_max)
+
+    def _count_looks(self, targets, waypoints_lonlat, radius_m: float) -> int:
+        """Count a look for each target the planned flight line (``waypoints_lonlat``, in flight order)
+        passes within ``radius_m`` of (an image surely covers it); return how many.
+
+        Only these are looked at: a stretch outside this flight's corridor keeps its looks for a
+        later one, so the daemon never gives up on a stretch no flight went to see."""
+        pts = np.asarray(list(waypoints_lonlat), float).reshape(-1, 2)
+        tg = np.asarray(list(targets), float).reshape(-1, 2)
+        if not len(pts) or not len(tg):
+            return 0
+        d = _distance_to_path_m(tg, pts)
+        looked = 0
+        for ll, dist in zip(targets, d):
+            if dist <= radius_m:
+                key = (round(ll[0], 5), round(ll[1], 5))
+                self._revisits[key] = self._revisits.get(key, 0) + 1
+                looked += 1
+        return looked

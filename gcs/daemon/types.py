@@ -1,0 +1,201 @@
+"""Values handed between the daemon's tasks, the :class:`Stages` protocol and pure helpers."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+import pathlib
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from autopilot_bridge.types import MavCmd, MavFrame, MissionItem
+from gcs.store import VehicleStatus
+
+__all__ = [
+    "MIN_ROUTE_M",
+    "VEHICLE_TYPE_QUAD",
+    "VEHICLE_TYPE_ROVER",
+    "FrameOutcome",
+    "RoadSnapshot",
+    "RoutePlan",
+    "Stages",
+    "SurveyJob",
+    "finite_lonlat",
+    "wait_reporter",
+    "route_geojson",
+    "route_mission_items",
+    "write_atomic",
+]
+
+VEHICLE_TYPE_QUAD = 2
+VEHICLE_TYPE_ROVER = 10
+#: Routes shorter than this are not pushed: the rover is already at its (intermediate) goal.
+MIN_ROUTE_M = 2.0
+
+
+# --------------------------------------------------------------------------------------------
+# Stage results (frozen values handed between tasks)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class SurveyJob:
+    """A planned survey: the mission (seq 0 = home) and the ``survey`` dict for ``.plan`` export.
+
+    No ``items`` means there is nothing left to survey (the daemon reports "complete").
+    """
+
+    items: tuple[MissionItem, ...]
+    survey: dict[str, Any] | None = None
+    summary: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RoadSnapshot:
+    """An immutable copy of the road map for routing: ``road[row, col]`` and its georeference."""
+
+    road: npt.NDArray[np.bool_]
+    georef: Any  # gcs.geo.georef.GeoReference of the raster
+    frames: int
+    mapped_lonlat: tuple[tuple[float, float], ...] = ()  # the raster's outline (lon, lat)
+    known: npt.NDArray[np.bool_] | None = None  # pixels some frame has seen (None: all of the raster)
+    stretches: dict[str, int] = dataclasses.field(default_factory=dict)  # prior stretches per state
+    stretch_km: dict[str, float] = dataclasses.field(default_factory=dict)
+    unknown_lonlat: tuple[tuple[float, float], ...] = ()  # centres of stretches still unknown
+    blocked_lonlat: tuple[tuple[float, float], ...] = ()  # centres of blocked stretches
+    doubtful_lonlat: tuple[tuple[float, float], ...] = ()  # ... of unknown ones that frames did see
+
+    def __post_init__(self) -> None:
+        self.road.setflags(write=False)
+        if self.known is not None:
+            if self.known.shape != self.road.shape:
+                raise ValueError(f"known mask {self.known.shape} differs from road raster {self.road.shape}")
+            self.known.setflags(write=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class RoutePlan:
+    """A rover route. ``status``: "exact" | "approximate" | "unreachable"."""
+
+    status: str
+    waypoints_lonlat: tuple[tuple[float, float], ...] = ()
+    length_m: float | None = None
+    reason: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether there is a path to drive."""
+        return self.status != "unreachable" and len(self.waypoints_lonlat) >= 2
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameOutcome:
+    """One image through the pipeline: "registered" | "geotag" | "rejected" | "skipped_redundant"
+    (with the reason), or "duplicate" (a second file under a placed name: reported, not processed)."""
+
+    name: str
+    status: str
+    reason: str | None = None
+    #: What the journal keeps of a placed frame (see :mod:`gcs.daemon.restore`); None otherwise.
+    record: dict[str, Any] | None = dataclasses.field(default=None, compare=False, repr=False)
+
+
+class Stages(Protocol):
+    """The domain steps the daemon composes (all synchronous; called via ``asyncio.to_thread``)."""
+
+    def plan_survey(self, start_lonlat: tuple[float, float], goal_lonlat: tuple[float, float], *,
+                    home_lonlat: tuple[float, float], home_alt_msl_m: float,
+                    mapped_lonlat: Sequence[tuple[float, float]] = (),
+                    revisit_lonlat: Sequence[tuple[float, float]] = (),
+                    blocked_lonlat: Sequence[tuple[float, float]] = ()) -> SurveyJob:
+        """Plan the survey between start and goal (leaving out an already mapped area, except the
+        ``revisit_lonlat`` points to look at again; roads near ``blocked_lonlat`` are left out)."""
+
+    def watch_images(self, folder: pathlib.Path, stop: asyncio.Event):  # -> AsyncIterator[FrameOutcome]
+        """Yield a :class:`FrameOutcome` per new image in ``folder`` until ``stop``."""
+
+    def write_outputs(self, out_dir: pathlib.Path) -> tuple[dict[str, pathlib.Path], float, RoadSnapshot | None]:
+        """Write mosaic/roads outputs; return ``({artifact: path}, road_km, snapshot)``.
+
+        Called from a worker thread while ``watch_images`` may be placing a frame in
+        another one: implementations serialise the two (DefaultStages holds a lock).
+        """
+
+    def plan_route(self, snapshot: RoadSnapshot, start_lonlat: tuple[float, float],
+                   goal_lonlat: tuple[float, float]) -> RoutePlan:
+        """Plan the rover route on a road snapshot."""
+
+    # optional: ``add_camera_feedback(msg)`` receives every CAMERA_FEEDBACK of the copter
+
+
+# --------------------------------------------------------------------------------------------
+# Pure helpers
+# --------------------------------------------------------------------------------------------
+
+
+def route_mission_items(waypoints_lonlat: Sequence[tuple[float, float]], *,
+                        home_lonlat: tuple[float, float] | None = None, home_alt_msl_m: float = 0.0,
+                        speed_m_s: float | None = None) -> tuple[MissionItem, ...]:
+    """The rover mission: home (seq 0), optional DO_CHANGE_SPEED, one NAV_WAYPOINT per vertex (frame 3, alt 0).
+
+    The first vertex (the rover's own position) is skipped.
+    """
+    home = home_lonlat or waypoints_lonlat[0]
+    items = [MissionItem(seq=0, command=int(MavCmd.NAV_WAYPOINT), frame=int(MavFrame.GLOBAL), current=1,
+                         x=float(home[1]), y=float(home[0]), z=float(home_alt_msl_m))]
+    if speed_m_s is not None:
+        items.append(MissionItem(seq=1, command=int(MavCmd.DO_CHANGE_SPEED), frame=int(MavFrame.MISSION),
+                                 param1=1.0, param2=float(speed_m_s), param3=-1.0))
+    for lon, lat in list(waypoints_lonlat)[1:]:
+        items.append(MissionItem(seq=len(items), command=int(MavCmd.NAV_WAYPOINT),
+                                 frame=int(MavFrame.GLOBAL_RELATIVE_ALT), x=float(lat), y=float(lon), z=0.0))
+    return tuple(items)
+
+
+def route_geojson(plan: RoutePlan, *, goal_lonlat: tuple[float, float] | None = None) -> dict[str, Any]:
+    """``route.geojson``: the route LineString (lon, lat) with status / length, and the goal."""
+    features: list[dict[str, Any]] = []
+    if len(plan.waypoints_lonlat) >= 2:
+        features.append({"type": "Feature",
+                         "properties": {"kind": "route", "status": plan.status, "length_m": plan.length_m},
+                         "geometry": {"type": "LineString", "coordinates": [list(p) for p in plan.waypoints_lonlat]}})
+    if goal_lonlat is not None:
+        features.append({"type": "Feature", "properties": {"kind": "goal", "status": plan.status,
+                                                           "reason": plan.reason},
+                         "geometry": {"type": "Point", "coordinates": list(goal_lonlat)}})
+    return {"type": "FeatureCollection", "features": features}
+
+
+def write_atomic(path: pathlib.Path, data: bytes) -> pathlib.Path:
+    """Replace ``path`` atomically (:func:`gcs.atomic.atomic_write_bytes`: temp file, fsync, rename)."""
+    from gcs.atomic import atomic_write_bytes
+
+    return atomic_write_bytes(path, data)
+
+
+def wait_reporter(store: Any, role: str, status_field: str, reason_field: str):
+    """``on_wait`` callbacks for the bridge's retried commands: ``waiting(what)(reason)`` publishes
+    "<role>: waiting for <what>: <reason>" in ``status_field``/``reason_field`` and the notes."""
+    def waiting(what: str):
+        def report(reason: str) -> None:
+            text = f"{role}: waiting for {what}: {reason}"
+            store.update_pipeline(**{status_field: f"waiting for {what}", reason_field: text})
+            store.note(text)
+        return report
+    return waiting
+
+
+def finite_lonlat(status: VehicleStatus | None) -> tuple[float, float] | None:
+    if status is None or status.lat_deg is None or status.lon_deg is None:
+        return None
+    if not (math.isfinite(status.lat_deg) and math.isfinite(status.lon_deg)):
+        return None
+    if status.lat_deg == 0.0 and status.lon_deg == 0.0:  # no GPS fix yet
+        return None
+    return (status.lon_deg, status.lat_deg)
+
+

@@ -1,0 +1,158 @@
+"""The rover's road raster from the evidence: prior stretches by state, plus new roads off the network.
+
+:func:`routing_layers` turns the passability of the prior stretches
+(:class:`gcs.roads.passability.PassabilityMap`) and the detector's fused road raster
+into the two rasters the router takes (``road``, ``known``):
+
+* a **passable** stretch is painted as road along its centreline (80 % of its width,
+  at least ``min_corridor_m``), so a road in tree shadow that the pixel detector
+  found in pieces is one connected corridor;
+* a **blocked** stretch is an obstacle (known, not road) over its width plus
+  ``block_buffer_m`` a side and ``extend_m`` along its road beyond its ends;
+* an **unknown** stretch (with the same extension along its road) is *not known*: the
+  router may only drive up to ``extend_m`` short of it (a frontier goal), and the daemon
+  sends the aircraft to look again;
+* both stop ``junction_clear_m`` short of their road's ends, so that a crossing road is
+  judged by its own stretches;
+* off the prior network, the detector's road pixels stay as they are (new tracks),
+  except inside a prior corridor (the stretch's verdict wins) and within
+  ``new_road_clear_m`` of a blocked or unknown stretch (no bypass beside it).
+
+Pure numpy/OpenCV; global pixels are shifted by the canvas origin.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from gcs.roads.passability import PassabilityMap
+
+__all__ = ["RoutableParams", "routing_layers", "state_masks"]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RoutableParams:
+    """Corridor geometry (metres).
+
+    Attributes
+    ----------
+    corridor_frac, min_corridor_m : float
+        A passable stretch is road over this share of its width (at least ``min_corridor_m``).
+    block_buffer_m : float
+        A blocked stretch is an obstacle this far beyond its edges.
+    extend_m : float
+        Blocked and unknown stretches reach this far along their road beyond their ends (a
+        blockage may stick out of the piece that saw it; the rover stops short of it).
+    doubt_extend_m : float
+        ... and an unknown stretch that frames did see (looked at, still undecided) this far: it
+        may be the middle of something larger whose edge read as road (a flood's muddy rim was
+        called passable up to the water in a demo world, and the rover drove to a frontier goal
+        inside the flood's outline).
+    junction_clear_m : float
+        ... but not into the last metres of their road before a junction (the crossing road
+        is judged by its own stretches).
+    new_road_clear_m : float
+        Detected road off the prior network counts only this far from blocked or unknown stretches.
+    """
+
+    corridor_frac: float = 0.8
+    min_corridor_m: float = 2.5
+    block_buffer_m: float = 4.0
+    extend_m: float = 6.0
+    doubt_extend_m: float = 12.0
+    junction_clear_m: float = 5.0
+    new_road_clear_m: float = 6.0
+
+
+def _draw(mask: npt.NDArray[np.uint8], pts_px: npt.NDArray[np.float64], origin: tuple[int, int],
+          thickness_px: float) -> None:
+    q = np.round((pts_px - np.asarray(origin, float)) * 4).astype(np.int32).reshape(-1, 1, 2)  # 2 fractional bits
+    cv2.polylines(mask, [q], False, 1, thickness=max(1, int(round(thickness_px))), lineType=cv2.LINE_8, shift=2)
+
+
+def _band(mask: npt.NDArray[np.uint8], line: npt.NDArray[np.float64], s0: float, s1: float, half_px: float,
+          origin: tuple[int, int]) -> None:
+    """Fill the band of half-width ``half_px`` along ``line`` between arc positions s0..s1 (px), flat ends."""
+    import shapely
+
+    if s1 <= s0:
+        return
+    ls = shapely.LineString(line - np.asarray(origin, float))
+    piece = shapely.ops.substring(ls, s0, s1)
+    if piece.is_empty or piece.length <= 0:
+        return
+    poly = piece.buffer(half_px, cap_style="flat", join_style="round")
+    for g in getattr(poly, "geoms", [poly]):
+        ring = np.round(np.asarray(g.exterior.coords) * 4).astype(np.int32).reshape(-1, 1, 2)
+        cv2.fillPoly(mask, [ring], 1, cv2.LINE_8, shift=2)
+
+
+def state_masks(pmap: PassabilityMap, box: tuple[int, int, int, int], params: RoutableParams = RoutableParams()
+                ) -> dict[str, npt.NDArray[np.bool_]]:
+    """Masks over ``box = (x0, y0, w, h)`` (global px): ``passable`` corridors, ``blocked`` (the blocked
+    stretches with their buffer and extension), ``blocked_core`` (their own width + 1 m a side),
+    ``unknown`` (with the extension; ``unknown_seen``: those some frame saw, without it), ``corridor``
+    (every prior stretch at its width), ``doubt``
+    (blocked or unknown grown by ``new_road_clear_m``: no detected new road there)."""
+    import shapely.ops  # noqa: F401  (substring)
+
+    x0, y0, w, h = box
+    res = pmap.res_m_px
+    masks = {k: np.zeros((h, w), np.uint8)
+             for k in ("passable", "blocked", "blocked_core", "unknown", "unknown_seen", "corridor", "doubt")}
+    codes = pmap.state_codes()
+    ext, clear = params.extend_m / res, params.junction_clear_m / res
+    for s, c, f in zip(pmap.stretches, codes, pmap.frames):
+        width_px = s.width_m / res
+        if s.layer == 0:
+            _draw(masks["corridor"], s.pts_px, (x0, y0), width_px)
+        elif c != -1:
+            continue  # the staggered layer only adds blocked verdicts (the first layer covers the rest)
+        if c == 1:
+            _draw(masks["passable"], s.pts_px, (x0, y0),
+                  max(params.corridor_frac * width_px, params.min_corridor_m / res))
+            continue
+        line = pmap.lines[s.road]
+        total = float(np.hypot(*np.diff(line, axis=0).T).sum())
+        a, b = s.s0_m / res, s.s1_m / res
+        if c == -1:  # a blocked piece is an obstacle over all of itself, junction or not
+            lo, hi = min(a, max(a - ext, clear)), max(b, min(b + ext, total - clear))
+        else:  # an unknown piece never reaches into a junction (it would cut the crossing road)
+            e = params.doubt_extend_m / res if f > 0 else ext
+            lo, hi = max(a - e, clear), min(b + e, total - clear)
+        if c == -1:
+            half = width_px / 2 + params.block_buffer_m / res
+            _band(masks["blocked"], line, lo, hi, half, (x0, y0))
+            _band(masks["blocked_core"], line, a, b, width_px / 2 + 1.0 / res, (x0, y0))
+        else:
+            half = width_px / 2 + 1.0 / res
+            _band(masks["unknown"], line, lo, hi, half, (x0, y0))
+            if f > 0:
+                _band(masks["unknown_seen"], line, a, b, half, (x0, y0))
+        _band(masks["doubt"], line, max(lo - ext, 0.0), hi + ext, half + params.new_road_clear_m / res, (x0, y0))
+    return {k: v.astype(bool) for k, v in masks.items()}
+
+
+def routing_layers(pmap: PassabilityMap, box: tuple[int, int, int, int], detected: npt.NDArray[np.bool_],
+                   known: npt.NDArray[np.bool_], params: RoutableParams = RoutableParams()
+                   ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """``(road, known)`` for the router over the canvas ``box`` (see the module docstring).
+
+    Parameters
+    ----------
+    pmap : PassabilityMap
+    box : (x0, y0, w, h)
+        The canvas in global pixels (the shape of ``detected`` is ``(h, w)``).
+    detected, known : ndarray (h, w) bool
+        The detector's fused road raster and the pixels some frame has seen.
+    """
+    m = state_masks(pmap, box, params)
+    # priorities: blocked and unknown (with their extensions) > passable corridors > detection off the network
+    new_roads = np.asarray(detected, bool) & ~m["corridor"] & ~m["doubt"]
+    road = (new_roads | m["passable"]) & ~m["blocked"] & ~m["unknown"]
+    known_out = (np.asarray(known, bool) | m["blocked"] | m["passable"]) & ~m["unknown"]
+    return road, known_out

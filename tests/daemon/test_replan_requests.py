@@ -1,0 +1,75 @@
+"""Which road stretches a flight replan looks at again and which it goes round."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.daemon import Daemon
+from gcs.daemon.types import RoadSnapshot
+from gcs.settings import Settings
+
+A, B, C = (149.1601, -35.3601), (149.1602, -35.3602), (149.1603, -35.3603)
+
+
+def _snapshot(frames: int) -> RoadSnapshot:
+    # A: unknown and seen by frames (a canopy lane); B: unknown, never seen whole; C: blocked
+    return RoadSnapshot(np.zeros((4, 4), bool), None, frames, unknown_lonlat=(A, B), blocked_lonlat=(C,),
+                        doubtful_lonlat=(A,))
+
+
+def test_an_unknown_stretch_is_looked_at_revisit_max_times_then_gone_round(tmp_path) -> None:
+    d = Daemon(Settings(out_dir=tmp_path, copter_url="tcp:127.0.0.1:1", rover_url=None, revisit_max=2))
+    start = (149.16, -35.36)
+    requests = []
+    for frames in (10, 20, 30):  # three maps, each ending before the goal
+        d._request_flight_replan(start, _snapshot(frames))
+        requests.append(d._survey_request.get_nowait())
+        d._count_looks(requests[-1][2], [A, B], 15.0)  # each flight passes over A and B
+    (_, _, revisit1, avoid1), (_, _, revisit2, avoid2), (_, _, revisit3, avoid3) = requests
+    assert set(revisit1) == set(revisit2) == {A, B} and avoid1 == avoid2 == (C,)
+    # looked at twice and still unknown: the next corridor runs round it (and the blocked one)
+    assert revisit3 == () and set(avoid3) == {C, A}
+    assert any("going round 1 still unknown after 2 looks" in n for n in d.store.snapshot.notes)
+    d._request_flight_replan(start, _snapshot(30))  # the same map again: no second replan for it
+    assert d._survey_request.empty()
+
+
+def test_a_stretch_no_flight_went_over_is_not_counted_as_looked_at(tmp_path) -> None:
+    """A replan's corridor may leave an unknown stretch out: it keeps its looks for a later flight
+    (it is neither dropped from the revisits nor gone round as if it had been seen twice)."""
+    d = Daemon(Settings(out_dir=tmp_path, copter_url="tcp:127.0.0.1:1", rover_url=None, revisit_max=2))
+    start = (149.16, -35.36)
+    far = [(149.1700, -35.3700), (149.1710, -35.3700)]  # a flight line 1 km from A and B
+    for frames in (10, 20, 30):
+        d._request_flight_replan(start, _snapshot(frames))
+        _, _, revisit, avoid = d._survey_request.get_nowait()
+        assert set(revisit) == {A, B} and avoid == (C,)
+        assert d._count_looks(revisit, far, 15.0) == 0
+    # then a flight line through A, 9 m beside B: with a 5 m cover radius it looks at A only
+    assert d._count_looks((A, B), [(149.1601, -35.3601), (149.1601, -35.3605)], 5.0) == 1
+    assert d._revisits == {(round(A[0], 5), round(A[1], 5)): 1}
+
+
+def test_a_replan_planned_for_a_stretch_counts_its_look(tmp_path) -> None:
+    """The flight a replan plans for stretches on its corridor counts a look at each of them, and not
+    at a stretch off the corridor: planned with the daemon's own stages over a street grid."""
+    from gcs.daemon.stages import DefaultStages
+    from gcs.daemon.survey import look_radius_m
+    from gcs.geo.crs import LocalFrame
+    from gcs.survey.mission import survey_waypoints
+    from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _prior_roads
+
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    settings = Settings(out_dir=tmp_path / "out", prior_roads=tmp_path / "prior.geojson", survey_alt_m=60.0,
+                        copter_url="tcp:127.0.0.1:1", rover_url=None)
+    stages = DefaultStages(settings)
+    mapped = (to_ll(-100, -100), to_ll(500, -100), to_ll(500, 500), to_ll(-100, 500))  # all of it imaged
+    targets = (to_ll(200, 60), to_ll(200, 150), to_ll(0, 310))  # two on the corridor's street, one far off it
+    job = stages.plan_survey(to_ll(200, 0), to_ll(400, 400), home_lonlat=to_ll(400, 0), home_alt_msl_m=584.0,
+                             mapped_lonlat=mapped, revisit_lonlat=targets)
+    assert job.items
+    d = Daemon(settings)
+    looked = d._count_looks(targets, survey_waypoints(job.items), look_radius_m(job))
+    assert looked == 2, (survey_waypoints(job.items), targets)
+    assert set(d._revisits) == {(round(ll[0], 5), round(ll[1], 5)) for ll in targets[:2]}
