@@ -5,6 +5,9 @@ What is kept (schema version :data:`SCHEMA_VERSION`):
 * ``phase``: key -> JSON value (``survey_status``, ``route_status``, the route plan, counters);
 * ``missions``: name -> the items as uploaded (MISSION_ITEM_INT fields), vehicle type, survey dict,
   and whether the upload was verified;
+* ``pending_missions``: name -> the items of an upload under way (written before the transfer starts,
+  deleted when it is verified): after a crash mid-upload the vehicle may hold either mission, or a
+  part of the new one, and resume tells which;
 * ``frames``: one row per image file, in processing order: status (``registered`` / ``geotag`` /
   ``rejected`` / ``skipped_redundant``), reason and, for placed frames, the placement as the pipeline
   computed it (a JSON document, see :mod:`gcs.daemon.restore`) plus a binary blob (feature links);
@@ -59,6 +62,8 @@ CREATE TABLE IF NOT EXISTS phase (key TEXT PRIMARY KEY, value TEXT NOT NULL, upd
 CREATE TABLE IF NOT EXISTS missions (
     name TEXT PRIMARY KEY, items TEXT NOT NULL, vehicle_type INTEGER, survey TEXT,
     uploaded INTEGER NOT NULL DEFAULT 0, updated_at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS pending_missions (
+    name TEXT PRIMARY KEY, items TEXT NOT NULL, vehicle_type INTEGER, survey TEXT, updated_at REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS frames (
     id INTEGER PRIMARY KEY AUTOINCREMENT, name TEXT NOT NULL UNIQUE, status TEXT NOT NULL, reason TEXT,
     placement TEXT, links BLOB, created_at REAL NOT NULL, updated_at REAL NOT NULL);
@@ -227,10 +232,22 @@ class Journal:
 
     def record_mission(self, name: str, items: Sequence[Any], *, vehicle_type: int | None = None,
                        survey: Mapping[str, Any] | None = None, uploaded: bool = False) -> None:
-        """The mission ``name`` as (to be) uploaded; ``uploaded`` once the vehicle verified it."""
-        self._write([("INSERT OR REPLACE INTO missions VALUES (?, ?, ?, ?, ?, ?)",
+        """The mission ``name`` as (to be) uploaded; ``uploaded`` once the vehicle verified it (which
+        also ends the pending upload of ``name``, in the same transaction)."""
+        sql = [("INSERT OR REPLACE INTO missions VALUES (?, ?, ?, ?, ?, ?)",
+                (name, items_to_json(items), vehicle_type,
+                 None if survey is None else json.dumps(survey), int(uploaded), time.time()))]
+        if uploaded:
+            sql.append(("DELETE FROM pending_missions WHERE name=?", (name,)))
+        self._write(sql)
+
+    def record_pending(self, name: str, items: Sequence[Any], *, vehicle_type: int | None = None,
+                       survey: Mapping[str, Any] | None = None) -> None:
+        """An upload of ``items`` as mission ``name`` is about to start (ended by ``record_mission(...,
+        uploaded=True)``)."""
+        self._write([("INSERT OR REPLACE INTO pending_missions VALUES (?, ?, ?, ?, ?)",
                       (name, items_to_json(items), vehicle_type,
-                       None if survey is None else json.dumps(survey), int(uploaded), time.time()))])
+                       None if survey is None else json.dumps(survey), time.time()))])
 
     def record_frame(self, name: str, status: str, reason: str | None = None, *,
                      placement: Mapping[str, Any] | None = None, links: bytes | None = None) -> None:
@@ -269,6 +286,14 @@ class Journal:
                 "SELECT name, items, vehicle_type, survey, uploaded FROM missions"):
             out[name] = MissionRow(name, items_from_json(items), vt, None if survey is None else json.loads(survey),
                                    bool(up))
+        return out
+
+    def pending_missions(self) -> dict[str, MissionRow]:
+        """Uploads that were under way when the journal was last written (``uploaded`` False)."""
+        out = {}
+        for name, items, vt, survey in self._read("SELECT name, items, vehicle_type, survey FROM pending_missions"):
+            out[name] = MissionRow(name, items_from_json(items), vt, None if survey is None else json.loads(survey),
+                                   False)
         return out
 
     def frames(self) -> list[FrameRow]:

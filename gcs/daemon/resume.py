@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -66,6 +67,8 @@ class ResumeTasks:
         """Open ``OUT/state.sqlite`` (raises :class:`JournalError` with the reason, e.g. a read-only folder)."""
         self.journal = Journal.open(self.settings.out_dir / "state.sqlite")
         self._journal_missions: dict[str, MissionRow] = {}
+        #: Uploads under way when the journal was last written (a crash mid-transfer), by mission name.
+        self._journal_pending: dict[str, MissionRow] = {}
         self._resume_phase: dict[str, Any] = {}
         self._mission_locks = {"copter": asyncio.Lock(), "rover": asyncio.Lock()}
         self._boot_ms: dict[str, int] = {}
@@ -78,8 +81,10 @@ class ResumeTasks:
         """Read the journal back into the store, the pipeline and the route; True if there was a run to resume."""
         j = self.journal
         assert j is not None
-        phase, missions, rows, notes = await asyncio.to_thread(lambda: (j.phase(), j.missions(), j.frames(), j.notes()))
+        phase, missions, pending, rows, notes = await asyncio.to_thread(
+            lambda: (j.phase(), j.missions(), j.pending_missions(), j.frames(), j.notes()))
         self._journal_missions = dict(missions)
+        self._journal_pending = dict(pending)
         self._resume_phase = phase
         if not (phase or missions or rows):
             return False
@@ -213,8 +218,16 @@ class ResumeTasks:
                     if same_items(await vehicle.download_mission(), items):
                         self.store.note(f"{name}: the {role} holds this mission already (verified), not uploaded again")
                         return
+            # journaled before the transfer: a crash mid-upload leaves the vehicle holding the old
+            # mission, the new one or a part of it, and the restart tells which (_verify_mission)
+            pending = MissionRow(name, tuple(items), vehicle_type, survey, False)
+            self._journal_pending[name] = pending
+            if self.journal is not None:
+                await asyncio.to_thread(self.journal.record_pending, name, items, vehicle_type=vehicle_type,
+                                        survey=survey)
             await self._transfer(role, lambda: vehicle.upload_mission(list(items)))
             self._journal_missions[name] = MissionRow(name, tuple(items), vehicle_type, survey, True)
+            self._journal_pending.pop(name, None)
         if self.journal is not None:
             await asyncio.to_thread(self.journal.record_mission, name, items, vehicle_type=vehicle_type,
                                     survey=survey, uploaded=True)
@@ -236,20 +249,33 @@ class ResumeTasks:
         """Download the vehicle's mission and compare with the journal's; upload it again if different."""
         from autopilot_bridge import BridgeError
 
-        row = self._journal_missions.get(MISSION_OF[role])
-        if row is None or not row.uploaded:
+        name = MISSION_OF[role]
+        row = self._journal_missions.get(name)
+        if (row is None or not row.uploaded) and name not in self._journal_pending:
             return
         self._verify_at[role] = time.monotonic()
         try:
             async with self._mission_locks[role]:
-                row = self._journal_missions[MISSION_OF[role]]  # an upload may have ended while we waited
+                # an upload may have ended while we waited
+                row, pending = self._journal_missions.get(name), self._journal_pending.get(name)
                 got = await self._transfer(role, vehicle.download_mission)
-                if same_items(got, row.items):
+                if row is not None and row.uploaded and same_items(got, row.items):
                     self.fault_counts["missions_verified"] += 1
                     self.store.note(f"{role} mission verified ({why}): {len(row.items) - 1} items as uploaded")
                     return
-                self.store.note(f"{role} mission differs from the one uploaded ({why}: {len(got) - 1} items on the "
-                                f"vehicle, {len(row.items) - 1} uploaded); uploading it again")
+                if pending is not None and same_items(got, pending.items):
+                    await self._adopt_pending(role, pending)
+                    self.fault_counts["missions_verified"] += 1
+                    self.store.note(f"{role} mission verified ({why}): {len(pending.items) - 1} items, the upload "
+                                    f"under way at the stop had completed")
+                    return
+                if row is None or not row.uploaded:
+                    self.store.note(f"{role} holds neither its old mission nor all of the one being uploaded at "
+                                    f"the stop ({len(got) - 1} items); it is uploaded when planned again")
+                    return
+                cut = ", an upload was under way at the stop" if pending is not None else ""
+                self.store.note(f"{role} mission differs from the one uploaded ({why}{cut}: {len(got) - 1} items "
+                                f"on the vehicle, {len(row.items) - 1} uploaded); uploading it again")
                 await self._transfer(role, lambda: vehicle.upload_mission(list(row.items)))
                 seq = self._resume_phase.get(f"{role}_mission_seq")
                 st = self._vehicle_status(role)
@@ -267,6 +293,18 @@ class ResumeTasks:
                 self._drive_again("its route was restored")
         except (BridgeError, TimeoutError) as exc:
             self._error(f"{role} mission could not be verified ({why}): {type(exc).__name__}: {exc}")
+
+    async def _adopt_pending(self, role: str, row: MissionRow) -> None:
+        """The vehicle holds the mission whose upload a crash cut short of its journal row: it is the uploaded one."""
+        up = dataclasses.replace(row, uploaded=True)
+        self._journal_missions[row.name] = up
+        self._journal_pending.pop(row.name, None)
+        self._publish_mission(up)
+        if role == "rover":
+            self._uploaded_route = up.items
+        if self.journal is not None:
+            await asyncio.to_thread(self.journal.record_mission, row.name, row.items, vehicle_type=row.vehicle_type,
+                                    survey=row.survey, uploaded=True)
 
     def _check_mission_count(self, st: Any) -> None:
         """A vehicle reporting another mission size than ours (MISSION_CURRENT.total): verify it."""

@@ -119,7 +119,10 @@ def test_kill9_at_six_points_loses_nothing_and_matches_an_uninterrupted_run(tmp_
     # each survey (the first, and a flight replan's) uploaded once: restarts re-verify, never re-upload
     uploads = collections.Counter(n for n in notes if n.startswith("survey uploaded"))
     assert uploads and max(uploads.values()) == 1, uploads
-    assert not any("differs from the one uploaded" in n for n in notes), [n for n in notes if "differs" in n]
+    # a vehicle holding another mission than the journal's is a fault, unless the kill cut a (route)
+    # upload short: the vehicle then holds a part of the new one, which is uploaded again
+    differs = [n for n in notes if "differs from the one uploaded" in n]
+    assert all(n.startswith("rover") and "an upload was under way at the stop" in n for n in differs), differs
     assert sum("resumed from" in n for n in notes) == len(KILL_POINTS)
     assert sum(n.startswith("copter mission verified") for n in notes) >= len(KILL_POINTS) - 1
     # the final map and route against an uninterrupted run over the same frames in the same order
