@@ -23,9 +23,9 @@ logger = logging.getLogger(__name__)
 REVISIT_PITCH_DEG = 10.0
 
 
-def _stretch_centres(pipe, georef, code: int, min_frames: int = 0) -> tuple[tuple[float, float], ...]:
+def _stretch_centres(pipe, georef, code: int) -> tuple[tuple[float, float], ...]:
     """Centres (lon, lat) of the (first-layer) prior stretches with verdict ``code`` (0 unknown:
-    to look at again; -1 blocked: for the flight replan to go round) seen by >= ``min_frames``."""
+    to look at again; -1 blocked: for the flight replan to go round)."""
     pm = getattr(pipe.road_mapper, "passability", None)
     if pm is None or pm.model is None:
         return ()
@@ -33,8 +33,7 @@ def _stretch_centres(pipe, georef, code: int, min_frames: int = 0) -> tuple[tupl
     first = [s for s in pm.stretches if s.layer == 0]
     g2m = pipe.global_to_mosaic()
     x0, y0 = -g2m[0, 2], -g2m[1, 2]
-    pts = np.array([s.centre_px for s, c in zip(first, codes)
-                    if c == code and pm.frames[s.id] >= min_frames]).reshape(-1, 2)
+    pts = np.array([s.centre_px for s, c in zip(first, codes) if c == code]).reshape(-1, 2)
     if not len(pts):
         return ()
     lon, lat = georef.pixel_to_lonlat(pts[:, 0] - x0, pts[:, 1] - y0)
@@ -282,8 +281,7 @@ class DefaultStages(ResumableStages):
         return RoadSnapshot(road, georef, len(pipe.placed), outline, known,
                             stretches=pm.counts() if counted else {}, stretch_km=pm.km() if counted else {},
                             unknown_lonlat=_stretch_centres(pipe, georef, 0),
-                            blocked_lonlat=_stretch_centres(pipe, georef, -1),
-                            doubtful_lonlat=_stretch_centres(pipe, georef, 0, min_frames=2))
+                            blocked_lonlat=_stretch_centres(pipe, georef, -1))
 
     # -- routing ---------------------------------------------------------------------------------
     def plan_route(self, snapshot, start_lonlat, goal_lonlat):

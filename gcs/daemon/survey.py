@@ -230,13 +230,14 @@ class SurveyTasks:
         self._survey_request.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid))
 
     def _doubt_looked_at(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
-        """Seen stretches still unknown after ``revisit_max`` looks (a canopy lane, a faint track):
-        a route over them can never be driven, so the next survey maps another way."""
-        out = []
-        for ll in getattr(snapshot, "doubtful_lonlat", ()):
-            if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) >= self.settings.revisit_max:
-                out.append(ll)
-        return tuple(out)
+        """Stretches still unknown after ``revisit_max`` looks: a canopy lane or a faint track that
+        frames did see, or one that no frame showed although flights passed over it (no imagery
+        there: beyond the camera's world, a blank or blown-out patch). A route over them can never be
+        driven and no further flight is planned over them (they are no longer revisit targets, and
+        their ground lies in the mapped area), so they go out of the network: the next survey maps
+        another way instead of finding nothing left to fly."""
+        return tuple(ll for ll in snapshot.unknown_lonlat
+                     if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) >= self.settings.revisit_max)
 
     def _revisit_targets(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
         """Unknown stretches to photograph again: each until a flight has passed over it

@@ -67,7 +67,6 @@ class RoadSnapshot:
     stretch_km: dict[str, float] = dataclasses.field(default_factory=dict)
     unknown_lonlat: tuple[tuple[float, float], ...] = ()  # centres of stretches still unknown
     blocked_lonlat: tuple[tuple[float, float], ...] = ()  # centres of blocked stretches
-    doubtful_lonlat: tuple[tuple[float, float], ...] = ()  # ... of unknown ones that frames did see
 
     def __post_init__(self) -> None:
         self.road.setflags(write=False)

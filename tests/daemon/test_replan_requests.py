@@ -12,9 +12,8 @@ A, B, C = (149.1601, -35.3601), (149.1602, -35.3602), (149.1603, -35.3603)
 
 
 def _snapshot(frames: int) -> RoadSnapshot:
-    # A: unknown and seen by frames (a canopy lane); B: unknown, never seen whole; C: blocked
-    return RoadSnapshot(np.zeros((4, 4), bool), None, frames, unknown_lonlat=(A, B), blocked_lonlat=(C,),
-                        doubtful_lonlat=(A,))
+    # A and B: unknown (A a canopy lane that frames saw, B one no frame showed: no imagery there); C: blocked
+    return RoadSnapshot(np.zeros((4, 4), bool), None, frames, unknown_lonlat=(A, B), blocked_lonlat=(C,))
 
 
 def test_an_unknown_stretch_is_looked_at_revisit_max_times_then_gone_round(tmp_path) -> None:
@@ -27,9 +26,11 @@ def test_an_unknown_stretch_is_looked_at_revisit_max_times_then_gone_round(tmp_p
         d._count_looks(requests[-1][2], [A, B], 15.0)  # each flight passes over A and B
     (_, _, revisit1, avoid1), (_, _, revisit2, avoid2), (_, _, revisit3, avoid3) = requests
     assert set(revisit1) == set(revisit2) == {A, B} and avoid1 == avoid2 == (C,)
-    # looked at twice and still unknown: the next corridor runs round it (and the blocked one)
-    assert revisit3 == () and set(avoid3) == {C, A}
-    assert any("going round 1 still unknown after 2 looks" in n for n in d.store.snapshot.notes)
+    # looked at twice and still unknown, seen or not: the next corridor runs round them (and the
+    # blocked one); kept, a never-seen B would be neither looked at again nor gone round, and the
+    # replan would find nothing left to fly while the corridor's path still ran over it
+    assert revisit3 == () and set(avoid3) == {C, A, B}
+    assert any("going round 2 still unknown after 2 looks" in n for n in d.store.snapshot.notes)
     d._request_flight_replan(start, _snapshot(30))  # the same map again: no second replan for it
     assert d._survey_request.empty()
 
