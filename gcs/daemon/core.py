@@ -90,6 +90,7 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
         self._replanned_for_frames = -1
         self._last_feedback_at = -math.inf
         self._revisits: dict[tuple[float, float], int] = {}  # unknown stretch centre -> flights sent to it
+        self._replan_log: list[dict] = []  # every flight replan, as written to OUT/replans.json
         self._server = None
         self._server_task: asyncio.Task | None = None
         self._last_route_status: str | None = None

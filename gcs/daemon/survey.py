@@ -5,11 +5,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from autopilot_bridge.missionfile import MissionFile, save_mission
-from gcs.daemon.types import VEHICLE_TYPE_QUAD, RoadSnapshot, finite_lonlat, wait_reporter
+from gcs.daemon.types import (
+    VEHICLE_TYPE_QUAD,
+    RoadSnapshot,
+    SurveyJob,
+    finite_lonlat,
+    wait_reporter,
+)
 from gcs.store import VehicleStatus
 
 logger = logging.getLogger(__name__)
@@ -20,6 +29,17 @@ TAKEOFF_SEEN_M = 1.5
 #: Distance (m) from the flight line within which a stretch counts as looked at, when the plan
 #: does not say its camera's cover radius.
 DEFAULT_LOOK_RADIUS_M = 15.0
+
+
+def _why_nothing_left(job: SurveyJob, avoided: Sequence[Any]) -> str:
+    """Why a replan found nothing to fly, from its plan summary (for the operator's note)."""
+    summ = job.summary or {}
+    if summ.get("connected") is False:
+        return (f" (no road of the prior network joins the rover to the goal round the {len(avoided)} stretches "
+                f"blocked or still unknown after every look)")
+    if summ.get("path_length_m") is not None:
+        return f" (the prior network's shortest way round, {summ['path_length_m']:.0f} m, is mapped already)"
+    return ""
 
 
 def look_radius_m(job) -> float:
@@ -117,9 +137,11 @@ class SurveyTasks:
         extra = {k: v for k, v in (("revisit_lonlat", revisit), ("blocked_lonlat", blocked)) if v}
         job = await asyncio.to_thread(self.stages.plan_survey, start, s.rover_goal_lonlat, home_lonlat=home,
                                       home_alt_msl_m=home_alt, mapped_lonlat=mapped, **extra)
+        if revisit or blocked:
+            await asyncio.to_thread(self._log_replan, start, revisit, blocked, job)
         if not job.items:
             self.store.update_pipeline(survey_status="complete")
-            self.store.note("nothing left to survey between the rover and the goal")
+            self.store.note("nothing left to survey between the rover and the goal" + _why_nothing_left(job, blocked))
             return
         if revisit:
             from gcs.survey.mission import survey_waypoints
@@ -196,6 +218,23 @@ class SurveyTasks:
             self.store.update_pipeline(last_error=None)
         with contextlib.suppress(CommandError, TimeoutError):
             await copter.command_long(300, 0, 0)  # MAV_CMD_MISSION_START
+
+    def _log_replan(self, start, revisit, avoided, job: SurveyJob) -> None:
+        """Append this flight replan to ``OUT/replans.json`` (what it was asked to look at and go
+        round, and what it planned), for the operator and for after-action review."""
+        import json
+
+        from gcs.atomic import atomic_write_text
+
+        rnd = lambda pts: [[round(float(a), 7), round(float(b), 7)] for a, b in pts]
+        self._replan_log.append({"t": round(time.time(), 1), "start_lonlat": rnd([start])[0],
+                                 "look_at_lonlat": rnd(revisit), "go_round_lonlat": rnd(avoided),
+                                 "items": len(job.items), "plan": job.summary or {}})
+        try:
+            atomic_write_text(self.settings.out_dir / "replans.json",
+                              json.dumps({"replans": self._replan_log}, default=str))
+        except OSError as exc:
+            logger.warning("replans.json not written: %s", exc)
 
     def _export_mission(self, name: str, mf: MissionFile, survey: dict | None, vehicle_type: int) -> None:
         out = self.settings.out_dir

@@ -74,3 +74,30 @@ def test_a_replan_planned_for_a_stretch_counts_its_look(tmp_path) -> None:
     looked = d._count_looks(targets, survey_waypoints(job.items), look_radius_m(job))
     assert looked == 2, (survey_waypoints(job.items), targets)
     assert set(d._revisits) == {(round(ll[0], 5), round(ll[1], 5)) for ll in targets[:2]}
+
+
+def test_each_flight_replan_is_written_to_replans_json(tmp_path) -> None:
+    """What a replan was asked to look at and go round, and what it planned, is kept for review."""
+    import json
+
+    from gcs.daemon.types import SurveyJob
+
+    d = Daemon(Settings(out_dir=tmp_path, copter_url="tcp:127.0.0.1:1", rover_url=None))
+    d._log_replan((149.16, -35.36), (A, B), (C,), SurveyJob(items=(), summary={"connected": False}))
+    d._log_replan((149.17, -35.37), (A,), (), SurveyJob(items=(), summary={"path_length_m": 325.0}))
+    doc = json.loads((tmp_path / "replans.json").read_text())
+    first, second = doc["replans"]
+    assert first["look_at_lonlat"] == [list(A), list(B)] and first["go_round_lonlat"] == [list(C)]
+    assert first["plan"] == {"connected": False} and first["items"] == 0
+    assert second["start_lonlat"] == [149.17, -35.37] and second["plan"]["path_length_m"] == 325.0
+
+
+def test_nothing_left_says_why() -> None:
+    from gcs.daemon.survey import _why_nothing_left
+    from gcs.daemon.types import SurveyJob
+
+    cut = _why_nothing_left(SurveyJob(items=(), summary={"connected": False, "path_length_m": None}), [A, B, C])
+    assert "no road of the prior network joins the rover to the goal round the 3 stretches" in cut
+    mapped = _why_nothing_left(SurveyJob(items=(), summary={"connected": True, "path_length_m": 325.4}), [])
+    assert "shortest way round, 325 m, is mapped already" in mapped
+    assert _why_nothing_left(SurveyJob(items=()), []) == ""
