@@ -55,12 +55,18 @@ class CorridorParams:
         Start/goal farther than this from any road is an error.
     require_path : bool
         Raise when start and goal are not connected (False: keep the box points only).
+    main_network_fallback : bool
+        When start and goal snap to different pieces of the network, snap both to its largest
+        piece instead (a prior map whose start lies on a stray fragment). A replan from the rover,
+        with blocked roads taken out, sets it False: there a different piece means the rover is cut
+        off, and a path from a road elsewhere is no way for it.
     """
 
     corridor_m: float = 150.0
     spacing_m: float = 10.0
     max_snap_m: float = 300.0
     require_path: bool = True
+    main_network_fallback: bool = True
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -169,7 +175,7 @@ def _snap_pair(network: RoadNetwork, start: npt.NDArray[np.float64], goal: npt.N
     labels = network.components()
     s_comp = labels[network.edges[s_snap.edge, 0]]
     g_comp = labels[network.edges[g_snap.edge, 0]]
-    if s_comp != g_comp:
+    if s_comp != g_comp and params.main_network_fallback:
         big = int(np.bincount(labels).argmax())
         sub = network.without_edges(labels[network.edges[:, 0]] != big)
         s2, g2 = sub.snap(start), sub.snap(goal)

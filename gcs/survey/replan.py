@@ -54,10 +54,15 @@ class ReplanParams:
         Road edges within this distance of a blocked point/polygon are removed.
     revisit_radius_m : float
         Mapped road points this close to a point to look at again are kept in the survey.
+    piece_m : float
+        Before blocked roads are taken out, the network's edges are cut into pieces at most this
+        long: a blocked stretch takes its own piece of road out, not the whole segment between two
+        vertices of the prior map (which may be a street hundreds of metres long, and hold the rover).
     """
 
     blocked_radius_m: float = 15.0
     revisit_radius_m: float = 12.0
+    piece_m: float = 8.0
 
 
 def project_geometry(network: RoadNetwork, geom_lonlat: object) -> object:
@@ -122,12 +127,14 @@ def replan_survey(
     blocked_n = 0
     if blocked_lonlat:
         blocked_xy = project_geometry(network, shapely.union_all(list(blocked_lonlat)))
-        mask = blocked_edge_mask(network, blocked_xy, replan.blocked_radius_m)
+        pieces = network.subdivided(replan.piece_m)
+        mask = blocked_edge_mask(pieces, blocked_xy, replan.blocked_radius_m)
         blocked_n = int(mask.sum())
-        net = network.without_edges(mask)
+        net = pieces.without_edges(mask)
     start = network.to_xy(*current_lonlat)
     goal = network.to_xy(*goal_lonlat)
-    cparams = dataclasses.replace(params.corridor, require_path=False)
+    # from the rover itself: cut off by the roads taken out, it has no path (never one from a road elsewhere)
+    cparams = dataclasses.replace(params.corridor, require_path=False, main_network_fallback=False)
     corridor = build_corridor(net, start, goal, params=cparams)
     excluded = 0
     if mapped_lonlat is not None:

@@ -25,6 +25,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import logging
 import pathlib
@@ -215,6 +216,32 @@ class RoadNetwork:
         keep = ~np.asarray(mask, bool)
         rid = tuple(r for r, k in zip(self.road_id, keep) if k)
         return RoadNetwork(self.epsg, self.xy_m, self.edges[keep], rid, self.source)
+
+    def subdivided(self, max_len_m: float) -> RoadNetwork:
+        """Return a copy whose edges are at most ``max_len_m`` long (longer ones cut into equal
+        pieces, with new nodes between them), so that taking out the edges near a point takes out
+        only a short piece of road, not the whole segment between two vertices."""
+        if not max_len_m > 0:
+            raise ValueError(f"max_len_m must be > 0, got {max_len_m}")
+        lengths = self.lengths_m
+        parts = np.maximum(1, np.ceil(lengths / max_len_m).astype(np.int64))
+        if int(parts.max(initial=1)) == 1:
+            return self
+        xy, edges, rid = [self.xy_m], [], []
+        nxt = self.n_nodes
+        for (u, v), k, r in zip(self.edges.tolist(), parts.tolist(), self.road_id):
+            if k == 1:
+                edges.append((u, v))
+                rid.append(r)
+                continue
+            t = np.arange(1, k)[:, None] / k
+            xy.append(self.xy_m[u] + t * (self.xy_m[v] - self.xy_m[u]))
+            chain = [u, *range(nxt, nxt + k - 1), v]
+            nxt += k - 1
+            edges += [(min(a, b), max(a, b)) for a, b in itertools.pairwise(chain)]
+            rid += [r] * k
+        return RoadNetwork(self.epsg, np.vstack(xy), np.asarray(edges, np.int64).reshape(-1, 2), tuple(rid),
+                           self.source)
 
     def polylines_lonlat(self) -> list[list[tuple[float, float]]]:
         """Edges as two-point lon/lat lines (for GeoJSON output)."""

@@ -63,6 +63,30 @@ def test_cut_network_keeps_the_box_and_says_not_connected(ladder):
     assert plan.waypoints_xy_m.shape[0] > 0
 
 
+def test_a_rover_cut_off_on_a_spur_has_no_path_from_a_road_elsewhere():
+    """A blockage that cuts the rover's dead-end spur off: the replan has no path (the first survey's
+    fallback, snapping a start on a stray fragment to the main network, must not pretend one from the
+    road 110 m away: its corridor would be mapped already and the daemon say "nothing left")."""
+    spur = [[LON0, LAT0], [LON0, LAT0 - 0.001]]  # south from the ladder's corner
+    fc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"id": i}, "geometry": {"type": "LineString", "coordinates": c}}
+        for i, c in enumerate([*ROADS, spur])]}
+    net = parse_geojson_roads(json.dumps(fc))
+    rover, goal = (LON0, LAT0 - 0.001), (LON0 + 0.012, LAT0)
+    free = replan_survey(net, current_lonlat=rover, goal_lonlat=goal, geometry=GEO, params=PARAMS)
+    assert free.corridor.connected  # up the spur and along the bottom road
+    cut = replan_survey(net, current_lonlat=rover, goal_lonlat=goal, geometry=GEO, params=PARAMS,
+                        blocked_lonlat=[shapely.Point(LON0, LAT0 - 0.0003)])
+    assert cut.blocked_edges >= 1
+    assert not cut.corridor.connected and cut.summary()["connected"] is False
+    assert cut.corridor.start_snap.distance_m < 1.0  # planned from the rover, not from the bottom road
+    # the first survey keeps its fallback: a start on a stray fragment is snapped to the main network
+    first = plan_survey(net.without_edges(np.asarray(
+        [bool(segment_distance(net.to_xy(LON0, LAT0 - 0.0003), net.xy_m[a], net.xy_m[b])[0] < 3.0)
+         for a, b in net.edges])), net.to_xy(*rover), net.to_xy(*goal), GEO, params=PARAMS)
+    assert first.corridor.connected
+
+
 def test_mapped_area_is_left_out_and_the_wave_starts_at_the_rover(ladder):
     mapped = shapely.box(LON0 - 0.001, LAT0 - 0.001, LON0 + 0.0055, LAT0 + 0.001)
     rover = (LON0 + 0.005, LAT0)

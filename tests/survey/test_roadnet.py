@@ -106,3 +106,22 @@ def test_disconnected_graph_is_an_error():
     net = parse_geojson_roads(_fc([[10.0, 48.0], [10.01, 48.0]], [[10.0, 48.02], [10.01, 48.02]]))
     with pytest.raises(RoadNetworkError, match="disconnected"):
         build_corridor(net, net.to_xy(10.0, 48.0), net.to_xy(10.01, 48.02), params=CorridorParams(max_snap_m=100))
+
+
+def test_subdivided_cuts_long_edges_into_short_pieces_of_the_same_roads():
+    fc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"id": "long"},
+         "geometry": {"type": "LineString", "coordinates": [[10.0, 48.0], [10.004, 48.0], [10.004, 48.0005]]}},
+        {"type": "Feature", "properties": {"id": "short"},
+         "geometry": {"type": "LineString", "coordinates": [[10.0, 48.0], [10.0, 48.00005]]}}]}
+    net = parse_geojson_roads(json.dumps(fc))
+    cut = net.subdivided(8.0)
+    assert cut.lengths_m.max() <= 8.0 + 1e-6
+    assert cut.total_length_m == pytest.approx(net.total_length_m, rel=1e-9)
+    assert cut.n_edges > 40 and set(cut.road_id) == set(net.road_id)
+    assert len(set(cut.components().tolist())) == len(set(net.components().tolist())) == 1
+    # the short edge (5.6 m) stays one edge; the original nodes are kept, in place
+    assert cut.road_id.count("short") == 1
+    np.testing.assert_array_equal(cut.xy_m[:net.n_nodes], net.xy_m)
+    with pytest.raises(ValueError, match="max_len_m"):
+        net.subdivided(0.0)
