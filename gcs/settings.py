@@ -105,7 +105,10 @@ class Settings:
         reachable on the map (battery, airspace); None: no limit.
     revisit_max : int
         Flight replans may send the aircraft back to a road stretch whose passability is still
-        unknown at most this many times.
+        unknown at most this many times; then the next replan goes round it.
+    revisit_max_cut_off : int
+        ... unless going round all of those leaves the rover no road to the goal: the replan then
+        looks at them again, up to this many looks each, before it says nothing is left to survey.
     seed : int
         Randomness of the planners (``np.random.default_rng(seed)``).
     """
@@ -144,6 +147,7 @@ class Settings:
     arm_timeout_s: float = 120.0
     flight_replans_max: int | None = None
     revisit_max: int = 2
+    revisit_max_cut_off: int = 4
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -118,7 +118,8 @@ class SurveyTasks:
     async def _fly_survey(self, start: tuple[float, float] | None,
                           mapped: tuple[tuple[float, float], ...],
                           revisit: tuple[tuple[float, float], ...] = (),
-                          blocked: tuple[tuple[float, float], ...] = ()) -> None:
+                          blocked: tuple[tuple[float, float], ...] = (),
+                          again: tuple[tuple[float, float], ...] = ()) -> None:
         s = self.settings
         self.store.update_pipeline(survey_status="waiting for copter")
         copter = await self._wait_vehicle("copter")
@@ -134,9 +135,10 @@ class SurveyTasks:
         home_alt = cs.alt_msl_m if cs is not None and cs.alt_msl_m is not None else 0.0
         if cs is not None and cs.alt_msl_m is not None and getattr(self.stages, "ground_msl_m", 0.0) is None:
             self.stages.ground_msl_m = float(cs.alt_msl_m)  # the copter on the ground at home
-        extra = {k: v for k, v in (("revisit_lonlat", revisit), ("blocked_lonlat", blocked)) if v}
-        job = await asyncio.to_thread(self.stages.plan_survey, start, s.rover_goal_lonlat, home_lonlat=home,
-                                      home_alt_msl_m=home_alt, mapped_lonlat=mapped, **extra)
+        job, revisit, blocked, told = await asyncio.to_thread(self._plan_survey, start, home, home_alt, mapped,
+                                                              revisit, blocked, again)
+        if told:
+            self.store.note(told)
         if revisit or blocked:
             await asyncio.to_thread(self._log_replan, start, revisit, blocked, job)
         if not job.items:
@@ -219,6 +221,30 @@ class SurveyTasks:
         with contextlib.suppress(CommandError, TimeoutError):
             await copter.command_long(300, 0, 0)  # MAV_CMD_MISSION_START
 
+    def _plan_survey(self, start, home, home_alt, mapped, revisit, blocked,
+                     again) -> tuple[SurveyJob, tuple, tuple, str | None]:
+        """Plan the survey (a worker thread); return it with the stretches it looks at and goes round,
+        and a note for the operator (or None).
+
+        ``again``: stretches in ``blocked`` still unknown after their looks that may be looked at once
+        more should going round them cut the rover off from the goal (a stretch seen once, at a
+        frame's edge, may well be passable)."""
+        s = self.settings
+        extra = {k: v for k, v in (("revisit_lonlat", revisit), ("blocked_lonlat", blocked)) if v}
+        job = self.stages.plan_survey(start, s.rover_goal_lonlat, home_lonlat=home, home_alt_msl_m=home_alt,
+                                      mapped_lonlat=mapped, **extra)
+        if not again or (job.summary or {}).get("connected") is not False:
+            return job, revisit, blocked, None
+        keep = set(again)
+        revisit2, blocked2 = tuple(revisit) + tuple(again), tuple(ll for ll in blocked if ll not in keep)
+        job2 = self.stages.plan_survey(start, s.rover_goal_lonlat, home_lonlat=home, home_alt_msl_m=home_alt,
+                                       mapped_lonlat=mapped, revisit_lonlat=revisit2,
+                                       **({"blocked_lonlat": blocked2} if blocked2 else {}))
+        if not job2.items:
+            return job, revisit, blocked, None
+        return job2, revisit2, blocked2, (f"going round them leaves the rover no road to the goal: looking again "
+                                          f"at {len(again)} of them (up to {s.revisit_max_cut_off} looks each)")
+
     def _log_replan(self, start, revisit, avoided, job: SurveyJob) -> None:
         """Append this flight replan to ``OUT/replans.json`` (what it was asked to look at and go
         round, and what it planned), for the operator and for after-action review."""
@@ -266,7 +292,10 @@ class SurveyTasks:
         # blocked stretches, and unknown ones looked at again revisit_max times, go out of the prior
         # network: the new corridor runs round them, over the next candidate route
         avoid = tuple(snapshot.blocked_lonlat) + settled_doubt
-        self._survey_request.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid))
+        # ... and looked at again, up to revisit_max_cut_off times, should that cut the rover off
+        again = tuple(ll for ll in settled_doubt
+                      if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < self.settings.revisit_max_cut_off)
+        self._survey_request.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid, again))
 
     def _doubt_looked_at(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
         """Stretches still unknown after ``revisit_max`` looks: a canopy lane or a faint track that

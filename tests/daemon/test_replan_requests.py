@@ -24,12 +24,14 @@ def test_an_unknown_stretch_is_looked_at_revisit_max_times_then_gone_round(tmp_p
         d._request_flight_replan(start, _snapshot(frames))
         requests.append(d._survey_request.get_nowait())
         d._count_looks(requests[-1][2], [A, B], 15.0)  # each flight passes over A and B
-    (_, _, revisit1, avoid1), (_, _, revisit2, avoid2), (_, _, revisit3, avoid3) = requests
+    (_, _, revisit1, avoid1, again1), (_, _, revisit2, avoid2, _), (_, _, revisit3, avoid3, again3) = requests
     assert set(revisit1) == set(revisit2) == {A, B} and avoid1 == avoid2 == (C,)
     # looked at twice and still unknown, seen or not: the next corridor runs round them (and the
     # blocked one); kept, a never-seen B would be neither looked at again nor gone round, and the
     # replan would find nothing left to fly while the corridor's path still ran over it
     assert revisit3 == () and set(avoid3) == {C, A, B}
+    # ... to be looked at again (revisit_max_cut_off, default 4) should going round them cut the rover off
+    assert again1 == () and set(again3) == {A, B}
     assert any("going round 2 still unknown after 2 looks" in n for n in d.store.snapshot.notes)
     d._request_flight_replan(start, _snapshot(30))  # the same map again: no second replan for it
     assert d._survey_request.empty()
@@ -43,7 +45,7 @@ def test_a_stretch_no_flight_went_over_is_not_counted_as_looked_at(tmp_path) -> 
     far = [(149.1700, -35.3700), (149.1710, -35.3700)]  # a flight line 1 km from A and B
     for frames in (10, 20, 30):
         d._request_flight_replan(start, _snapshot(frames))
-        _, _, revisit, avoid = d._survey_request.get_nowait()
+        _, _, revisit, avoid, _ = d._survey_request.get_nowait()
         assert set(revisit) == {A, B} and avoid == (C,)
         assert d._count_looks(revisit, far, 15.0) == 0
     # then a flight line through A, 9 m beside B: with a 5 m cover radius it looks at A only
@@ -101,3 +103,41 @@ def test_nothing_left_says_why() -> None:
     mapped = _why_nothing_left(SurveyJob(items=(), summary={"connected": True, "path_length_m": 325.4}), [])
     assert "shortest way round, 325 m, is mapped already" in mapped
     assert _why_nothing_left(SurveyJob(items=()), []) == ""
+
+
+def test_stretches_looked_at_revisit_max_cut_off_times_are_not_looked_at_again(tmp_path) -> None:
+    d = Daemon(Settings(out_dir=tmp_path, copter_url="tcp:127.0.0.1:1", rover_url=None, revisit_max=2,
+                        revisit_max_cut_off=3))
+    for _ in range(3):
+        d._count_looks((A,), [A, B], 15.0)
+    d._count_looks((B,), [A, B], 15.0)
+    d._count_looks((B,), [A, B], 15.0)
+    d._request_flight_replan((149.16, -35.36), _snapshot(10))
+    _, _, revisit, avoid, again = d._survey_request.get_nowait()
+    assert revisit == () and set(avoid) == {A, B, C} and again == (B,)  # A had its 3 looks
+
+
+def test_a_rover_cut_off_by_stretches_gone_round_looks_at_them_again(tmp_path) -> None:
+    """Going round two stretches still unknown after their looks cuts the rover's street off: the
+    replan flies over them once more instead of finding nothing left (planned with the real stages
+    over a street grid, all of it mapped already)."""
+    from gcs.daemon.stages import DefaultStages
+    from gcs.geo.crs import LocalFrame
+    from gcs.survey.mission import survey_waypoints
+    from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _prior_roads
+
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    settings = Settings(out_dir=tmp_path / "out", prior_roads=tmp_path / "prior.geojson", survey_alt_m=60.0,
+                        copter_url="tcp:127.0.0.1:1", rover_url=None, rover_goal_lonlat=to_ll(400, 300))
+    d = Daemon(settings)
+    d.stages = DefaultStages(settings)
+    mapped = (to_ll(-100, -100), to_ll(500, -100), to_ll(500, 500), to_ll(-100, 500))
+    rover, x1, x2 = to_ll(0, 100), to_ll(0, 40), to_ll(0, 160)  # the rover between the two on its street
+    home = to_ll(400, 0)
+    job, _, _, told = d._plan_survey(rover, home, 584.0, mapped, (), (x1, x2), ())
+    assert not job.items and job.summary["connected"] is False and told is None
+    job, revisit, blocked, told = d._plan_survey(rover, home, 584.0, mapped, (), (x1, x2), (x1, x2))
+    assert job.items and job.summary["connected"] is True
+    assert set(revisit) == {x1, x2} and blocked == () and "looking again at 2 of them" in told
+    assert d._count_looks(revisit, survey_waypoints(job.items), 27.0) == 2  # the flight passes over both
