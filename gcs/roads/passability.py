@@ -114,6 +114,14 @@ class PassabilityParams:
         ``consensus_views`` such views each put P(blocked) <= ``consensus_p``, no view of it at
         all reached ``consensus_max_p`` and none voted blocked: one doubtful view is no evidence,
         a unanimous series of sure ones is (0 views: never).
+    strong_pass_logodds, strong_pass_votes, strong_vote_ratio : float, int, float
+        A stretch whose fused evidence is strongly passable (log-odds below ``-strong_pass_logodds``)
+        is passable without the vote share when at least ``strong_pass_votes`` views called it
+        passable and ``strong_vote_ratio`` times more than called it blocked (0: never). Parked cars
+        on a clear road draw a few blocked votes and many unsure views (P 0.3-0.7) that keep the
+        passable votes under half: demo worlds had single such stretches cutting the only route
+        (16 views, log-odds -6.2, 5 passable votes against 3). On 14 demo worlds replayed with and
+        without it: 3 truly passable stretches more resolved, no blocked one changed.
     """
 
     stretch_m: float = 8.0
@@ -137,6 +145,9 @@ class PassabilityParams:
     consensus_views: int = 4
     consensus_p: float = 0.02
     consensus_max_p: float = 0.3
+    strong_pass_logodds: float = 4.0
+    strong_pass_votes: int = 3
+    strong_vote_ratio: float = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -296,6 +307,9 @@ class PassabilityMap:
                    & (self.block_votes >= p.min_vote_share * n))
         passable = ((self.logodds < -p.pass_logodds) & (self.frames >= p.min_frames)
                     & (self.pass_votes >= p.min_vote_share * n) & ~blocked)
+        if p.strong_pass_logodds > 0:
+            passable |= ((self.logodds < -p.strong_pass_logodds) & (self.pass_votes >= p.strong_pass_votes)
+                         & (self.pass_votes > p.strong_vote_ratio * self.block_votes) & ~blocked)
         if p.consensus_views:
             passable |= ((self.sure_hidden >= p.consensus_views) & (self.p_max < p.consensus_max_p)
                          & (self.block_votes == 0) & ~blocked)

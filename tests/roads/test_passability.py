@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -280,3 +282,24 @@ def test_a_frame_over_an_undecided_stretch_is_wanted_and_over_decided_ones_not()
     assert pm.wants_views(200.0, 100.0, 150.0)  # one undecided stretch left under the frame
     pm.frames[near[0]] = pm.WANTS_VIEWS_BELOW  # ... but seen often enough already
     assert not pm.wants_views(200.0, 100.0, 150.0)
+
+
+def test_strong_passable_evidence_outweighs_a_few_block_votes_among_unsure_views() -> None:
+    """Parked cars on a clear road: many unsure views, a few calling it blocked, more calling it
+    passable, fused log-odds strongly passable -> passable; the same votes with weak evidence, or
+    as many blocked votes as passable ones, stay unknown."""
+    def fused(views):
+        pm = _map()
+        for p in views:
+            pm._fuse(*_evidence([2], [p]))
+        return pm.states()[2].state
+
+    cars = [0.02] * 5 + [0.8] * 3 + [0.45] * 8  # 16 views: 5 pass, 3 block (log-odds about -10)
+    assert fused(cars) == PASSABLE
+    assert fused([0.2] * 3 + [0.8] + [0.55] * 8) == UNKNOWN  # 3 pass, 1 block, log-odds about -1.2: too weak
+    assert fused([0.02] * 4 + [0.8] * 3 + [0.45] * 8) == UNKNOWN  # log-odds -7.4, but 4 pass votes < 1.5 x 3
+    off = _map()
+    off.params = dataclasses.replace(off.params, strong_pass_logodds=0.0)
+    for p in cars:
+        off._fuse(*_evidence([2], [p]))
+    assert off.states()[2].state == UNKNOWN  # the vote share alone (5 of 16) does not do
