@@ -122,6 +122,13 @@ class PassabilityParams:
         passable votes under half: demo worlds had single such stretches cutting the only route
         (16 views, log-odds -6.2, 5 passable votes against 3). On 14 demo worlds replayed with and
         without it: 3 truly passable stretches more resolved, no blocked one changed.
+    hidden_veto : bool
+        A stretch that any view showed as dark vegetation on the road (``hidden``: deep shadow over
+        green) with P(blocked) >= ``vote_p`` is never passable by the vote rules: such views cast
+        no vote (a canopy's shadow is no obstruction), but a fallen tree's crown lying on a dirt
+        track is dark and green too, and a demo rover drove through one that three lit views of
+        its round crown had called passable (seed 3702). Replayed on 15 demo worlds: those two
+        stretches unknown, one truly passable stretch less resolved.
     """
 
     stretch_m: float = 8.0
@@ -148,6 +155,7 @@ class PassabilityParams:
     strong_pass_logodds: float = 4.0
     strong_pass_votes: int = 3
     strong_vote_ratio: float = 1.5
+    hidden_veto: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,6 +232,7 @@ class PassabilityMap:
         self.shaded = np.zeros(n, np.int64)  # views with the core in deep shadow (no evidence)
         self.sure_hidden = np.zeros(n, np.int64)  # shaded or canopy views with P(blocked) <= consensus_p
         self.p_max = np.zeros(n)  # the highest P(blocked) of any view
+        self.hidden_block = np.zeros(n, np.int64)  # views of dark vegetation on the road that look blocked
         self.last_evidence: FrameEvidence | None = None
         #: Operator verdicts (stretch id -> 1/-1/0) that win over the evidence.
         self.overrides: dict[int, int] = {}
@@ -294,6 +303,7 @@ class PassabilityMap:
         np.add.at(self.shaded, ev.ids, shaded.astype(np.int64))
         np.add.at(self.sure_hidden, ev.ids, ((shaded | occluded | hidden) & (p_block <= p.consensus_p)).astype(np.int64))
         np.maximum.at(self.p_max, ev.ids, p_block)
+        np.add.at(self.hidden_block, ev.ids, (hidden & (p_block >= p.vote_p)).astype(np.int64))
         np.add.at(self.block_votes, ev.ids, ((p_block >= p.vote_p) & ~shaded).astype(np.int64))
         np.add.at(self.pass_votes, ev.ids, ((p_block <= 1 - p.vote_p) & ~occluded & ~hidden).astype(np.int64))
         self.version += 1
@@ -310,6 +320,8 @@ class PassabilityMap:
         if p.strong_pass_logodds > 0:
             passable |= ((self.logodds < -p.strong_pass_logodds) & (self.pass_votes >= p.strong_pass_votes)
                          & (self.pass_votes > p.strong_vote_ratio * self.block_votes) & ~blocked)
+        if p.hidden_veto:
+            passable &= self.hidden_block == 0
         if p.consensus_views:
             passable |= ((self.sure_hidden >= p.consensus_views) & (self.p_max < p.consensus_max_p)
                          & (self.block_votes == 0) & ~blocked)

@@ -303,3 +303,30 @@ def test_strong_passable_evidence_outweighs_a_few_block_votes_among_unsure_views
     for p in cars:
         off._fuse(*_evidence([2], [p]))
     assert off.states()[2].state == UNKNOWN  # the vote share alone (5 of 16) does not do
+
+
+def test_dark_vegetation_on_the_road_that_looks_blocked_vetoes_a_passable_verdict() -> None:
+    """A fallen tree's crown on a dirt track: lit views of the round crown say passable, views where
+    it is dark and green (hidden: no vote) say blocked. Without the veto the stretch is passable."""
+    def run(veto: bool) -> str:
+        pm = _map()
+        pm.params = dataclasses.replace(pm.params, hidden_veto=veto)
+        for _ in range(3):
+            pm._fuse(*_evidence([2], [0.01]))
+        ev, p = _evidence([2], [0.99])
+        ev.features[0, FEATURE_NAMES.index("shadow_frac")] = 0.9
+        ev.features[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
+        pm._fuse(ev, p)
+        return pm.states()[2].state
+
+    assert run(False) == PASSABLE
+    assert run(True) == UNKNOWN
+    # a dark, green view the model calls clear (a canopy's shadow) vetoes nothing
+    pm = _map()
+    for _ in range(3):
+        pm._fuse(*_evidence([2], [0.01]))
+    ev, p = _evidence([2], [0.3])
+    ev.features[0, FEATURE_NAMES.index("shadow_frac")] = 0.9
+    ev.features[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
+    pm._fuse(ev, p)
+    assert pm.states()[2].state == PASSABLE
