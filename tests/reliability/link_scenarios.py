@@ -413,7 +413,10 @@ def run_second_gcs(tmp: pathlib.Path) -> dict[str, Any]:
                          ("map final", map_final, lambda c: None),
                          ("release", lambda c: time.time() > c.marks["map final"] + RELEASE_AFTER_S,
                           lambda c: release.set()),
-                         ("other mission", driving, other_mission("other")),
+                         # while it drives; or, should the rover have got there first (its route went up
+                         # before the stall took the protocol), once it stopped at the goal
+                         ("other mission", lambda c: driving(c) or ("release" in c.marks and _at_goal_stopped(c)),
+                          other_mission("other")),
                          ("other mission at the goal", lambda c: "other_ack" in c.seen and _at_goal_stopped(c),
                           other_mission("at_goal")),
                          ("route back at the goal", lambda c: "at_goal_ack" in c.seen and _noted_since(
