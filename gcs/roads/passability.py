@@ -129,6 +129,12 @@ class PassabilityParams:
         track is dark and green too, and a demo rover drove through one that three lit views of
         its round crown had called passable (seed 3702). Replayed on 15 demo worlds: those two
         stretches unknown, one truly passable stretch less resolved.
+    pass_block_ratio : float
+        A passable verdict (by any vote rule but the shadow consensus) needs at least this many
+        times more passable votes than blocked ones (0: no such check). The vote share alone let a
+        fallen tree's crown on a dirt track through with two views calling it blocked and two
+        passable (log-odds -1.8), and a demo rover drove through it (seed 3702, again). Replayed on
+        81 demo worlds: that stretch unknown, 5 truly passable stretches less resolved.
     """
 
     stretch_m: float = 8.0
@@ -156,6 +162,7 @@ class PassabilityParams:
     strong_pass_votes: int = 3
     strong_vote_ratio: float = 1.5
     hidden_veto: bool = True
+    pass_block_ratio: float = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -322,6 +329,8 @@ class PassabilityMap:
                          & (self.pass_votes > p.strong_vote_ratio * self.block_votes) & ~blocked)
         if p.hidden_veto:
             passable &= self.hidden_block == 0
+        if p.pass_block_ratio > 0:
+            passable &= self.pass_votes >= p.pass_block_ratio * self.block_votes
         if p.consensus_views:
             passable |= ((self.sure_hidden >= p.consensus_views) & (self.p_max < p.consensus_max_p)
                          & (self.block_votes == 0) & ~blocked)

@@ -330,3 +330,20 @@ def test_dark_vegetation_on_the_road_that_looks_blocked_vetoes_a_passable_verdic
     ev.features[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
     pm._fuse(ev, p)
     assert pm.states()[2].state == PASSABLE
+
+
+def test_a_passable_verdict_needs_more_passable_votes_than_blocked_ones() -> None:
+    """A fallen tree's crown on a dirt track: two views call it passable, two blocked, and the fused
+    log-odds lean passable. The vote share (2 of 4) would pass it; the vote ratio keeps it unknown."""
+    def fused(views, ratio: float) -> str:
+        pm = _map()
+        pm.params = dataclasses.replace(pm.params, pass_block_ratio=ratio)
+        for p in views:
+            pm._fuse(*_evidence([2], [p]))
+        return pm.states()[2].state
+
+    crown = [0.001, 0.005, 0.82, 0.78]  # log-odds -2.5 -2.5 +1.5 +1.3: -2.2
+    assert fused(crown, 0.0) == PASSABLE
+    assert fused(crown, 1.5) == UNKNOWN
+    assert fused(crown + [0.01], 1.5) == PASSABLE  # a third clear view: 3 votes >= 1.5 x 2
+    assert PassabilityParams().pass_block_ratio == 1.5
