@@ -135,6 +135,12 @@ class PassabilityParams:
         fallen tree's crown on a dirt track through with two views calling it blocked and two
         passable (log-odds -1.8), and a demo rover drove through it (seed 3702, again). Replayed on
         81 demo worlds: that stretch unknown, 5 truly passable stretches less resolved.
+    bridge_sure_p : float
+        A single unknown piece between two passable pieces of its road is also passable, lit or in
+        shadow, when at least ``bridge_min_frames`` frames saw it and no view at all put P(blocked)
+        at this or more (0: never): a short stretch of canopy shade on a clear road. On 81 replayed
+        demo worlds the lone pieces so seen were all truly passable; the fallen trees in shadow
+        among the lone pieces had a view at P 0.6 or more.
     """
 
     stretch_m: float = 8.0
@@ -163,6 +169,7 @@ class PassabilityParams:
     strong_vote_ratio: float = 1.5
     hidden_veto: bool = True
     pass_block_ratio: float = 1.5
+    bridge_sure_p: float = 0.15
 
 
 @dataclasses.dataclass(frozen=True)
@@ -345,11 +352,13 @@ class PassabilityMap:
         """A single unknown piece between two passable pieces of its road, seen by enough frames and
         never called blocked by any of them, is passable (a car or a patch of shade on a clear road)."""
         out = codes.copy()
-        need = self.params.bridge_min_frames
+        need, sure = self.params.bridge_min_frames, self.params.bridge_sure_p
         for i, (a, b) in self._neighbours.items():
-            if (codes[i] == 0 and codes[a] == 1 and codes[b] == 1 and self.block_votes[i] == 0
-                    and self.frames[i] - self.shaded[i] >= need and self.logodds[i] <= 0
-                    and self.p_max[i] < self.params.bridge_max_p):
+            if not (codes[i] == 0 and codes[a] == 1 and codes[b] == 1 and self.block_votes[i] == 0):
+                continue
+            lit = (self.frames[i] - self.shaded[i] >= need and self.logodds[i] <= 0
+                   and self.p_max[i] < self.params.bridge_max_p)
+            if lit or (self.frames[i] >= need and self.p_max[i] < sure):
                 out[i] = 1
         return out
 

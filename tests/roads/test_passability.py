@@ -347,3 +347,24 @@ def test_a_passable_verdict_needs_more_passable_votes_than_blocked_ones() -> Non
     assert fused(crown, 1.5) == UNKNOWN
     assert fused(crown + [0.01], 1.5) == PASSABLE  # a third clear view: 3 votes >= 1.5 x 2
     assert PassabilityParams().pass_block_ratio == 1.5
+
+
+def test_a_lone_piece_in_canopy_shade_is_bridged_only_when_no_view_doubts_it() -> None:
+    """Three views of a piece in deep shade under a canopy (no votes, no evidence) between two clear
+    pieces: bridged when every view is sure it is clear, not when one view leans blocked (a fallen
+    tree in shadow), and never with the rule off."""
+    def run(shaded_ps, sure_p: float) -> str:
+        pm = _map()
+        pm.params = dataclasses.replace(pm.params, bridge_sure_p=sure_p)
+        for p2 in shaded_ps:
+            ev, p = _evidence([0, 1, 2, 3, 4], [0.02, 0.02, p2, 0.02, 0.02])
+            ev.features[2, FEATURE_NAMES.index("shadow_frac")] = 0.9
+            ev.features[2, FEATURE_NAMES.index("green_px_frac")] = 0.5
+            pm._fuse(ev, p)
+        return pm.states()[2].state
+
+    assert run([0.01, 0.03, 0.02], 0.15) == PASSABLE
+    assert run([0.01, 0.03, 0.02], 0.0) == UNKNOWN
+    assert run([0.01, 0.65, 0.02], 0.15) == UNKNOWN
+    assert run([0.01, 0.03], 0.15) == UNKNOWN  # two frames are too few
+    assert PassabilityParams().bridge_sure_p == 0.15
