@@ -305,6 +305,14 @@ def test_strong_passable_evidence_outweighs_a_few_block_votes_among_unsure_views
     assert off.states()[2].state == UNKNOWN  # the vote share alone (5 of 16) does not do
 
 
+def _in_dark_vegetation(evidence, row: int, green: float):
+    """The same views with view ``row`` in deep shadow over vegetation (``hidden``)."""
+    ev, p = evidence
+    ev.features[row, FEATURE_NAMES.index("shadow_frac")] = 0.9
+    ev.features[row, FEATURE_NAMES.index("green_px_frac")] = green
+    return ev, p
+
+
 def test_dark_vegetation_on_the_road_that_looks_blocked_vetoes_a_passable_verdict() -> None:
     """A fallen tree's crown on a dirt track: lit views of the round crown say passable, views where
     it is dark and green (hidden: no vote) say blocked. Without the veto the stretch is passable."""
@@ -313,10 +321,7 @@ def test_dark_vegetation_on_the_road_that_looks_blocked_vetoes_a_passable_verdic
         pm.params = dataclasses.replace(pm.params, hidden_veto=veto)
         for _ in range(3):
             pm._fuse(*_evidence([2], [0.01]))
-        ev, p = _evidence([2], [0.99])
-        ev.features[0, FEATURE_NAMES.index("shadow_frac")] = 0.9
-        ev.features[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
-        pm._fuse(ev, p)
+        pm._fuse(*_in_dark_vegetation(_evidence([2], [0.99]), 0, green=0.7))
         return pm.states()[2].state
 
     assert run(False) == PASSABLE
@@ -325,10 +330,7 @@ def test_dark_vegetation_on_the_road_that_looks_blocked_vetoes_a_passable_verdic
     pm = _map()
     for _ in range(3):
         pm._fuse(*_evidence([2], [0.01]))
-    ev, p = _evidence([2], [0.3])
-    ev.features[0, FEATURE_NAMES.index("shadow_frac")] = 0.9
-    ev.features[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
-    pm._fuse(ev, p)
+    pm._fuse(*_in_dark_vegetation(_evidence([2], [0.3]), 0, green=0.7))
     assert pm.states()[2].state == PASSABLE
 
 
@@ -357,10 +359,7 @@ def test_a_lone_piece_in_canopy_shade_is_bridged_only_when_no_view_doubts_it() -
         pm = _map()
         pm.params = dataclasses.replace(pm.params, bridge_sure_p=sure_p)
         for p2 in shaded_ps:
-            ev, p = _evidence([0, 1, 2, 3, 4], [0.02, 0.02, p2, 0.02, 0.02])
-            ev.features[2, FEATURE_NAMES.index("shadow_frac")] = 0.9
-            ev.features[2, FEATURE_NAMES.index("green_px_frac")] = 0.5
-            pm._fuse(ev, p)
+            pm._fuse(*_in_dark_vegetation(_evidence([0, 1, 2, 3, 4], [0.02, 0.02, p2, 0.02, 0.02]), 2, green=0.5))
         return pm.states()[2].state
 
     assert run([0.01, 0.03, 0.02], 0.15) == PASSABLE
