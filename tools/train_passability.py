@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import pathlib
 import sys
@@ -184,6 +185,23 @@ def collect_world(seed: int, work: pathlib.Path, *, size_m: tuple[float, float],
     return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
 
 
+def _cached_world(seed: int, work: pathlib.Path, blockages: int, block_min_m: float,
+                  index: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`collect_world`, its views kept in ``work`` (re-used while the feature set is the same)."""
+    cache = work / f"views_{seed}_b{blockages}_m{block_min_m:g}.npz"
+    if cache.is_file():
+        z = np.load(cache, allow_pickle=False)
+        if tuple(str(n) for n in z["feature_names"]) == FEATURE_NAMES:
+            return z["x"], z["y"]
+    t0 = time.time()
+    size = (700.0, 500.0) if index % 2 == 0 else (500.0, 400.0)
+    x, y = collect_world(seed, work, size_m=size, blockages=blockages, block_min_m=block_min_m,
+                         rng=np.random.default_rng(seed))
+    np.savez_compressed(cache, x=x, y=y, feature_names=np.array(FEATURE_NAMES))
+    print(f"world {seed}: {len(y)} views, {int((y == 1).sum())} blocked ({time.time() - t0:.0f} s)", file=sys.stderr)
+    return x, y
+
+
 def _truth_seeds(grid: StretchGrid, labels: np.ndarray, h_g2i: np.ndarray, w: int, h: int,
                  rng: np.random.Generator) -> list[tuple[float, float]]:
     """A few road pixels of the frame (as the rover start and map seeds give the live mapper)."""
@@ -217,7 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hidden", type=int, default=24)
     ap.add_argument("--epochs", type=int, default=60)
     ap.add_argument("--pos-weight", type=float, default=4.0, help="replicate blocked views this many times")
-    ap.add_argument("--work", type=pathlib.Path, default=None, help="keep worlds and flights here (re-used)")
+    ap.add_argument("--work", type=pathlib.Path, default=None,
+                    help="keep worlds, flights and their views here (re-used by later runs)")
+    ap.add_argument("--jobs", type=int, default=1, help="worlds gathered in parallel")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("gcs/roads/passability_v1.npz"))
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
@@ -225,16 +245,13 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
 
     def gather(seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        xs, ys = [], []
-        for i, s in enumerate(seeds):
-            t0 = time.time()
-            size = (700.0, 500.0) if i % 2 == 0 else (500.0, 400.0)
-            x, y = collect_world(s, work, size_m=size, blockages=args.blockages, block_min_m=args.block_min_m,
-                                 rng=np.random.default_rng(s))
-            xs.append(x)
-            ys.append(y)
-            print(f"world {s}: {len(y)} views, {int((y == 1).sum())} blocked ({time.time() - t0:.0f} s)", file=sys.stderr)
-        return np.concatenate(xs), np.concatenate(ys)
+        jobs = [(s, work, args.blockages, args.block_min_m, i) for i, s in enumerate(seeds)]
+        if args.jobs > 1:
+            with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+                got = pool.starmap(_cached_world, jobs)
+        else:
+            got = [_cached_world(*j) for j in jobs]
+        return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
 
     x, y = gather(parse_seeds(args.seeds))
     rep = np.concatenate([np.arange(len(y))] + [np.flatnonzero(y == 1)] * int(max(args.pos_weight - 1, 0)))

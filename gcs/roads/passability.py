@@ -43,11 +43,14 @@ from gcs.roads.stretches import (
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["BLOCKED", "PASSABLE", "UNKNOWN", "PASSABILITY_MODEL_PATH", "PassabilityMap", "PassabilityParams",
-           "StretchState", "load_passability_model"]
+__all__ = ["BLOCKED", "PASSABILITY_MODEL_PATH", "PASSABILITY_MODEL_PATHS", "PASSABLE", "UNKNOWN", "ModelEnsemble",
+           "PassabilityMap", "PassabilityParams", "StretchState", "load_passability_model"]
 
 PASSABLE, BLOCKED, UNKNOWN = "passable", "blocked", "unknown"
-PASSABILITY_MODEL_PATH = pathlib.Path(__file__).with_name("passability_v3.npz")
+#: The packaged stretch classifiers; the default model is their ensemble (:class:`ModelEnsemble`).
+PASSABILITY_MODEL_PATHS: tuple[pathlib.Path, ...] = (pathlib.Path(__file__).with_name("passability_v3.npz"),
+                                                    pathlib.Path(__file__).with_name("passability_v4.npz"))
+PASSABILITY_MODEL_PATH = PASSABILITY_MODEL_PATHS[-1]
 _GREEN_FRAC = FEATURE_NAMES.index("green_px_frac")
 _SHADOW_FRAC = FEATURE_NAMES.index("shadow_frac")
 _L_STD = FEATURE_NAMES.index("L_std")
@@ -184,16 +187,58 @@ class StretchState:
     p_blocked: float
 
 
-def load_passability_model(path: str | pathlib.Path | None = None) -> RoadModel:
-    """The stretch classifier (default: ``passability_v3.npz`` beside this module).
+@dataclasses.dataclass(frozen=True)
+class ModelEnsemble:
+    """Several stretch classifiers as one: the mean of their logits.
+
+    Each member reads its own named columns; ``feature_names`` is their union, in the order of
+    :data:`gcs.roads.stretches.FEATURE_NAMES`, so :meth:`PassabilityMap.view_probability` feeds the
+    ensemble as it feeds one model.
+    """
+
+    members: tuple[RoadModel, ...]
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        used = {n for m in self.members for n in m.feature_names}
+        return tuple(n for n in FEATURE_NAMES if n in used)
+
+    @property
+    def version(self) -> str:
+        return "+".join(m.version for m in self.members)
+
+    def logits(self, feats: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Mean logit over the members for (N, len(feature_names)) features."""
+        names = self.feature_names
+        z = np.zeros(len(feats), np.float64)
+        for m in self.members:
+            cols = [names.index(n) for n in m.feature_names]
+            z += m.logits(np.ascontiguousarray(feats[:, cols]))
+        return (z / len(self.members)).astype(np.float32)
+
+
+def load_passability_model(path: str | pathlib.Path | Sequence[str | pathlib.Path] | None = None
+                           ) -> RoadModel | ModelEnsemble:
+    """The stretch classifier: one model file, or an ensemble of several (default: the ensemble of
+    :data:`PASSABILITY_MODEL_PATHS`).
 
     Raises
     ------
     ValueError
         The file names features that :mod:`gcs.roads.stretches` does not compute (a model uses
-    the named columns of :data:`gcs.roads.stretches.FEATURE_NAMES`, in its own order).
+        the named columns of :data:`gcs.roads.stretches.FEATURE_NAMES`, in its own order).
     """
-    path = pathlib.Path(path) if path is not None else PASSABILITY_MODEL_PATH
+    if path is None:
+        path = PASSABILITY_MODEL_PATHS
+    if not isinstance(path, (str, pathlib.Path)):
+        paths = list(path)
+        if len(paths) == 1:
+            return load_passability_model(paths[0])
+        return ModelEnsemble(tuple(_load_one(pathlib.Path(p)) for p in paths))
+    return _load_one(pathlib.Path(path))
+
+
+def _load_one(path: pathlib.Path) -> RoadModel:
     z = np.load(path, allow_pickle=False) if path.is_file() else None
     names = tuple(str(n) for n in z["feature_names"]) if z is not None and "feature_names" in z else FEATURE_NAMES
     unknown = [n for n in names if n not in FEATURE_NAMES]
@@ -203,7 +248,7 @@ def load_passability_model(path: str | pathlib.Path | None = None) -> RoadModel:
 
 
 @functools.lru_cache(maxsize=1)
-def _default_model() -> RoadModel | None:
+def _default_model() -> RoadModel | ModelEnsemble | None:
     try:
         return load_passability_model()
     except (OSError, ValueError, KeyError) as exc:
@@ -221,13 +266,13 @@ class PassabilityMap:
     res_m_px : float
         Metres per global pixel.
     params : PassabilityParams
-    model : RoadModel, optional
-        Stretch classifier; default the packaged one. ``False``: collect features only
+    model : RoadModel or ModelEnsemble, optional
+        Stretch classifier; default the packaged ensemble. ``False``: collect features only
         (training), every stretch stays unknown.
     """
 
     def __init__(self, lines_px: Sequence[tuple[npt.ArrayLike, float]], res_m_px: float,
-                 params: PassabilityParams | None = None, *, model: RoadModel | None | bool = None):
+                 params: PassabilityParams | None = None, *, model: RoadModel | ModelEnsemble | None | bool = None):
         self.params = params or PassabilityParams()
         self.res_m_px = float(res_m_px)
         #: The prior centrelines (global px) the stretches were cut from, by ``Stretch.road``.
@@ -237,7 +282,8 @@ class PassabilityMap:
         self._overlaps = _layer_overlaps(self.stretches)
         self._neighbours = _layer0_neighbours(self.stretches)
         self.grid = StretchGrid(self.stretches, self.res_m_px)
-        self.model: RoadModel | None = None if model is False else (model or _default_model())  # type: ignore[assignment]
+        self.model: RoadModel | ModelEnsemble | None = (
+            None if model is False else (model or _default_model()))  # type: ignore[assignment]
         n = len(self.stretches)
         self.logodds = np.zeros(n)
         self.frames = np.zeros(n, np.int64)

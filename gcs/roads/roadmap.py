@@ -34,7 +34,7 @@ import numpy.typing as npt
 from gcs.geo.georef import GeoReference
 from gcs.roads.classifier import RoadModel
 from gcs.roads.detect import DetectParams, RoadDetector, RoadResult, RoadStatus, as_bgr
-from gcs.roads.passability import PassabilityMap, PassabilityParams
+from gcs.roads.passability import ModelEnsemble, PassabilityMap, PassabilityParams
 
 logger = logging.getLogger(__name__)
 
@@ -162,7 +162,7 @@ class RoadMapper:
 
     def __init__(
         self, params: RoadMapParams | None = None, *, rng: np.random.Generator | int = 0, model: RoadModel | None = None,
-        passability: PassabilityParams | None = None, passability_model: RoadModel | None | bool = None,
+        passability: PassabilityParams | None = None, passability_model: RoadModel | ModelEnsemble | None | bool = None,
     ) -> None:
         self.params = params or RoadMapParams()
         self._pass_params = passability

@@ -45,6 +45,16 @@ SHADOW_RATIO = 0.72
 SHIFT_VERGE_WEIGHT = 0.5
 #: Lab distance (OpenCV 8-bit Lab units) from the road's own colour that counts as different.
 _COLOUR_DIFF = 18.0
+#: Per sample, an anomaly on the road (something on it, not the road's surface): chroma this far
+#: from the road's own (a, b) in this frame, or lightness this much above the road's (shadow only
+#: darkens, so darker is no anomaly) ...
+_ANOM_CHROMA = 10.0
+_ANOM_BRIGHTER = 30.0
+#: ... or (the ``panom_`` features) road probability below this.
+_ANOM_P = 0.35
+#: A row across the road is obstructed over its full width when at least this share of its core
+#: samples is anomalous (a car leaves a lane free; debris, water and fallen trees span the road).
+_FULL_ROW = 6.0 / 7.0
 
 FEATURE_NAMES: tuple[str, ...] = (
     "p_mean", "p_min", "p_q10", "p_obstructed_frac", "p_obstructed_run", "p_px_road_frac",
@@ -56,6 +66,8 @@ FEATURE_NAMES: tuple[str, ...] = (
     "veg_L_std", "trunk_frac", "veg_full_run", "core_minus_verge_green", "dark_frac",
     "L_rel_ref", "green_rel_ref", "blue_rel_ref", "green_col_max_rel_ref",
     "shadow_frac",
+    "anom_frac", "anom_row_max", "anom_full_run", "free_lane_frac",
+    "panom_row_max", "panom_full_run", "panom_free_lane_frac", "road_vis_frac", "road_vis_row_min",
 )
 
 
@@ -424,5 +436,28 @@ def _features(lab: npt.NDArray[np.float32], p: npt.NDArray[np.float32], gmag: np
         L.mean((1, 2)) - ref[:, 0], green.mean((1, 2)) - (128.0 - ref[:, 1]), blue.mean((1, 2)) - (128.0 - ref[:, 2]),
         green.mean(2).max(1) - (128.0 - ref[:, 1]),
         shadow_frac,
+        *_lanes(core_lab, core_p, ref),
     ]
     return np.column_stack(cols).astype(np.float32)
+
+
+def _free_columns(anom: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
+    """Widest band of adjacent core columns (share of the core) with at most one anomalous row."""
+    clean = anom.sum(1) <= 1  # (n, C)
+    return _longest_run(clean)
+
+
+def _lanes(core_lab: npt.NDArray[np.float32], core_p: npt.NDArray[np.float32],
+           ref: npt.NDArray[np.float32]) -> list[npt.NDArray[np.float64]]:
+    """Where across the road the anomalies lie: a parked car fills part of the width and leaves a lane
+    free along the whole stretch; debris, water and a fallen tree fill whole rows. Also how much of
+    the road's own surface shows at all (under a canopy, in the gaps between crowns)."""
+    L, a, b = core_lab[..., 0], core_lab[..., 1], core_lab[..., 2]
+    chroma = np.hypot(a - ref[:, None, None, 1], b - ref[:, None, None, 2])
+    anom = (chroma > _ANOM_CHROMA) | (L > ref[:, None, None, 0] + _ANOM_BRIGHTER)
+    panom = anom | (core_p < _ANOM_P)
+    row, prow = anom.mean(2), panom.mean(2)  # (n, A)
+    road = ~anom & (L >= SHADOW_RATIO * ref[:, None, None, 0])  # the road's surface, lit
+    return [anom.mean((1, 2)), row.max(1), _longest_run(row >= _FULL_ROW), _free_columns(anom),
+            prow.max(1), _longest_run(prow >= _FULL_ROW), _free_columns(panom),
+            road.mean((1, 2)), road.mean(2).min(1)]

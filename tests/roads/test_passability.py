@@ -70,6 +70,30 @@ def test_frame_features_see_an_obstruction() -> None:
     assert all(grid2.stretches[j].pts_px[:, 0].min() >= 0 for j in ev.ids)
 
 
+def test_lane_features_tell_a_parked_car_from_an_obstruction_across_the_road() -> None:
+    """A car parked at the kerb fills part of the width and leaves a lane free along the whole
+    stretch; debris fills whole rows across the road."""
+    grid = StretchGrid(cut_stretches(_straight(40.0), RES), RES)
+    k = int(np.argmin([abs(s.centre_px[0] - 240) for s in grid.stretches]))
+    car, _ = _scene(False)
+    car[72:90, 220:265] = (235, 235, 235)  # a white car, 1.8 m by 4.5 m, at the kerb of the 6 m road
+    debris, _ = _scene(False)
+    debris[70:130, 225:255] = (60, 95, 135)  # brown rubble, 3 m along, across the whole width
+    prob = np.zeros((200, 500), np.float32)
+    prob[70:130, :] = 0.9
+    i = FEATURE_NAMES.index
+    f_car = frame_features(car, prob, np.eye(3), grid, max_shift_m=0).features[k]
+    f_deb = frame_features(debris, prob, np.eye(3), grid, max_shift_m=0).features[k]
+    f_clear = frame_features(_scene(False)[0], prob, np.eye(3), grid, max_shift_m=0).features[k]
+    assert f_clear[i("anom_frac")] == 0.0 and f_clear[i("free_lane_frac")] == 1.0
+    assert f_car[i("anom_frac")] > 0.05 and f_deb[i("anom_frac")] > 0.05  # both are something on the road
+    assert f_car[i("free_lane_frac")] >= 0.5 > f_deb[i("free_lane_frac")]
+    assert f_deb[i("anom_full_run")] > 0.2 and f_car[i("anom_full_run")] == 0.0
+    assert f_car[i("anom_row_max")] < 0.6 < f_deb[i("anom_row_max")]
+    assert f_clear[i("road_vis_frac")] == 1.0 > f_car[i("road_vis_frac")]
+    assert f_deb[i("road_vis_row_min")] == 0.0 < f_car[i("road_vis_row_min")]
+
+
 def test_registration_shift_finds_the_road() -> None:
     lines = _straight(40.0, y=85.0)  # prior 1.5 m north of the road centre (y = 100)
     grid = StretchGrid(cut_stretches(lines, RES), RES)
@@ -367,3 +391,52 @@ def test_a_lone_piece_in_canopy_shade_is_bridged_only_when_no_view_doubts_it() -
     assert run([0.01, 0.65, 0.02], 0.15) == UNKNOWN
     assert run([0.01, 0.03], 0.15) == UNKNOWN  # two frames are too few
     assert PassabilityParams().bridge_sure_p == 0.15
+
+
+def _tiny_model(names: tuple[str, ...], seed: int):
+    from gcs.roads.classifier import RoadModel
+
+    rng = np.random.default_rng(seed)
+    f = len(names)
+    return RoadModel(mean=rng.normal(size=f).astype(np.float32), std=(1 + rng.random(f)).astype(np.float32),
+                     w1=rng.normal(size=(f, 3)).astype(np.float32), b1=rng.normal(size=3).astype(np.float32),
+                     w2=rng.normal(size=3).astype(np.float32), b2=0.3, feature_names=names)
+
+
+def _mlp(m, x: np.ndarray) -> np.ndarray:
+    h = np.maximum(((x - m.mean) / m.std) @ m.w1 + m.b1, 0.0)
+    return h @ m.w2 + m.b2
+
+
+def test_an_ensemble_averages_its_members_logits_each_on_its_own_features() -> None:
+    from gcs.roads.passability import ModelEnsemble
+
+    a = _tiny_model(("shadow_frac", "p_mean"), 1)  # a member's own column order, not the code's
+    b = _tiny_model(("p_mean", "free_lane_frac", "anom_full_run"), 2)
+    ens = ModelEnsemble((a, b))
+    assert ens.feature_names == tuple(n for n in FEATURE_NAMES if n in {"shadow_frac", "p_mean", "free_lane_frac",
+                                                                         "anom_full_run"})
+    rng = np.random.default_rng(3)
+    feats = rng.random((5, len(FEATURE_NAMES))).astype(np.float32)
+    pm = PassabilityMap(_straight(), RES, PassabilityParams(), model=ens)
+    got = pm.view_probability(feats)
+    col = {n: feats[:, FEATURE_NAMES.index(n)] for n in FEATURE_NAMES}
+    za = _mlp(a, np.column_stack([col[n] for n in a.feature_names]))
+    zb = _mlp(b, np.column_stack([col[n] for n in b.feature_names]))
+    assert np.allclose(got, 1 / (1 + np.exp(-(za + zb) / 2)), atol=1e-5)
+
+
+def test_the_packaged_stretch_classifier_loads_and_scores_a_clear_road_and_debris_apart() -> None:
+    from gcs.roads.passability import PASSABILITY_MODEL_PATHS, ModelEnsemble, load_passability_model
+
+    model = load_passability_model()
+    assert isinstance(model, ModelEnsemble) and len(model.members) == len(PASSABILITY_MODEL_PATHS) >= 2
+    assert set(model.feature_names) <= set(FEATURE_NAMES)
+    grid = StretchGrid(cut_stretches(_straight(40.0), RES), RES)
+    k = int(np.argmin([abs(s.centre_px[0] - 230) for s in grid.stretches]))
+    pm = PassabilityMap(_straight(40.0), RES, PassabilityParams(), model=model)
+    p_clear = pm.view_probability(frame_features(*_scene(False), np.eye(3), grid, max_shift_m=0).features)
+    p_tree = pm.view_probability(frame_features(*_scene(True), np.eye(3), grid, max_shift_m=0).features)
+    # a toy scene (flat colours): the tree's stretch stands out; the world tests judge the verdicts
+    assert p_clear.max() < 0.05 < 0.15 < p_tree[k]
+    assert np.delete(p_tree, k).max() < 0.05
