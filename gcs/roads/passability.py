@@ -14,9 +14,10 @@ evidence:
 * **unknown** otherwise: unseen, seen by too few frames, or contradictory (a
   stretch in deep shadow whose views disagree stays unknown rather than either).
 
-The classifier weights (``passability_v3.npz`` beside this module) are trained by
-``tools/train_passability.py`` on generated worlds (never the evaluation seeds);
-inference is the numpy MLP of :class:`gcs.roads.classifier.RoadModel`.
+The classifier is the ensemble (:class:`ModelEnsemble`, the mean logit) of the MLPs beside this
+module (``passability_v3.npz``, ``passability_v4.npz``), trained by ``tools/train_passability.py``
+on generated worlds (never the evaluation seeds); inference is the numpy MLP of
+:class:`gcs.roads.classifier.RoadModel`.
 """
 
 from __future__ import annotations
