@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Train the stretch passability classifier (``gcs/roads/passability_v1.npz``) on generated worlds.
+"""Train a stretch passability classifier (``gcs/roads/passability_v4.npz``) on generated worlds.
 
 For every training seed: generate a world with extra blockages (``python -m sitl world``
 code), fly a lawnmower over it with the simulated camera (``sitl.render``), run each
@@ -11,13 +11,14 @@ truth: **blocked** when its centreline runs through a blockage polygon for at le
 blockage is near, otherwise left out. Then fit the one-hidden-layer MLP of
 :class:`gcs.roads.classifier.RoadModel` (Adam, blocked views up-weighted).
 
-Usage (how ``passability_v1.npz`` was made)::
+Usage (how ``passability_v4.npz`` was made; v3: ``--seeds 9001-9030 --eval-seeds 9101-9103`` on
+the 39 features it names)::
 
-    python tools/train_passability.py --seeds 9001-9024 --eval-seeds 9101-9106 \
-        --out gcs/roads/passability_v1.npz
+    python tools/train_passability.py --seeds 9001-9060 --eval-seeds 9101-9106 --blockages 12 \
+        --hidden 32 --epochs 80 --pos-weight 3 --work /tmp/passtrain --out gcs/roads/passability_v4.npz
 
 Training and evaluation seeds are disjoint from every seed the tests, benches and
-the world sweep (``bench/demo_worlds.py``) use (those are below 1000).
+the world sweep (``bench/demo_worlds.py``) use (those are all below 9000).
 """
 
 from __future__ import annotations
@@ -158,10 +159,11 @@ def collect_world(seed: int, work: pathlib.Path, *, size_m: tuple[float, float],
     grid = mapper.passability.grid
     labels = stretch_labels(grid, world.roads_truth, blocks_px, gsd, block_min_m)
     fdir = work / f"flight_{seed}"
+    # drawn whether or not the flight is already in ``work``: the offsets below must not depend on it
+    spacing_m, altitude_m = float(rng.uniform(16, 24)), float(rng.uniform(50, 75))
     if not (fdir / "truth").is_dir():
         route = lawnmower(georef, tuple(meta["size_px"]), gsd)
-        render_sequence(wdir, route, fdir, spacing_m=float(rng.uniform(16, 24)), altitude_m=float(rng.uniform(50, 75)),
-                        seed=seed)
+        render_sequence(wdir, route, fdir, spacing_m=spacing_m, altitude_m=altitude_m, seed=seed)
     world_off = rng.normal(0, 1.2, 2) / gsd
     xs, ys = [], []
     for tj in sorted((fdir / "truth").glob("*.json")):
@@ -185,16 +187,20 @@ def collect_world(seed: int, work: pathlib.Path, *, size_m: tuple[float, float],
     return np.concatenate(xs), np.concatenate(ys).astype(np.float32)
 
 
-def _cached_world(seed: int, work: pathlib.Path, blockages: int, block_min_m: float,
-                  index: int) -> tuple[np.ndarray, np.ndarray]:
+def world_size_m(seed: int) -> tuple[float, float]:
+    """Training worlds alternate between the two sizes the sweep uses: odd seeds 700x500 m, even 500x400 m."""
+    return (700.0, 500.0) if seed % 2 else (500.0, 400.0)
+
+
+def _cached_world(seed: int, work: pathlib.Path, blockages: int, block_min_m: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`collect_world`, its views kept in ``work`` (re-used while the feature set is the same)."""
-    cache = work / f"views_{seed}_b{blockages}_m{block_min_m:g}.npz"
+    size = world_size_m(seed)
+    cache = work / f"views_{seed}_{size[0]:.0f}x{size[1]:.0f}_b{blockages}_m{block_min_m:g}.npz"
     if cache.is_file():
         z = np.load(cache, allow_pickle=False)
         if tuple(str(n) for n in z["feature_names"]) == FEATURE_NAMES:
             return z["x"], z["y"]
     t0 = time.time()
-    size = (700.0, 500.0) if index % 2 == 0 else (500.0, 400.0)
     x, y = collect_world(seed, work, size_m=size, blockages=blockages, block_min_m=block_min_m,
                          rng=np.random.default_rng(seed))
     np.savez_compressed(cache, x=x, y=y, feature_names=np.array(FEATURE_NAMES))
@@ -245,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
 
     def gather(seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        jobs = [(s, work, args.blockages, args.block_min_m, i) for i, s in enumerate(seeds)]
+        jobs = [(s, work, args.blockages, args.block_min_m) for s in seeds]
         if args.jobs > 1:
             with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
                 got = pool.starmap(_cached_world, jobs)
