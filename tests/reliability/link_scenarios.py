@@ -369,7 +369,7 @@ def run_second_gcs(tmp: pathlib.Path) -> dict[str, Any]:
     """A second GCS (sysid 250) on the rover's SERIAL1.
 
     First it starts an upload and leaves it stalled (restarted whenever the rover times it out)
-    from the daemon's first route plan until :data:`RELEASE_AFTER_S` after the last road map was
+    from the moment the rover's link is up (before the daemon's first route plan) until :data:`RELEASE_AFTER_S` after the last road map was
     routed on (longer than the daemon's three tries of one upload): every route upload the daemon
     tries meanwhile is DENIED, and no new map will ask for a route again. Then it completes a
     mission of its own (another item count, every waypoint where the rover is: it ends that
@@ -409,7 +409,9 @@ def run_second_gcs(tmp: pathlib.Path) -> dict[str, Any]:
         d = c.goal_m()
         return _rover_driving(c) and d is not None and d > 60.0
 
-    steps: list[Step] = [("stall", lambda c: _pipeline(c)["route_status"] == "planning", stall),
+    # the stall takes the rover's mission protocol as soon as its link is up, before the daemon's first
+    # route plan: a fast map could otherwise have the route up (and the rover at the goal) first
+    steps: list[Step] = [("stall", lambda c: _link_up(c, "rover"), stall),
                          ("map final", map_final, lambda c: None),
                          ("release", lambda c: time.time() > c.marks["map final"] + RELEASE_AFTER_S,
                           lambda c: release.set()),
