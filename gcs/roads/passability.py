@@ -199,10 +199,14 @@ class ModelEnsemble:
 
     members: tuple[RoadModel, ...]
 
-    @property
+    @functools.cached_property
     def feature_names(self) -> tuple[str, ...]:
         used = {n for m in self.members for n in m.feature_names}
         return tuple(n for n in FEATURE_NAMES if n in used)
+
+    @functools.cached_property
+    def _member_columns(self) -> tuple[list[int], ...]:
+        return tuple([self.feature_names.index(n) for n in m.feature_names] for m in self.members)
 
     @property
     def version(self) -> str:
@@ -210,10 +214,8 @@ class ModelEnsemble:
 
     def logits(self, feats: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         """Mean logit over the members for (N, len(feature_names)) features."""
-        names = self.feature_names
         z = np.zeros(len(feats), np.float64)
-        for m in self.members:
-            cols = [names.index(n) for n in m.feature_names]
+        for m, cols in zip(self.members, self._member_columns):
             z += m.logits(np.ascontiguousarray(feats[:, cols]))
         return (z / len(self.members)).astype(np.float32)
 
