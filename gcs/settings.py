@@ -73,6 +73,9 @@ class Settings:
         "rrt" | "astar" | "thesis-rrt" (``gcs.routing.frontier``).
     route_snap_m : float
         Rover start / goal farther than this from a mapped road cannot be routed.
+    route_start_slack_m : float
+        A rover beside a piece of mapped road that leads nowhere starts its route on a road that
+        does, if that road is at most this much farther away (``RouteParams.start_slack_px``).
     fly_survey, drive_rover : bool
         Upload *and start* the missions (False: upload only, the operator starts them).
     api_host, api_port : str, int
@@ -130,6 +133,7 @@ class Settings:
     max_side_px: int | None = None
     route_planner: str = "rrt"
     route_snap_m: float = 30.0
+    route_start_slack_m: float = 3.0
     fly_survey: bool = True
     drive_rover: bool = True
     api_host: str = "127.0.0.1"
@@ -169,7 +173,7 @@ class Settings:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise SettingsError(name, f"must be > 0, got {getattr(self, name)}")
-        for name in ("replan_min_interval_s", "retry_delay_s"):
+        for name in ("replan_min_interval_s", "retry_delay_s", "route_start_slack_m"):
             if getattr(self, name) < 0:
                 raise SettingsError(name, f"must be >= 0, got {getattr(self, name)}")
         if self.flight_replans_max is not None and self.flight_replans_max < 0:

@@ -297,7 +297,8 @@ class DefaultStages(ResumableStages):
             col, row = g.lonlat_to_pixel(ll[0], ll[1])
             px.append((float(col), float(row)))
         params = RouteParams(planner=self.settings.route_planner, snap_px=self.settings.route_snap_m / gsd,
-                             goal_snap_px=self.settings.route_snap_m / gsd)
+                             goal_snap_px=self.settings.route_snap_m / gsd,
+                             start_slack_px=self.settings.route_start_slack_m / gsd)
         res = plan_route(snapshot.road, px[0], px[1], known=snapshot.known, params=params, rng=self.settings.seed)
         if not res.ok:
             return RoutePlan("unreachable", reason=str(res.stats.get("reason") or "no road path"))

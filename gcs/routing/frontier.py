@@ -53,6 +53,12 @@ class RouteParams:
         A start farther than this from a drivable pixel is not on the road.
     goal_snap_px : float
         A goal farther than this from a drivable pixel is not on a mapped road.
+    start_slack_px : float
+        When the drivable pixel nearest the start lies on a piece of road that leads nowhere (not
+        the goal's, no frontier: a sliver of detected road beside an offset prior corridor), the
+        start snaps to a piece that does instead, if its nearest pixel is at most this much farther
+        (within ``snap_px``; default 0: off). Not much more: a farther road may lie beyond a
+        blockage. The daemon sets it from ``Settings.route_start_slack_m``.
     fallback_to_grid : bool
         If the RRT spends its budget on a connected pair, return the grid planner's path
         (``stats['fallback'] = True``) instead of ``unreachable``.
@@ -67,6 +73,7 @@ class RouteParams:
     vehicle_width_px: float = 0.0
     snap_px: float = 30.0
     goal_snap_px: float = 10.0
+    start_slack_px: float = 0.0
     fallback_to_grid: bool = True
     retarget_px: float = 10.0
     switch_gain: float = 0.05
@@ -77,8 +84,8 @@ class RouteParams:
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
-        if self.vehicle_width_px < 0 or self.snap_px < 0:
-            raise ValueError("vehicle_width_px and snap_px must be >= 0")
+        if self.vehicle_width_px < 0 or self.snap_px < 0 or self.start_slack_px < 0:
+            raise ValueError("vehicle_width_px, snap_px and start_slack_px must be >= 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,6 +119,7 @@ def choose_target(
     known: npt.NDArray[np.bool_] | None = None,
     snap_px: float = 30.0,
     goal_snap_px: float = 10.0,
+    start_slack_px: float = 0.0,
     labels: npt.NDArray[np.int32] | None = None,
 ) -> Target:
     """Connectivity check, then the exact or intermediate goal (see the module docstring).
@@ -119,27 +127,68 @@ def choose_target(
     The start snaps to the nearest drivable pixel within ``snap_px``; the goal, if it lies
     in the mapped area, to the nearest drivable pixel within ``goal_snap_px`` (of any
     component: the goal's own road). The plan is exact only when that pixel is in the
-    start's component.
+    start's component. Should the start's component lead nowhere (not the goal's, no
+    frontier), the nearest pixel of one that does, at most ``start_slack_px`` farther than the
+    nearest drivable pixel, is the start instead (the goal's component before a frontier one).
     """
     s = snap_to_road(drivable, start, max_px=snap_px)
     if s is None:
         return Target(PlanStatus.UNREACHABLE, None, None,
                       f"start ({start[0]:.1f}, {start[1]:.1f}) is not within {snap_px:g} px of a drivable road pixel")
     labels = components(drivable) if labels is None else labels
-    comp = int(labels[s[1], s[0]])
     h, w = drivable.shape
     gi = (round(goal[0]), round(goal[1]))
     goal_known = 0 <= gi[0] < w and 0 <= gi[1] < h and (known is None or bool(known[gi[1], gi[0]]))
     g = snap_to_road(drivable, goal, max_px=goal_snap_px) if goal_known else None
-    if g is not None and int(labels[g[1], g[0]]) == comp:
+    goal_comp = int(labels[g[1], g[0]]) if g is not None else -1
+    comp = int(labels[s[1], s[0]])
+    if comp == goal_comp:
         return Target(PlanStatus.EXACT, s, g)
-    edge = touches_unknown(drivable, known) & (labels == comp)
-    ys, xs = np.nonzero(edge)
+    edge = touches_unknown(drivable, known)
+    target = _frontier_target(s, comp, goal, edge, labels)
+    if target is not None:
+        return target
+    others = _starts_nearby(drivable, labels, start, s, min(snap_px, math.dist(s, start) + start_slack_px))
+    for start_px, c in others:  # the rover stands beside a piece of road that leads nowhere
+        if c == goal_comp:
+            return Target(PlanStatus.EXACT, start_px, g)
+    for start_px, c in others:
+        target = _frontier_target(start_px, c, goal, edge, labels)
+        if target is not None:
+            return target
+    return Target(PlanStatus.UNREACHABLE, s, None,
+                  "goal is not connected to the start and no road from the start leaves the mapped area")
+
+
+def _frontier_target(s: tuple[int, int], comp: int, goal: tuple[float, float], edge: npt.NDArray[np.bool_],
+                     labels: npt.NDArray[np.int32]) -> Target | None:
+    """The intermediate goal from start pixel ``s``: the frontier pixel of ``comp`` nearest the goal (None: none)."""
+    ys, xs = np.nonzero(edge & (labels == comp))
     if len(xs) == 0:
-        return Target(PlanStatus.UNREACHABLE, s, None,
-                      "goal is not connected to the start and no road from the start leaves the mapped area")
+        return None
     i = int(np.argmin((xs - goal[0]) ** 2 + (ys - goal[1]) ** 2))
     return Target(PlanStatus.APPROXIMATE, s, (int(xs[i]), int(ys[i])), "intermediate goal on the map frontier")
+
+
+def _starts_nearby(drivable: npt.NDArray[np.bool_], labels: npt.NDArray[np.int32], start: tuple[float, float],
+                   nearest: tuple[int, int], max_px: float) -> list[tuple[tuple[int, int], int]]:
+    """The other components with a pixel within ``max_px`` of ``start``: (their nearest pixel, label), nearest first."""
+    h, w = drivable.shape
+    r = int(math.ceil(max_px)) + 1
+    x, y = float(start[0]), float(start[1])
+    x0, x1 = max(0, int(math.floor(x)) - r), min(w, int(math.ceil(x)) + r + 1)
+    y0, y1 = max(0, int(math.floor(y)) - r), min(h, int(math.ceil(y)) + r + 1)
+    ys, xs = np.nonzero(drivable[y0:y1, x0:x1])
+    xs, ys = xs + x0, ys + y0
+    d2 = (xs - x) ** 2 + (ys - y) ** 2
+    near = d2 <= max_px * max_px
+    xs, ys, d2 = xs[near], ys[near], d2[near]
+    order = np.argsort(d2, kind="stable")
+    lab = labels[ys[order], xs[order]]
+    comps, first = np.unique(lab, return_index=True)  # each component's nearest pixel
+    skip = int(labels[nearest[1], nearest[0]])
+    return [((int(xs[order[i]]), int(ys[order[i]])), int(c)) for c, i in sorted(zip(comps, first), key=lambda t: t[1])
+            if int(c) != skip]
 
 
 def _plan(drivable, s, t, status: PlanStatus, params: RouteParams, rng) -> PlanResult:
@@ -189,7 +238,7 @@ def plan_route(
     if drivable is None:
         drivable = drivable_area(road_m, known_m, params.vehicle_width_px)
     tgt = choose_target(drivable, start, goal, known=known_m, snap_px=params.snap_px,
-                        goal_snap_px=params.goal_snap_px)
+                        goal_snap_px=params.goal_snap_px, start_slack_px=params.start_slack_px)
     if tgt.status is PlanStatus.UNREACHABLE:
         return PlanResult.unreachable(goal=(float(goal[0]), float(goal[1])), planner=params.planner,
                                       reason=tgt.reason)
@@ -296,7 +345,8 @@ class Replanner:
         drivable = self._drivable
         known_arg = None if known is None else known_m
         tgt = choose_target(drivable, position, self.goal, known=known_arg,
-                            snap_px=self.params.snap_px, goal_snap_px=self.params.goal_snap_px)
+                            snap_px=self.params.snap_px, goal_snap_px=self.params.goal_snap_px,
+                            start_slack_px=self.params.start_slack_px)
         stats = {"drivable_recomputed_frac": frac, "target": tgt.xy, "target_status": tgt.status.value}
         kept = self._kept_route(drivable, position, tgt)
         if kept is not None and not grew:

@@ -166,7 +166,9 @@ def _poll(ctx: Ctx, steps: list[Step], watch: Callable[[Ctx], None] | None, wait
         if time.monotonic() > deadline:
             left = ", ".join(s[0] for s in steps) or "none"
             raise AssertionError(f"timeout: rover {ctx.goal_m()} m from the goal, steps left: {left}, pipeline "
-                                 f"{json.dumps(ctx.status.get('pipeline'))}, errors {ctx.errors}\n{ctx.run.tail()}")
+                                 f"{json.dumps(ctx.status.get('pipeline'))}, errors {ctx.errors}, marks {ctx.marks}\n"
+                                 f"rover {json.dumps(ctx.rover())}\nnotes:\n" + "\n".join(ctx.status.get("notes", ()))
+                                 + f"\n{ctx.run.tail()}")
         time.sleep(0.2)
 
 

@@ -161,3 +161,27 @@ def test_cleared_blockage_switches_to_the_shorter_branch_but_far_growth_keeps_th
     cleared, changed = rp.update(m | grown, (7, 32))
     assert changed and max(y for _, y in cleared.path) <= 32  # back to the (much shorter) top branch
     assert_on_road(m | grown, cleared.path)
+
+
+def test_a_start_beside_a_sliver_that_leads_nowhere_starts_on_the_road_that_does():
+    # A road (rows 10..14) leaving the known area at the right; 2 px above it a sliver of
+    # detected road (row 7, cols 20..30) on no road: the rover at (25, 8) is nearest the sliver.
+    m = np.zeros((30, 60), bool)
+    _h(m, 10, 14, 0, 59)
+    _h(m, 7, 7, 20, 30)
+    known = np.zeros_like(m)
+    known[:, :45] = True
+    drv = drivable_area(m, known, 0.0)
+    old = choose_target(drv, (25, 8), (80, 12), known=known)  # nearest pixel only: the sliver
+    assert old.status is PlanStatus.UNREACHABLE and old.start == (25, 7)
+    t = choose_target(drv, (25, 8), (80, 12), known=known, start_slack_px=3.0)
+    assert t.status is PlanStatus.APPROXIMATE and t.start == (25, 10) and t.xy == (44, 12)
+    # the goal on the road: exact from the road's pixel
+    t = choose_target(drv, (25, 8), (5, 12), known=known, start_slack_px=3.0)
+    assert t.status is PlanStatus.EXACT and t.start == (25, 10) and t.xy == (5, 12)
+    # a road farther than the slack is not taken (it may lie beyond a blockage)
+    t = choose_target(drv, (25, 5), (80, 12), known=known, start_slack_px=2.0)
+    assert t.status is PlanStatus.UNREACHABLE and t.start == (25, 7)
+    res = plan_route(m, (25, 8), (80, 12), known=known, params=RouteParams(start_slack_px=3.0), rng=0)
+    assert res.status is PlanStatus.APPROXIMATE and res.path[0] == (25.0, 10.0)
+    assert_on_road(m, res.path)
