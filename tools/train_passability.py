@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Train a stretch passability classifier (``gcs/roads/passability_v4.npz``) on generated worlds.
+"""Train a stretch passability classifier (``gcs/roads/passability_v5.npz``) on generated worlds.
 
 For every training seed: generate a world with extra blockages (``python -m sitl world``
 code), fly a lawnmower over it with the simulated camera (``sitl.render``), run each
@@ -11,11 +11,12 @@ truth: **blocked** when its centreline runs through a blockage polygon for at le
 blockage is near, otherwise left out. Then fit the one-hidden-layer MLP of
 :class:`gcs.roads.classifier.RoadModel` (Adam, blocked views up-weighted).
 
-Usage (how ``passability_v4.npz`` was made; v3: ``--seeds 9001-9030 --eval-seeds 9101-9103`` on
+Usage (how ``passability_v5.npz`` was made, on all 53 features; ``passability_v4.npz`` the same
+on the first 49, before the ``sanom_`` ones; v3: ``--seeds 9001-9030 --eval-seeds 9101-9103`` on
 the 39 features it names)::
 
     python tools/train_passability.py --seeds 9001-9060 --eval-seeds 9101-9106 --blockages 12 \
-        --hidden 32 --epochs 80 --pos-weight 3 --work /tmp/passtrain --out gcs/roads/passability_v4.npz
+        --hidden 32 --epochs 80 --pos-weight 3 --work /tmp/passtrain --out gcs/roads/passability_v5.npz
 
 Training and evaluation seeds are disjoint from every seed the tests, benches and
 the world sweep (``bench/demo_worlds.py``) use (those are all below 9000).

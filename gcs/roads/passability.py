@@ -15,8 +15,8 @@ evidence:
   stretch in deep shadow whose views disagree stays unknown rather than either).
 
 The classifier is the ensemble (:class:`ModelEnsemble`, the mean logit) of the MLPs beside this
-module (``passability_v3.npz``, ``passability_v4.npz``), trained by ``tools/train_passability.py``
-on generated worlds (never the evaluation seeds); inference is the numpy MLP of
+module (``passability_v3.npz``, ``passability_v4.npz``, ``passability_v5.npz``), trained by
+``tools/train_passability.py`` on generated worlds (never the evaluation seeds); inference is the numpy MLP of
 :class:`gcs.roads.classifier.RoadModel`.
 """
 
@@ -50,7 +50,8 @@ __all__ = ["BLOCKED", "PASSABILITY_MODEL_PATH", "PASSABILITY_MODEL_PATHS", "PASS
 PASSABLE, BLOCKED, UNKNOWN = "passable", "blocked", "unknown"
 #: The packaged stretch classifiers; the default model is their ensemble (:class:`ModelEnsemble`).
 PASSABILITY_MODEL_PATHS: tuple[pathlib.Path, ...] = (pathlib.Path(__file__).with_name("passability_v3.npz"),
-                                                    pathlib.Path(__file__).with_name("passability_v4.npz"))
+                                                    pathlib.Path(__file__).with_name("passability_v4.npz"),
+                                                    pathlib.Path(__file__).with_name("passability_v5.npz"))
 PASSABILITY_MODEL_PATH = PASSABILITY_MODEL_PATHS[-1]
 _GREEN_FRAC = FEATURE_NAMES.index("green_px_frac")
 _SHADOW_FRAC = FEATURE_NAMES.index("shadow_frac")

@@ -68,7 +68,11 @@ FEATURE_NAMES: tuple[str, ...] = (
     "shadow_frac",
     "anom_frac", "anom_row_max", "anom_full_run", "free_lane_frac",
     "panom_row_max", "panom_full_run", "panom_free_lane_frac", "road_vis_frac", "road_vis_row_min",
+    "sanom_frac", "sanom_row_max", "sanom_full_run", "sanom_free_lane_frac",
 )
+#: Shadowed samples of a road this many or more in a frame: their own colour is the reference of
+#: shadowed samples (the ``sanom_`` features); fewer, the sunlit colour is.
+_MIN_SHADOW_REF = 40
 
 
 @dataclasses.dataclass(frozen=True)
@@ -437,6 +441,7 @@ def _features(lab: npt.NDArray[np.float32], p: npt.NDArray[np.float32], gmag: np
         green.mean(2).max(1) - (128.0 - ref[:, 1]),
         shadow_frac,
         *_lanes(core_lab, core_p, ref),
+        *_shaded_anomalies(core_lab, roads, lit),
     ]
     return np.column_stack(cols).astype(np.float32)
 
@@ -461,3 +466,26 @@ def _lanes(core_lab: npt.NDArray[np.float32], core_p: npt.NDArray[np.float32],
     return [anom.mean((1, 2)), row.max(1), _longest_run(row >= _FULL_ROW), _free_columns(anom),
             prow.max(1), _longest_run(prow >= _FULL_ROW), _free_columns(panom),
             road.mean((1, 2)), road.mean(2).min(1)]
+
+
+def _shaded_anomalies(core_lab: npt.NDArray[np.float32], roads: npt.NDArray[np.int64],
+                      lit: npt.NDArray[np.float32]) -> list[npt.NDArray[np.float64]]:
+    """The anomaly features against the road's colour *in the same light*: shadow shifts a road's
+    chroma (skylight is blue), so against the sunlit colour a shaded road reads as anomalous. A
+    sample in shadow is compared with the median of the road's shadowed samples in this frame,
+    a sunlit one with the median of its sunlit ones."""
+    n = core_lab.shape[0]
+    L = core_lab[..., 0]
+    shaded = L < SHADOW_RATIO * lit[:, None, None]
+    ref_lit = np.zeros((n, 3), np.float32)
+    ref_sh = np.zeros((n, 3), np.float32)
+    for r in np.unique(roads):
+        sel = roads == r
+        flat, sh = core_lab[sel].reshape(-1, 3), shaded[sel].reshape(-1)
+        ref_lit[sel] = np.median(flat[~sh], axis=0) if (~sh).any() else np.median(flat, axis=0)
+        ref_sh[sel] = np.median(flat[sh], axis=0) if sh.sum() >= _MIN_SHADOW_REF else ref_lit[sel][0]
+    ref = np.where(shaded[..., None], ref_sh[:, None, None, :], ref_lit[:, None, None, :])  # (n, A, C, 3)
+    chroma = np.hypot(core_lab[..., 1] - ref[..., 1], core_lab[..., 2] - ref[..., 2])
+    anom = (chroma > _ANOM_CHROMA) | (L > ref[..., 0] + _ANOM_BRIGHTER)
+    row = anom.mean(2)
+    return [anom.mean((1, 2)), row.max(1), _longest_run(row >= _FULL_ROW), _free_columns(anom)]

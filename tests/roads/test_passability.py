@@ -94,6 +94,28 @@ def test_lane_features_tell_a_parked_car_from_an_obstruction_across_the_road() -
     assert f_deb[i("road_vis_row_min")] == 0.0 < f_car[i("road_vis_row_min")]
 
 
+def test_shaded_anomaly_features_compare_a_shaded_road_with_its_own_shade() -> None:
+    """Tree shadow makes asphalt darker and bluer: against the sunlit colour the shaded part of the
+    road reads as something on it (``anom_``), against the road's own shade it does not (``sanom_``);
+    a fallen tree in that shade still does."""
+    grid = StretchGrid(cut_stretches(_straight(40.0), RES), RES)
+    shaded = [k for k, s in enumerate(grid.stretches) if s.centre_px[0] < 180]
+    lit = [k for k, s in enumerate(grid.stretches) if s.centre_px[0] > 260]
+    assert shaded and lit
+    img, prob = _scene(False)
+    img[70:130, :200] = (80, 58, 50)  # BGR: the road in shade, 18 m of its 40
+    tree = img.copy()
+    tree[70:130, 100:130] = (40, 80, 45)  # a dark green trunk and crown across the shaded road
+    i = FEATURE_NAMES.index
+    f = frame_features(img, prob, np.eye(3), grid, max_shift_m=0).features
+    f_tree = frame_features(tree, prob, np.eye(3), grid, max_shift_m=0).features
+    assert all(f[k, i("anom_frac")] > 0.9 for k in shaded)  # the shade differs from the sunlit colour
+    assert all(f[k, i("sanom_frac")] == 0.0 for k in shaded + lit)
+    hit = [k for k in shaded if grid.stretches[k].pts_px[0][0] <= 115 <= grid.stretches[k].pts_px[-1][0]]
+    assert hit and f_tree[hit[0], i("sanom_frac")] > 0.2 and f_tree[hit[0], i("sanom_full_run")] > 0.2
+    assert f_tree[hit[0], i("sanom_free_lane_frac")] == 0.0 < f[hit[0], i("sanom_free_lane_frac")]
+
+
 def test_registration_shift_finds_the_road() -> None:
     lines = _straight(40.0, y=85.0)  # prior 1.5 m north of the road centre (y = 100)
     grid = StretchGrid(cut_stretches(lines, RES), RES)
