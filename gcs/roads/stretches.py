@@ -27,6 +27,9 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from gcs.roads.anomalies import SHADOW_RATIO, lane_features, longest_run as _longest_run, shaded_anomalies
+from gcs.roads.junctions import junction_samples
+
 __all__ = ["ACROSS", "ALONG", "FEATURE_NAMES", "FrameEvidence", "Stretch", "StretchGrid", "cut_stretches",
            "frame_features"]
 
@@ -39,23 +42,10 @@ _CORE = slice(2, 2 + CORE_ACROSS)
 _VERGE = np.r_[0, 1, ACROSS - 2, ACROSS - 1]
 #: Below this core probability a column across the road counts as obstructed.
 _OBSTRUCTED_P = 0.4
-#: A core sample darker than this share of its road's sunlit brightness (in the frame) is in shadow.
-SHADOW_RATIO = 0.72
 #: Weight of the road probability under the verges in the prior-to-frame shift score.
 SHIFT_VERGE_WEIGHT = 0.5
 #: Lab distance (OpenCV 8-bit Lab units) from the road's own colour that counts as different.
 _COLOUR_DIFF = 18.0
-#: Per sample, an anomaly on the road (something on it, not the road's surface): chroma this far
-#: from the road's own (a, b) in this frame, or lightness this much above the road's (shadow only
-#: darkens, so darker is no anomaly) ...
-_ANOM_CHROMA = 10.0
-_ANOM_BRIGHTER = 30.0
-#: ... or (the ``panom_`` features) road probability below this.
-_ANOM_P = 0.35
-#: A row across the road is obstructed over its full width when at least this share of its core
-#: samples is anomalous (a car leaves a lane free; debris, water and fallen trees span the road).
-_FULL_ROW = 6.0 / 7.0
-
 FEATURE_NAMES: tuple[str, ...] = (
     "p_mean", "p_min", "p_q10", "p_obstructed_frac", "p_obstructed_run", "p_px_road_frac",
     "L_mean", "L_std", "a_std", "b_std", "col_L_lo", "col_L_hi",
@@ -70,9 +60,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "panom_row_max", "panom_full_run", "panom_free_lane_frac", "road_vis_frac", "road_vis_row_min",
     "sanom_frac", "sanom_row_max", "sanom_full_run", "sanom_free_lane_frac",
 )
-#: Shadowed samples of a road this many or more in a frame: their own colour is the reference of
-#: shadowed samples (the ``sanom_`` features); fewer, the sunlit colour is.
-_MIN_SHADOW_REF = 40
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +183,8 @@ class StretchGrid:
             self.grid[i] = self._grid(s)
             self.centre[i] = self.grid[i, ALONG // 2, ACROSS // 2]
             self.radius_px[i] = float(np.hypot(*(self.grid[i].reshape(-1, 2) - self.centre[i]).T).max())
+        #: per stretch, the other roads whose corridor covers some of its core samples (and which)
+        self.junctions = junction_samples(self.stretches, self.grid[:, :, _CORE], self.res_m_px)
 
     def _grid(self, s: Stretch) -> npt.NDArray[np.float64]:
         pts, arc = s.pts_px, _arclen(s.pts_px)
@@ -311,17 +301,6 @@ def _best_shift(prob: npt.NDArray[np.float32], h_g2i: npt.NDArray[np.float64], g
     return (float(best[0]), float(best[1]))
 
 
-def _longest_run(flags: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
-    """Longest run of True along the last axis, as a share of its length."""
-    n = flags.shape[-1]
-    run = np.zeros(flags.shape[:-1], np.int64)
-    best = np.zeros(flags.shape[:-1], np.int64)
-    for k in range(n):
-        run = np.where(flags[..., k], run + 1, 0)
-        best = np.maximum(best, run)
-    return best / n
-
-
 def frame_features(image_bgr: npt.NDArray[np.uint8], prob: npt.NDArray[np.float32], h_g2i: npt.ArrayLike,
                    grid: StretchGrid, *, max_shift_m: float = 2.5, border_px: int = 6,
                    shift0_px: tuple[float, float] = (0.0, 0.0)) -> FrameEvidence:
@@ -371,7 +350,7 @@ def frame_features(image_bgr: npt.NDArray[np.uint8], prob: npt.NDArray[np.float3
     gmag = gmag.reshape(n, ALONG, ACROSS)
     scale = abs(np.linalg.det(hm[:2, :2])) ** 0.5
     feats = _features(lab, p, gmag, grid.road[ids], grid.width_m[ids], scale / grid.res_m_px,
-                      _project(hm, grid.centre[ids]), (w, h))
+                      _project(hm, grid.centre[ids]), (w, h), [grid.junctions[i] for i in ids])
     centre_dist = feats[:, FEATURE_NAMES.index("centre_dist")]
     sharp = np.clip(feats[:, FEATURE_NAMES.index("px_per_m")] / 4.0, 0.25, 1.0)
     quality = np.clip(1.2 - centre_dist, 0.2, 1.0) * sharp
@@ -396,7 +375,8 @@ def _vegetation(L: npt.NDArray[np.float32], a: npt.NDArray[np.float32], b: npt.N
 
 def _features(lab: npt.NDArray[np.float32], p: npt.NDArray[np.float32], gmag: npt.NDArray[np.float32],
               roads: npt.NDArray[np.int64], width_m: npt.NDArray[np.float64], px_per_m: float,
-              centre_uv: npt.NDArray[np.float64], size_wh: tuple[int, int]) -> npt.NDArray[np.float32]:
+              centre_uv: npt.NDArray[np.float64], size_wh: tuple[int, int],
+              junctions: Sequence[tuple]) -> npt.NDArray[np.float32]:
     n = lab.shape[0]
     core_lab, core_p = lab[:, :, _CORE], p[:, :, _CORE]
     col_p = core_p.mean(-1)  # (n, A)
@@ -408,9 +388,10 @@ def _features(lab: npt.NDArray[np.float32], p: npt.NDArray[np.float32], gmag: np
     # the road's own colour in this frame: median over the core of every visible stretch of the same road
     ref = np.zeros((n, 3), np.float32)
     flat = core_lab.reshape(n, -1, 3)
+    refs: dict[int, npt.NDArray[np.float32]] = {}
     for r in np.unique(roads):
         sel = roads == r
-        ref[sel] = np.median(flat[sel].reshape(-1, 3), axis=0)
+        ref[sel] = refs[int(r)] = np.median(flat[sel].reshape(-1, 3), axis=0)
     dist = np.linalg.norm(col_lab - ref[:, None, :], axis=-1)  # (n, A)
     differs = dist > _COLOUR_DIFF
     verge_lab, verge_p = lab[:, :, _VERGE], p[:, :, _VERGE]
@@ -440,52 +421,7 @@ def _features(lab: npt.NDArray[np.float32], p: npt.NDArray[np.float32], gmag: np
         L.mean((1, 2)) - ref[:, 0], green.mean((1, 2)) - (128.0 - ref[:, 1]), blue.mean((1, 2)) - (128.0 - ref[:, 2]),
         green.mean(2).max(1) - (128.0 - ref[:, 1]),
         shadow_frac,
-        *_lanes(core_lab, core_p, ref),
-        *_shaded_anomalies(core_lab, roads, lit),
+        *lane_features(core_lab, core_p, ref, refs, junctions),
+        *shaded_anomalies(core_lab, roads, lit, junctions),
     ]
     return np.column_stack(cols).astype(np.float32)
-
-
-def _free_columns(anom: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
-    """Widest band of adjacent core columns (share of the core) with at most one anomalous row."""
-    clean = anom.sum(1) <= 1  # (n, C)
-    return _longest_run(clean)
-
-
-def _lanes(core_lab: npt.NDArray[np.float32], core_p: npt.NDArray[np.float32],
-           ref: npt.NDArray[np.float32]) -> list[npt.NDArray[np.float64]]:
-    """Where across the road the anomalies lie: a parked car fills part of the width and leaves a lane
-    free along the whole stretch; debris, water and a fallen tree fill whole rows. Also how much of
-    the road's own surface shows at all (under a canopy, in the gaps between crowns)."""
-    L, a, b = core_lab[..., 0], core_lab[..., 1], core_lab[..., 2]
-    chroma = np.hypot(a - ref[:, None, None, 1], b - ref[:, None, None, 2])
-    anom = (chroma > _ANOM_CHROMA) | (L > ref[:, None, None, 0] + _ANOM_BRIGHTER)
-    panom = anom | (core_p < _ANOM_P)
-    row, prow = anom.mean(2), panom.mean(2)  # (n, A)
-    road = ~anom & (L >= SHADOW_RATIO * ref[:, None, None, 0])  # the road's surface, lit
-    return [anom.mean((1, 2)), row.max(1), _longest_run(row >= _FULL_ROW), _free_columns(anom),
-            prow.max(1), _longest_run(prow >= _FULL_ROW), _free_columns(panom),
-            road.mean((1, 2)), road.mean(2).min(1)]
-
-
-def _shaded_anomalies(core_lab: npt.NDArray[np.float32], roads: npt.NDArray[np.int64],
-                      lit: npt.NDArray[np.float32]) -> list[npt.NDArray[np.float64]]:
-    """The anomaly features against the road's colour *in the same light*: shadow shifts a road's
-    chroma (skylight is blue), so against the sunlit colour a shaded road reads as anomalous. A
-    sample in shadow is compared with the median of the road's shadowed samples in this frame,
-    a sunlit one with the median of its sunlit ones."""
-    n = core_lab.shape[0]
-    L = core_lab[..., 0]
-    shaded = L < SHADOW_RATIO * lit[:, None, None]
-    ref_lit = np.zeros((n, 3), np.float32)
-    ref_sh = np.zeros((n, 3), np.float32)
-    for r in np.unique(roads):
-        sel = roads == r
-        flat, sh = core_lab[sel].reshape(-1, 3), shaded[sel].reshape(-1)
-        ref_lit[sel] = np.median(flat[~sh], axis=0) if (~sh).any() else np.median(flat, axis=0)
-        ref_sh[sel] = np.median(flat[sh], axis=0) if sh.sum() >= _MIN_SHADOW_REF else ref_lit[sel][0]
-    ref = np.where(shaded[..., None], ref_sh[:, None, None, :], ref_lit[:, None, None, :])  # (n, A, C, 3)
-    chroma = np.hypot(core_lab[..., 1] - ref[..., 1], core_lab[..., 2] - ref[..., 2])
-    anom = (chroma > _ANOM_CHROMA) | (L > ref[..., 0] + _ANOM_BRIGHTER)
-    row = anom.mean(2)
-    return [anom.mean((1, 2)), row.max(1), _longest_run(row >= _FULL_ROW), _free_columns(anom)]
