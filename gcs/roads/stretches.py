@@ -27,7 +27,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from gcs.roads.anomalies import SHADOW_RATIO, lane_features, longest_run as _longest_run, shaded_anomalies
+from gcs.roads.anomalies import SHADOW_RATIO, lane_features, shaded_anomalies
+from gcs.roads.anomalies import longest_run as _longest_run
 from gcs.roads.junctions import junction_samples
 
 __all__ = ["ACROSS", "ALONG", "FEATURE_NAMES", "FrameEvidence", "Stretch", "StretchGrid", "cut_stretches",
@@ -60,7 +61,6 @@ FEATURE_NAMES: tuple[str, ...] = (
     "panom_row_max", "panom_full_run", "panom_free_lane_frac", "road_vis_frac", "road_vis_row_min",
     "sanom_frac", "sanom_row_max", "sanom_full_run", "sanom_free_lane_frac",
 )
-
 
 
 @dataclasses.dataclass(frozen=True)

@@ -174,10 +174,10 @@ def _starts_nearby(drivable: npt.NDArray[np.bool_], labels: npt.NDArray[np.int32
                    nearest: tuple[int, int], max_px: float) -> list[tuple[tuple[int, int], int]]:
     """The other components with a pixel within ``max_px`` of ``start``: (their nearest pixel, label), nearest first."""
     h, w = drivable.shape
-    r = int(math.ceil(max_px)) + 1
+    r = math.ceil(max_px) + 1
     x, y = float(start[0]), float(start[1])
-    x0, x1 = max(0, int(math.floor(x)) - r), min(w, int(math.ceil(x)) + r + 1)
-    y0, y1 = max(0, int(math.floor(y)) - r), min(h, int(math.ceil(y)) + r + 1)
+    x0, x1 = max(0, math.floor(x) - r), min(w, math.ceil(x) + r + 1)
+    y0, y1 = max(0, math.floor(y) - r), min(h, math.ceil(y) + r + 1)
     ys, xs = np.nonzero(drivable[y0:y1, x0:x1])
     xs, ys = xs + x0, ys + y0
     d2 = (xs - x) ** 2 + (ys - y) ** 2
