@@ -146,6 +146,9 @@ class PassabilityParams:
         at this or more (0: never): a short stretch of canopy shade on a clear road. On 81 replayed
         demo worlds the lone pieces so seen were all truly passable; the fallen trees in shadow
         among the lone pieces had a view at P 0.6 or more.
+    shaded_overlap_veto : bool
+        A first-layer piece is not passable while a staggered piece over it stays unknown, seen by
+        two or more frames, all in deep shadow, none voting passable (a fallen tree's dark middle).
     """
 
     stretch_m: float = 8.0
@@ -175,6 +178,7 @@ class PassabilityParams:
     hidden_veto: bool = True
     pass_block_ratio: float = 1.5
     bridge_sure_p: float = 0.15
+    shaded_overlap_veto: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -394,9 +398,23 @@ class PassabilityMap:
         codes = np.where(blocked, -1, np.where(passable, 1, 0)).astype(np.int8)
         if p.bridge_min_frames:
             codes = self._bridge(codes)
+        if p.shaded_overlap_veto:
+            codes = self._shaded_overlap_veto(codes)
         for i, c in self.overrides.items():
             codes[i] = c
         return codes
+
+    def _shaded_overlap_veto(self, codes: npt.NDArray[np.int8]) -> npt.NDArray[np.int8]:
+        """A first-layer piece is not passable while a staggered piece over it stays unknown, seen by
+        two frames or more, every one of them in deep shadow and none voting passable: the middle of
+        a fallen tree in shade (its crown dark across the road; the pieces either side of it had lit
+        views of the road and were passable, and a demo rover drove through it, seed 5004)."""
+        out = codes.copy()
+        for i, js in self._overlaps.items():
+            if codes[i] == 1 and any(codes[j] == 0 and self.frames[j] >= 2 and self.shaded[j] == self.frames[j]
+                                     and self.pass_votes[j] == 0 for j in js):
+                out[i] = 0
+        return out
 
     def _bridge(self, codes: npt.NDArray[np.int8]) -> npt.NDArray[np.int8]:
         """A single unknown piece between two passable pieces of its road, seen by enough frames and
