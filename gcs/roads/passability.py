@@ -147,8 +147,8 @@ class PassabilityParams:
         demo worlds the lone pieces so seen were all truly passable; the fallen trees in shadow
         among the lone pieces had a view at P 0.6 or more.
     shaded_overlap_veto : bool
-        A first-layer piece is not passable while a staggered piece over it stays unknown, seen by
-        two or more frames, all in deep shadow, none voting passable (a fallen tree's dark middle).
+        A first-layer piece is not passable while a staggered piece over it had a hidden view the
+        model called blocked (``hidden_veto`` across the layers: a fallen tree's dark middle).
     """
 
     stretch_m: float = 8.0
@@ -334,14 +334,14 @@ class PassabilityMap:
         return codes
 
     def _shaded_overlap_veto(self, codes: npt.NDArray[np.int8]) -> npt.NDArray[np.int8]:
-        """A first-layer piece is not passable while a staggered piece over it stays unknown, seen by
-        two frames or more, every one of them in deep shadow and none voting passable: the middle of
-        a fallen tree in shade (its crown dark across the road; the pieces either side of it had lit
-        views of the road and were passable, and a demo rover drove through it, seed 5004)."""
+        """A first-layer piece is not passable while a staggered piece over it had a hidden view (dark
+        vegetation on the road, which casts no vote) that the model called blocked: the middle of a
+        fallen tree in shade. The pieces either side of it had lit views of the road and were
+        passable, and a demo rover drove through it (seed 5004); the piece over the tree's middle
+        had four hidden views, each at P(blocked) 1.0 (``hidden_veto`` for the piece itself)."""
         out = codes.copy()
         for i, js in self._overlaps.items():
-            if codes[i] == 1 and any(codes[j] == 0 and self.frames[j] >= 2 and self.shaded[j] == self.frames[j]
-                                     and self.pass_votes[j] == 0 for j in js):
+            if codes[i] == 1 and any(self.hidden_block[j] > 0 for j in js):
                 out[i] = 0
         return out
 

@@ -464,23 +464,24 @@ def test_the_packaged_stretch_classifier_loads_and_scores_a_clear_road_and_debri
     assert np.delete(p_tree, k).max() < 0.05
 
 
-def test_a_piece_is_not_passable_under_a_shaded_staggered_piece_nobody_could_call_clear() -> None:
+def test_a_piece_is_not_passable_under_a_staggered_piece_hidden_and_called_blocked() -> None:
     """The pieces either side of a fallen tree in shade had lit views of the road; the staggered piece
-    over its middle was in deep shadow in every view and never voted passable."""
-    def views(shaded: bool) -> PassabilityMap:
+    over its middle was dark vegetation (a hidden view: no vote) that the model called blocked."""
+    def views(p_mid: float) -> PassabilityMap:
         pm = _map()
         for _ in range(3):
             pm._fuse(*_evidence([1, 2], [0.02, 0.02]))
         mid = next(s.id for s in pm.stretches if s.layer == 1 and s.seq == 1)  # over pieces 1 and 2
         for _ in range(3):
-            ev, p = _evidence([mid], [0.3])
-            ev.features[0, FEATURE_NAMES.index("shadow_frac")] = 0.8 if shaded else 0.1
+            ev, p = _evidence([mid], [p_mid])
+            ev.features[0, FEATURE_NAMES.index("shadow_frac")] = 0.9
+            ev.features[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
             pm._fuse(ev, p)
-        assert pm.state_codes()[mid] == 0
+        assert pm.state_codes()[mid] == 0  # hidden views cast no vote
         return pm
 
-    assert [s.state for s in views(shaded=True).states()][1:3] == [UNKNOWN, UNKNOWN]
-    assert [s.state for s in views(shaded=False).states()][1:3] == [PASSABLE, PASSABLE]
-    pm = views(shaded=True)
+    assert [s.state for s in views(0.95).states()][1:3] == [UNKNOWN, UNKNOWN]
+    assert [s.state for s in views(0.1).states()][1:3] == [PASSABLE, PASSABLE]  # canopy shade over a clear road
+    pm = views(0.95)
     pm.params = dataclasses.replace(pm.params, shaded_overlap_veto=False)
     assert [s.state for s in pm.states()][1:3] == [PASSABLE, PASSABLE]
