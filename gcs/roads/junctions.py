@@ -35,8 +35,7 @@ def junction_samples(stretches: Sequence[Any], core_px: npt.NDArray[np.float64],
     its core samples ``core_px`` (n, ALONG, CORE_ACROSS, 2), with the mask of those samples."""
     import shapely
 
-    n = len(stretches)
-    out: Junctions = [()] * n
+    out: Junctions = [()] * len(stretches)
     roads: dict[int, list[Any]] = {}
     for s in stretches:
         if s.layer == 0:
@@ -49,12 +48,11 @@ def junction_samples(stretches: Sequence[Any], core_px: npt.NDArray[np.float64],
     tree = shapely.STRtree(geoms)
     lines = [shapely.LineString(s.pts_px) for s in stretches]
     for i, s in enumerate(stretches):
-        cand = tree.query(lines[i], predicate="dwithin", distance=float(reach_px.max()))
+        cand = [k for k in tree.query(lines[i], predicate="dwithin", distance=float(reach_px.max()))
+                if ids[k] != int(s.road)]
+        pts = shapely.points(core_px[i].reshape(-1, 2)) if cand else None
         found = []
         for k in cand:
-            if ids[k] == int(s.road):
-                continue
-            pts = shapely.points(core_px[i].reshape(-1, 2))
             near = (shapely.distance(geoms[k], pts) <= reach_px[k]).reshape(core_px.shape[1:3])
             if near.any():
                 found.append((ids[k], near))

@@ -146,7 +146,7 @@ class PassabilityParams:
         at this or more (0: never): a short stretch of canopy shade on a clear road. On 81 replayed
         demo worlds the lone pieces so seen were all truly passable; the fallen trees in shadow
         among the lone pieces had a view at P 0.6 or more.
-    shaded_overlap_veto : bool
+    hidden_overlap_veto : bool
         A first-layer piece is not passable while a staggered piece over it had a hidden view the
         model called blocked (``hidden_veto`` across the layers: a fallen tree's dark middle).
     """
@@ -178,7 +178,7 @@ class PassabilityParams:
     hidden_veto: bool = True
     pass_block_ratio: float = 1.5
     bridge_sure_p: float = 0.15
-    shaded_overlap_veto: bool = True
+    hidden_overlap_veto: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -327,13 +327,13 @@ class PassabilityMap:
         codes = np.where(blocked, -1, np.where(passable, 1, 0)).astype(np.int8)
         if p.bridge_min_frames:
             codes = self._bridge(codes)
-        if p.shaded_overlap_veto:
-            codes = self._shaded_overlap_veto(codes)
+        if p.hidden_overlap_veto:
+            codes = self._hidden_overlap_veto(codes)
         for i, c in self.overrides.items():
             codes[i] = c
         return codes
 
-    def _shaded_overlap_veto(self, codes: npt.NDArray[np.int8]) -> npt.NDArray[np.int8]:
+    def _hidden_overlap_veto(self, codes: npt.NDArray[np.int8]) -> npt.NDArray[np.int8]:
         """A first-layer piece is not passable while a staggered piece over it had a hidden view (dark
         vegetation on the road, which casts no vote) that the model called blocked: the middle of a
         fallen tree in shade. The pieces either side of it had lit views of the road and were

@@ -30,7 +30,14 @@ import numpy.typing as npt
 
 from gcs.routing.astar import GridParams, plan_grid
 from gcs.routing.collision import segments_free
-from gcs.routing.grid import as_road_mask, components, drivable_mask, snap_to_road, touches_unknown
+from gcs.routing.grid import (
+    as_road_mask,
+    components,
+    drivable_mask,
+    pixels_within,
+    snap_to_road,
+    touches_unknown,
+)
 from gcs.routing.result import PlanResult, PlanStatus
 from gcs.routing.rrt import RrtParams, ThesisRrtParams, plan_rrt, plan_thesis_rrt
 
@@ -173,16 +180,7 @@ def _frontier_target(s: tuple[int, int], comp: int, goal: tuple[float, float], e
 def _starts_nearby(drivable: npt.NDArray[np.bool_], labels: npt.NDArray[np.int32], start: tuple[float, float],
                    nearest: tuple[int, int], max_px: float) -> list[tuple[tuple[int, int], int]]:
     """The other components with a pixel within ``max_px`` of ``start``: (their nearest pixel, label), nearest first."""
-    h, w = drivable.shape
-    r = math.ceil(max_px) + 1
-    x, y = float(start[0]), float(start[1])
-    x0, x1 = max(0, math.floor(x) - r), min(w, math.ceil(x) + r + 1)
-    y0, y1 = max(0, math.floor(y) - r), min(h, math.ceil(y) + r + 1)
-    ys, xs = np.nonzero(drivable[y0:y1, x0:x1])
-    xs, ys = xs + x0, ys + y0
-    d2 = (xs - x) ** 2 + (ys - y) ** 2
-    near = d2 <= max_px * max_px
-    xs, ys, d2 = xs[near], ys[near], d2[near]
+    xs, ys, d2 = pixels_within(drivable, start, max_px)
     order = np.argsort(d2, kind="stable")
     lab = labels[ys[order], xs[order]]
     comps, first = np.unique(lab, return_index=True)  # each component's nearest pixel

@@ -96,24 +96,34 @@ def snap_to_road(
 
     Returns ``None`` when there is none. ``xy`` may lie outside the raster.
     """
+    xs, ys, d2 = pixels_within(mask, xy, max_px, labels=labels, label=label)
+    if len(xs) == 0:
+        return None
+    i = int(np.argmin(d2))
+    return int(xs[i]), int(ys[i])
+
+
+def pixels_within(mask: npt.NDArray[np.bool_], xy: tuple[float, float], max_px: float, *,
+                  labels: npt.NDArray[np.int32] | None = None, label: int | None = None
+                  ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]]:
+    """The set pixels of ``mask`` (optionally of component ``label``) within ``max_px`` of ``xy``:
+    ``(xs, ys, squared distances)``; only the window around ``xy`` is read."""
     h, w = mask.shape
     x, y = float(xy[0]), float(xy[1])
     r = int(np.ceil(max_px)) + 1
     x0, x1 = max(0, int(np.floor(x)) - r), min(w, int(np.ceil(x)) + r + 1)
     y0, y1 = max(0, int(np.floor(y)) - r), min(h, int(np.ceil(y)) + r + 1)
     if x0 >= x1 or y0 >= y1:
-        return None
+        empty = np.zeros(0, np.intp)
+        return empty, empty, np.zeros(0)
     win = mask[y0:y1, x0:x1]
     if labels is not None and label is not None:
         win = win & (labels[y0:y1, x0:x1] == label)
     ys, xs = np.nonzero(win)
-    if len(xs) == 0:
-        return None
-    d2 = (xs + x0 - x) ** 2 + (ys + y0 - y) ** 2
-    i = int(np.argmin(d2))
-    if d2[i] > max_px**2:
-        return None
-    return int(xs[i] + x0), int(ys[i] + y0)
+    xs, ys = xs + x0, ys + y0
+    d2 = (xs - x) ** 2 + (ys - y) ** 2
+    near = d2 <= max_px**2
+    return xs[near], ys[near], d2[near]
 
 
 def touches_unknown(road: npt.NDArray[np.bool_], known: npt.NDArray[np.bool_] | None) -> npt.NDArray[np.bool_]:

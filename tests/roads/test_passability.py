@@ -483,5 +483,5 @@ def test_a_piece_is_not_passable_under_a_staggered_piece_hidden_and_called_block
     assert [s.state for s in views(0.95).states()][1:3] == [UNKNOWN, UNKNOWN]
     assert [s.state for s in views(0.1).states()][1:3] == [PASSABLE, PASSABLE]  # canopy shade over a clear road
     pm = views(0.95)
-    pm.params = dataclasses.replace(pm.params, shaded_overlap_veto=False)
+    pm.params = dataclasses.replace(pm.params, hidden_overlap_veto=False)
     assert [s.state for s in pm.states()][1:3] == [PASSABLE, PASSABLE]
