@@ -149,6 +149,16 @@ class PassabilityParams:
     hidden_overlap_veto : bool
         A first-layer piece is not passable while a staggered piece over it had a hidden view the
         model called blocked (``hidden_veto`` across the layers: a fallen tree's dark middle).
+    bridge_cover_frames : int
+        A single unknown piece between two passable pieces of its road is also passable, whatever
+        its highest view, when both staggered pieces over it (each holding one of its halves) are
+        passable, at least this many lit frames saw it, none voted blocked and the fused evidence
+        leans passable (0: never): a driveway of another colour touching a track made one view
+        lean blocked (P 0.69) of fourteen, and the piece cut the only route (seed 5407).
+    bridge_cover_max_p : float
+        ... or, for such a covered piece seen mostly in shadow, at least ``bridge_cover_frames``
+        frames in all and no view at this P(blocked) or more (0: never): a track under tree crowns
+        seen twenty times at P 0.03-0.16 (seed 5206).
     """
 
     stretch_m: float = 8.0
@@ -179,6 +189,8 @@ class PassabilityParams:
     pass_block_ratio: float = 1.5
     bridge_sure_p: float = 0.15
     hidden_overlap_veto: bool = True
+    bridge_cover_frames: int = 6
+    bridge_cover_max_p: float = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -355,9 +367,19 @@ class PassabilityMap:
                 continue
             lit = (self.frames[i] - self.shaded[i] >= need and self.logodds[i] <= 0
                    and self.p_max[i] < self.params.bridge_max_p)
-            if lit or (self.frames[i] >= need and self.p_max[i] < sure):
+            if lit or (self.frames[i] >= need and self.p_max[i] < sure) or self._covered(codes, i):
                 out[i] = 1
         return out
+
+    def _covered(self, codes: npt.NDArray[np.int8], i: int) -> bool:
+        """Both staggered pieces over first-layer piece ``i`` are passable and it had enough lit,
+        unanimous views leaning passable (``bridge_cover_frames``)."""
+        need, js = self.params.bridge_cover_frames, self._overlaps.get(i, [])
+        if not (need and len(js) == 2 and all(codes[j] == 1 for j in js) and self.logodds[i] <= 0
+                and self.hidden_block[i] == 0 and all(self.hidden_block[j] == 0 for j in js)):
+            return False
+        lit = self.frames[i] - self.shaded[i] >= need
+        return bool(lit or (self.frames[i] >= need and self.p_max[i] < self.params.bridge_cover_max_p))
 
     def set_override(self, stretch_id: int, state: str | None) -> None:
         """An operator's verdict on a (first-layer) stretch: "passable", "blocked", "unknown", or

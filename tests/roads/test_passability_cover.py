@@ -1,0 +1,63 @@
+"""The covered bridge: a lone undecided piece whose two staggered halves are both passable."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from gcs.roads.passability import PASSABLE, UNKNOWN, PassabilityMap, PassabilityParams
+from gcs.roads.stretches import FEATURE_NAMES, FrameEvidence
+
+RES = 0.1  # m per global pixel
+
+
+def _map(**params) -> PassabilityMap:
+    lines = [(np.array([[20.0, 100.0], [420.0, 100.0]]), 6.0)]  # 40 m: five 8 m pieces, four staggered
+    return PassabilityMap(lines, RES, dataclasses.replace(PassabilityParams(), **params), model=False)
+
+
+def _staggered(pm: PassabilityMap, seq: int) -> int:
+    return next(s.id for s in pm.stretches if s.layer == 1 and s.seq == seq)
+
+
+def _view(pm: PassabilityMap, p_mid: float, p_halves: tuple[float, float], shaded: bool) -> None:
+    """One frame: pieces 0, 1, 3, 4 clear, piece 2 at ``p_mid``, the staggered pieces over piece 2
+    (seq 1 and 2, each holding one of its halves) at ``p_halves``."""
+    ids = np.array([0, 1, 2, 3, 4, _staggered(pm, 1), _staggered(pm, 2)])
+    feats = np.zeros((len(ids), len(FEATURE_NAMES)), np.float32)
+    feats[:, FEATURE_NAMES.index("L_std")] = 12.0  # imagery: texture and sensor noise
+    feats[:, FEATURE_NAMES.index("grad_mean")] = 20.0
+    if shaded:
+        feats[2, FEATURE_NAMES.index("shadow_frac")] = 0.9  # deep shade over a canopy's green: no vote
+        feats[2, FEATURE_NAMES.index("green_px_frac")] = 0.5
+    p = np.array([0.02, 0.02, p_mid, 0.02, 0.02, *p_halves])
+    pm._fuse(FrameEvidence(ids, feats, np.ones(len(ids))), p)
+
+
+def _mid(p_mids, halves=(0.02, 0.02), shaded=False, **params) -> str:
+    pm = _map(**params)
+    for p in p_mids:
+        _view(pm, p, halves, shaded)
+    return pm.states()[2].state
+
+
+LIT = [0.45, 0.69, 0.4, 0.45, 0.5, 0.4]  # one view leans blocked (a driveway's paving), none votes
+SHADE = [0.05, 0.1, 0.2, 0.08, 0.05, 0.06]  # under tree crowns: sure, but one view above bridge_sure_p
+
+
+def test_a_lone_lit_piece_under_two_passable_halves_is_passable_despite_one_doubtful_view() -> None:
+    assert _mid(LIT) == PASSABLE
+    assert _mid(LIT, bridge_cover_frames=0) == UNKNOWN  # the older bridge alone: one view over 0.5
+    assert _mid(LIT[:5]) == UNKNOWN  # five frames are too few
+    assert _mid(LIT, halves=(0.02, 0.45)) == UNKNOWN  # one half undecided
+    assert _mid(LIT[:-1] + [0.8]) == UNKNOWN  # one view voted blocked
+    assert _mid([0.69, 0.69, 0.6, 0.6, 0.5, 0.5]) == UNKNOWN  # the evidence leans blocked
+
+
+def test_a_lone_shaded_piece_under_two_passable_halves_is_passable_only_when_no_view_doubts_it() -> None:
+    assert _mid(SHADE, shaded=True) == PASSABLE
+    assert _mid(SHADE, shaded=True, bridge_cover_frames=0) == UNKNOWN
+    assert _mid(SHADE[:-1] + [0.35], shaded=True) == UNKNOWN  # a fallen tree in shade leans blocked somewhere
+    assert _mid(LIT, shaded=True) == UNKNOWN  # in shade, a view at 0.69 is not outweighed
+    assert _mid(SHADE, halves=(0.02, 0.45), shaded=True) == UNKNOWN
