@@ -149,16 +149,15 @@ class PassabilityParams:
     hidden_overlap_veto : bool
         A first-layer piece is not passable while a staggered piece over it had a hidden view the
         model called blocked (``hidden_veto`` across the layers: a fallen tree's dark middle).
-    bridge_cover_frames : int
-        A single unknown piece between two passable pieces of its road is also passable, whatever
-        its highest view, when both staggered pieces over it (each holding one of its halves) are
-        passable, at least this many lit frames saw it, none voted blocked and the fused evidence
-        leans passable (0: never): a driveway of another colour touching a track made one view
-        lean blocked (P 0.69) of fourteen, and the piece cut the only route (seed 5407).
-    bridge_cover_max_p : float
-        ... or, for such a covered piece seen mostly in shadow, at least ``bridge_cover_frames``
-        frames in all and no view at this P(blocked) or more (0: never): a track under tree crowns
-        seen twenty times at P 0.03-0.16 (seed 5206).
+    bridge_cover_frames, bridge_cover_max_p : int, float
+        A single unknown piece between two passable pieces of its road is also passable when both
+        staggered pieces over it (each holding one of its halves) are passable, at least
+        ``bridge_cover_frames`` frames saw it, no view of it, lit or in shadow, reached
+        ``bridge_cover_max_p``, none of it or of them was a hidden view called blocked, and the
+        fused evidence leans passable (0 frames: never). A blockage in the piece lies in one of its
+        halves; one piece each cut the only route of three sweep worlds: grey driveways touching a
+        track (one view of fourteen at P 0.69, seed 5407), a track under tree crowns (twenty views
+        at P 0.03-0.16, seed 5206), a junction in tree shadow (P 0.01-0.75, seed 5501).
     """
 
     stretch_m: float = 8.0
@@ -190,7 +189,7 @@ class PassabilityParams:
     bridge_sure_p: float = 0.15
     hidden_overlap_veto: bool = True
     bridge_cover_frames: int = 6
-    bridge_cover_max_p: float = 0.3
+    bridge_cover_max_p: float = 0.75
 
 
 @dataclasses.dataclass(frozen=True)
@@ -372,14 +371,13 @@ class PassabilityMap:
         return out
 
     def _covered(self, codes: npt.NDArray[np.int8], i: int) -> bool:
-        """Both staggered pieces over first-layer piece ``i`` are passable and it had enough lit,
-        unanimous views leaning passable (``bridge_cover_frames``)."""
-        need, js = self.params.bridge_cover_frames, self._overlaps.get(i, [])
-        if not (need and len(js) == 2 and all(codes[j] == 1 for j in js) and self.logodds[i] <= 0
-                and self.hidden_block[i] == 0 and all(self.hidden_block[j] == 0 for j in js)):
-            return False
-        lit = self.frames[i] - self.shaded[i] >= need
-        return bool(lit or (self.frames[i] >= need and self.p_max[i] < self.params.bridge_cover_max_p))
+        """Both staggered pieces over first-layer piece ``i`` are passable and its own views lean
+        passable, none of them sure of a blockage (``bridge_cover_frames``, ``bridge_cover_max_p``)."""
+        p, js = self.params, self._overlaps.get(i, [])
+        return bool(p.bridge_cover_frames and len(js) == 2 and all(codes[j] == 1 for j in js)
+                    and self.frames[i] >= p.bridge_cover_frames and self.p_max[i] < p.bridge_cover_max_p
+                    and self.logodds[i] <= 0 and self.hidden_block[i] == 0
+                    and all(self.hidden_block[j] == 0 for j in js))
 
     def set_override(self, stretch_id: int, state: str | None) -> None:
         """An operator's verdict on a (first-layer) stretch: "passable", "blocked", "unknown", or

@@ -21,7 +21,7 @@ def _staggered(pm: PassabilityMap, seq: int) -> int:
     return next(s.id for s in pm.stretches if s.layer == 1 and s.seq == seq)
 
 
-def _view(pm: PassabilityMap, p_mid: float, p_halves: tuple[float, float], shaded: bool) -> None:
+def _view(pm: PassabilityMap, p_mid: float, p_halves: tuple[float, float], shaded: bool, green: float) -> None:
     """One frame: pieces 0, 1, 3, 4 clear, piece 2 at ``p_mid``, the staggered pieces over piece 2
     (seq 1 and 2, each holding one of its halves) at ``p_halves``."""
     ids = np.array([0, 1, 2, 3, 4, _staggered(pm, 1), _staggered(pm, 2)])
@@ -29,16 +29,16 @@ def _view(pm: PassabilityMap, p_mid: float, p_halves: tuple[float, float], shade
     feats[:, FEATURE_NAMES.index("L_std")] = 12.0  # imagery: texture and sensor noise
     feats[:, FEATURE_NAMES.index("grad_mean")] = 20.0
     if shaded:
-        feats[2, FEATURE_NAMES.index("shadow_frac")] = 0.9  # deep shade over a canopy's green: no vote
-        feats[2, FEATURE_NAMES.index("green_px_frac")] = 0.5
+        feats[2, FEATURE_NAMES.index("shadow_frac")] = 0.9  # deep shade: no vote
+        feats[2, FEATURE_NAMES.index("green_px_frac")] = green
     p = np.array([0.02, 0.02, p_mid, 0.02, 0.02, *p_halves])
     pm._fuse(FrameEvidence(ids, feats, np.ones(len(ids))), p)
 
 
-def _mid(p_mids, halves=(0.02, 0.02), shaded=False, **params) -> str:
+def _mid(p_mids, halves=(0.02, 0.02), shaded=False, green=0.5, **params) -> str:
     pm = _map(**params)
     for p in p_mids:
-        _view(pm, p, halves, shaded)
+        _view(pm, p, halves, shaded, green)
     return pm.states()[2].state
 
 
@@ -55,9 +55,15 @@ def test_a_lone_lit_piece_under_two_passable_halves_is_passable_despite_one_doub
     assert _mid([0.69, 0.69, 0.6, 0.6, 0.5, 0.5]) == UNKNOWN  # the evidence leans blocked
 
 
-def test_a_lone_shaded_piece_under_two_passable_halves_is_passable_only_when_no_view_doubts_it() -> None:
+def test_a_lone_shaded_piece_under_two_passable_halves_is_passable_only_when_no_view_is_sure_of_a_blockage() -> None:
     assert _mid(SHADE, shaded=True) == PASSABLE
-    assert _mid(SHADE, shaded=True, bridge_cover_frames=0) == UNKNOWN
-    assert _mid(SHADE[:-1] + [0.35], shaded=True) == UNKNOWN  # a fallen tree in shade leans blocked somewhere
-    assert _mid(LIT, shaded=True) == UNKNOWN  # in shade, a view at 0.69 is not outweighed
+    assert _mid(SHADE, shaded=True, bridge_cover_frames=0) == UNKNOWN  # the older bridge: one view at 0.2
+    # in shade a view casts no vote and its blocked evidence is dropped: a sure one still stops it,
+    # over bare ground (under a canopy's green it is a hidden view called blocked: the veto's case)
+    bare = [0.3, 0.4, 0.35, 0.3, 0.4]  # unsure views in the shade of a building: no votes
+    assert _mid(bare + [0.6], shaded=True, green=0.0) == PASSABLE
+    assert _mid(bare + [0.6], shaded=True, green=0.0, bridge_cover_frames=0) == UNKNOWN
+    assert _mid(bare + [0.9], shaded=True, green=0.0) == UNKNOWN
+    assert _mid(bare + [0.9], shaded=True, green=0.0, bridge_cover_max_p=1.0) == PASSABLE
+    assert _mid(SHADE[:-1] + [0.9], shaded=True, bridge_cover_max_p=1.0) == UNKNOWN
     assert _mid(SHADE, halves=(0.02, 0.45), shaded=True) == UNKNOWN
