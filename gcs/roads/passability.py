@@ -134,6 +134,12 @@ class PassabilityParams:
         track is dark and green too, and a demo rover drove through one that three lit views of
         its round crown had called passable (seed 3702). Replayed on 15 demo worlds: those two
         stretches unknown, one truly passable stretch less resolved.
+    hidden_outvote : float
+        ... unless at least this many times more views called it passable than there were such
+        hidden views (0: never): one misplaced frame put the trees beside a clear road on it
+        (P 0.79) against nineteen sharp passable views, and the piece cut the only route (seed
+        6011). The most among truly blocked pieces of 147 replayed demo worlds: 4 against 1
+        (seed 3702's crown).
     pass_block_ratio : float
         A passable verdict (by any vote rule but the shadow consensus) needs at least this many
         times more passable votes than blocked ones (0: no such check). The vote share alone let a
@@ -190,6 +196,7 @@ class PassabilityParams:
     hidden_overlap_veto: bool = True
     bridge_cover_frames: int = 6
     bridge_cover_max_p: float = 0.75
+    hidden_outvote: float = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -329,7 +336,8 @@ class PassabilityMap:
             passable |= ((self.logodds < -p.strong_pass_logodds) & (self.pass_votes >= p.strong_pass_votes)
                          & (self.pass_votes > p.strong_vote_ratio * self.block_votes) & ~blocked)
         if p.hidden_veto:
-            passable &= self.hidden_block == 0
+            outvoted = (p.hidden_outvote > 0) & (self.pass_votes >= p.hidden_outvote * self.hidden_block)
+            passable &= (self.hidden_block == 0) | outvoted
         if p.pass_block_ratio > 0:
             passable &= self.pass_votes >= p.pass_block_ratio * self.block_votes
         if p.consensus_views:

@@ -1,4 +1,5 @@
-"""The covered bridge: a lone undecided piece whose two staggered halves are both passable."""
+"""Fusion rules for the hard cases of demo worlds: the covered bridge (a lone undecided piece whose
+two staggered halves are both passable) and the hidden veto outvoted by many clear views."""
 
 from __future__ import annotations
 
@@ -67,3 +68,32 @@ def test_a_lone_shaded_piece_under_two_passable_halves_is_passable_only_when_no_
     assert _mid(bare + [0.9], shaded=True, green=0.0, bridge_cover_max_p=1.0) == PASSABLE
     assert _mid(SHADE[:-1] + [0.9], shaded=True, bridge_cover_max_p=1.0) == UNKNOWN
     assert _mid(SHADE, halves=(0.02, 0.45), shaded=True) == UNKNOWN
+
+
+def _hidden_then_clear(p_hidden: float, clear_views: int, **params) -> str:
+    """One view of piece 2 as dark vegetation (``hidden``: deep shadow over green) at ``p_hidden``,
+    then ``clear_views`` lit views of it at P 0.01."""
+    pm = _map(**params)
+    ids = np.array([2])
+    feats = np.zeros((1, len(FEATURE_NAMES)), np.float32)
+    feats[:, FEATURE_NAMES.index("L_std")] = 12.0
+    feats[:, FEATURE_NAMES.index("grad_mean")] = 20.0
+    hidden = feats.copy()
+    hidden[0, FEATURE_NAMES.index("shadow_frac")] = 0.9
+    hidden[0, FEATURE_NAMES.index("green_px_frac")] = 0.7
+    pm._fuse(FrameEvidence(ids, hidden, np.ones(1)), np.array([p_hidden]))
+    for _ in range(clear_views):
+        pm._fuse(FrameEvidence(ids, feats, np.ones(1)), np.array([0.01]))
+    return pm.states()[2].state
+
+
+def test_a_hidden_view_called_blocked_is_outvoted_only_by_many_clear_views() -> None:
+    """A misplaced frame showed the trees beside a clear road on it (P 0.79, hidden) and nineteen
+    sharp views showed the road clear (seed 6011); a fallen tree's crown on a dirt track had one
+    such view against four clear ones (seed 3702)."""
+    assert PassabilityParams().hidden_outvote == 10
+    assert _hidden_then_clear(0.79, 4) == UNKNOWN  # the crown on the track: vetoed
+    assert _hidden_then_clear(0.79, 9) == UNKNOWN
+    assert _hidden_then_clear(0.79, 10) == PASSABLE
+    assert _hidden_then_clear(0.79, 19, hidden_outvote=0.0) == UNKNOWN  # never outvoted
+    assert _hidden_then_clear(0.3, 4) == PASSABLE  # a hidden view the model calls clear vetoes nothing
