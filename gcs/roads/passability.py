@@ -380,12 +380,13 @@ class PassabilityMap:
 
     def _covered(self, codes: npt.NDArray[np.int8], i: int) -> bool:
         """Both staggered pieces over first-layer piece ``i`` are passable and its own views lean
-        passable, none of them sure of a blockage (``bridge_cover_frames``, ``bridge_cover_max_p``)."""
+        passable, none of them sure of a blockage (``bridge_cover_frames``, ``bridge_cover_max_p``).
+        A half with a hidden view called blocked is left to :meth:`_hidden_overlap_veto`, which
+        runs after the bridge."""
         p, js = self.params, self._overlaps.get(i, [])
         return bool(p.bridge_cover_frames and len(js) == 2 and all(codes[j] == 1 for j in js)
                     and self.frames[i] >= p.bridge_cover_frames and self.p_max[i] < p.bridge_cover_max_p
-                    and self.logodds[i] <= 0 and self.hidden_block[i] == 0
-                    and all(self.hidden_block[j] == 0 for j in js))
+                    and self.logodds[i] <= 0 and self.hidden_block[i] == 0)
 
     def set_override(self, stretch_id: int, state: str | None) -> None:
         """An operator's verdict on a (first-layer) stretch: "passable", "blocked", "unknown", or
