@@ -1,6 +1,7 @@
 """API requests fuzzed from the OpenAPI schema (schemathesis) against a real uvicorn server.
 
-Every operation is called with generated valid and invalid parameters; each response must
+Schemathesis is driven through its Hypothesis strategies inside ordinary tests, not through its
+pytest plugin (whose lazy fixture reads pytest internals that pytest 9.2 removed). Every operation is called with generated valid and invalid parameters; each response must
 be no 5xx, a status code and content type the schema declares, and a body that matches the
 declared schema (the shared error body for every error). ``/events`` is left out: it is an
 endless stream (tests/api/test_api_http.py tests it). Without the token, every POST must
@@ -14,7 +15,9 @@ import io
 import numpy as np
 import pytest
 import schemathesis
-from hypothesis import HealthCheck, settings
+from schemathesis import GenerationMode
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from PIL import Image
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import (
@@ -85,22 +88,45 @@ def api_schema(fuzz_api):
     return schema
 
 
-schema = schemathesis.pytest.from_fixture("api_schema").exclude(path="/events")
+def _operations(schema):
+    """Every operation of the schema but the endless ``/events`` stream, each fuzzed on its own."""
+    ops = [result.ok() for result in schema.exclude(path="/events").get_all_operations()]
+    assert ops, "the schema has no operation to fuzz"
+    return ops
 
 
-@schema.parametrize()
-@FUZZ
-def test_fuzz_with_the_token(case, fuzz_api):
-    case.call_and_validate(base_url=fuzz_api.url, headers={"Authorization": f"Bearer {TOKEN}"}, checks=CHECKS)
+def _fuzz(schema, check_case) -> int:
+    """Run ``check_case`` on valid and invalid cases generated for every operation; count them."""
+    calls = 0
+    for op in _operations(schema):
+        cases = st.one_of(op.as_strategy(GenerationMode.POSITIVE), op.as_strategy(GenerationMode.NEGATIVE))
+
+        @FUZZ
+        @given(case=cases)
+        def run(case):
+            nonlocal calls
+            calls += 1
+            check_case(case)
+
+        run()
+    return calls
 
 
-@schema.parametrize()
-@FUZZ
-def test_fuzz_without_a_token(case, fuzz_api):
-    response = case.call_and_validate(base_url=fuzz_api.url, checks=CHECKS)
-    if case.method.upper() not in SAFE_METHODS:  # incl. the methods an operation does not have
-        assert response.status_code == 401, (case.method, case.path, response.status_code)
-        assert response.json()["error"] == "unauthorized"
+def test_fuzz_with_the_token(fuzz_api, api_schema):
+    def check(case):
+        case.call_and_validate(base_url=fuzz_api.url, headers={"Authorization": f"Bearer {TOKEN}"}, checks=CHECKS)
+
+    assert _fuzz(api_schema, check) >= len(_operations(api_schema))
+
+
+def test_fuzz_without_a_token(fuzz_api, api_schema):
+    def check(case):
+        response = case.call_and_validate(base_url=fuzz_api.url, checks=CHECKS)
+        if case.method.upper() not in SAFE_METHODS:  # incl. the methods an operation does not have
+            assert response.status_code == 401, (case.method, case.path, response.status_code)
+            assert response.json()["error"] == "unauthorized"
+
+    assert _fuzz(api_schema, check) >= len(_operations(api_schema))
 
 
 def test_the_fuzzer_reached_the_action_with_the_token(fuzz_api, api_schema):
