@@ -73,6 +73,11 @@ class Settings:
         "rrt" | "astar" | "thesis-rrt" (``gcs.routing.frontier``).
     route_snap_m : float
         Rover start / goal farther than this from a mapped road cannot be routed.
+    rover_width_m : float
+        The rover's width: its route keeps half of it from the edge of the passable road.
+    route_corner_margin_m : float
+        Items are placed so that every leg keeps this much more from the road's edge: room for
+        the rover to round an item inside the corner (ArduPilot cuts corners; docs/routing.md).
     route_start_slack_m : float
         A rover beside a piece of mapped road that leads nowhere starts its route on a road that
         does, if that road is at most this much farther away (``RouteParams.start_slack_px``).
@@ -134,6 +139,8 @@ class Settings:
     route_planner: str = "rrt"
     route_snap_m: float = 30.0
     route_start_slack_m: float = 3.0
+    rover_width_m: float = 1.0
+    route_corner_margin_m: float = 0.5
     fly_survey: bool = True
     drive_rover: bool = True
     api_host: str = "127.0.0.1"
@@ -173,7 +180,8 @@ class Settings:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise SettingsError(name, f"must be > 0, got {getattr(self, name)}")
-        for name in ("replan_min_interval_s", "retry_delay_s", "route_start_slack_m"):
+        for name in ("replan_min_interval_s", "retry_delay_s", "route_start_slack_m", "rover_width_m",
+                     "route_corner_margin_m"):
             if getattr(self, name) < 0:
                 raise SettingsError(name, f"must be >= 0, got {getattr(self, name)}")
         if self.flight_replans_max is not None and self.flight_replans_max < 0:

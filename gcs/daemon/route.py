@@ -68,6 +68,9 @@ class RouteTasks:
             if self._survey_finished() and not pending:
                 self._request_flight_replan(start, snapshot)
             return
+        if plan.refused:
+            await self._refuse_route(plan)
+            return
         self._last_route_status = plan.status
         self.store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
         if plan.status == "approximate" and self._survey_finished() and not pending:
@@ -82,6 +85,25 @@ class RouteTasks:
         self.store.set_mission("rover_route", mf, vehicle_type=VEHICLE_TYPE_ROVER)
         await asyncio.to_thread(self._export_mission, "rover_route", mf, None, VEHICLE_TYPE_ROVER)
         await self._push_route(mf.items, plan)
+
+    async def _refuse_route(self, plan: RoutePlan) -> None:
+        """The guard refused every candidate: nothing is pushed, and a rover driving an older route
+        holds where it is (that route was planned on an older map) until a route passes."""
+        self._last_route_status = "refused"
+        self.store.update_pipeline(route_status="refused", route_reason=plan.refused, route_length_m=None)
+        self.store.note(f"rover route not pushed: {plan.refused}")
+        rover = self._vehicles.get("rover")
+        if rover is None or self._uploaded_route is None or rover.state.mode != "AUTO":
+            return
+        from autopilot_bridge import BridgeError
+
+        try:
+            await rover.set_mode("HOLD", timeout=self.settings.arm_timeout_s)
+        except (BridgeError, TimeoutError) as exc:
+            self._error(f"rover not held after a refused route ({type(exc).__name__}: {exc})")
+            return
+        self._uploaded_route = None  # the next route that passes is uploaded and started
+        self.store.note("rover: held until a route passes the guard")
 
     async def _push_route(self, items: tuple[MissionItem, ...], plan: RoutePlan) -> None:
         from autopilot_bridge import BridgeError
@@ -100,6 +122,7 @@ class RouteTasks:
             self._route_request.set()
             return
         self._uploaded_route = items
+        await asyncio.to_thread(_log_route, self.settings.out_dir / "route_history.jsonl", plan, items)
         self.store.update_pipeline(route_status="uploaded")
         self.store.note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
         if self.settings.drive_rover:
@@ -158,3 +181,13 @@ def _same_route(a: Sequence[MissionItem], b: Sequence[MissionItem]) -> bool:
     from autopilot_bridge.types import items_equal
 
     return len(a) == len(b) and all(items_equal(x, y) for x, y in zip(a[1:], b[1:]))
+
+
+def _log_route(path, plan: RoutePlan, items: Sequence[MissionItem]) -> None:
+    """Append the route just pushed to ``route_history.jsonl``: when, from where (the home item: the
+    rover's position), its items (lon, lat), status, planner and length, so a drive can be replayed."""
+    rec = {"t": time.time(), "status": plan.status, "planner": plan.planner, "length_m": plan.length_m,
+           "rover_lonlat": [items[0].y, items[0].x] if items else None,
+           "items_lonlat": [[it.y, it.x] for it in items[1:] if it.command == 16]}
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(json.dumps(rec) + "\n")

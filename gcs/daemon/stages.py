@@ -66,6 +66,7 @@ class DefaultStages(ResumableStages):
     def __init__(self, settings: Settings):
         self.settings = settings
         self._network = None
+        self._graph = None  # (passability map, its RoadGraph in global px)
         self._pipe = None
         self._images_dir: pathlib.Path | None = None
         self._feedback = None
@@ -281,31 +282,22 @@ class DefaultStages(ResumableStages):
         return RoadSnapshot(road, georef, len(pipe.placed), outline, known,
                             stretches=pm.counts() if counted else {}, stretch_km=pm.km() if counted else {},
                             unknown_lonlat=_stretch_centres(pipe, georef, 0),
-                            blocked_lonlat=_stretch_centres(pipe, georef, -1))
+                            blocked_lonlat=_stretch_centres(pipe, georef, -1),
+                            network=self._road_graph(pm, canvas) if counted else None)
+
+    def _road_graph(self, pm, canvas):
+        """The prior network as a routing graph (:class:`gcs.routing.network.RoadGraph`) in the
+        snapshot's raster pixels; built once per passability map, then only shifted."""
+        from gcs.routing.network import RoadGraph
+
+        if self._graph is None or self._graph[0] is not pm:
+            self._graph = (pm, RoadGraph.build(pm.lines))
+        return self._graph[1].shifted(-canvas[0], -canvas[1])
 
     # -- routing ---------------------------------------------------------------------------------
     def plan_route(self, snapshot, start_lonlat, goal_lonlat):
-        """:func:`gcs.routing.frontier.plan_route` on the snapshot (exact, or approximate to the map's
-        frontier nearest the goal, or unreachable), thinned, in lon/lat."""
-        from gcs.routing.frontier import RouteParams, plan_route
-        from gcs.routing.smooth import thin
+        """The rover route on the snapshot (:func:`gcs.daemon.route_plan.plan_rover_route`): on the
+        prior network first, the raster for new tracks, as items checked against the map."""
+        from gcs.daemon.route_plan import plan_rover_route
 
-        g = snapshot.georef
-        gsd = float(g.gsd_m)
-        px = []
-        for ll in (start_lonlat, goal_lonlat):
-            col, row = g.lonlat_to_pixel(ll[0], ll[1])
-            px.append((float(col), float(row)))
-        params = RouteParams(planner=self.settings.route_planner, snap_px=self.settings.route_snap_m / gsd,
-                             goal_snap_px=self.settings.route_snap_m / gsd,
-                             start_slack_px=self.settings.route_start_slack_m / gsd)
-        res = plan_route(snapshot.road, px[0], px[1], known=snapshot.known, params=params, rng=self.settings.seed)
-        if not res.ok:
-            return RoutePlan("unreachable", reason=str(res.stats.get("reason") or "no road path"))
-        drivable = snapshot.road if snapshot.known is None else snapshot.road & snapshot.known
-        path = thin(drivable, res.array)
-        lon, lat = g.pixel_to_lonlat(path[:, 0], path[:, 1])
-        pts = tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
-        status = str(getattr(res.status, "value", res.status))
-        reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
-        return RoutePlan(status, pts, float(res.length_px) * gsd, reason)
+        return plan_rover_route(snapshot, start_lonlat, goal_lonlat, self.settings)

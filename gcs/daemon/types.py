@@ -67,6 +67,7 @@ class RoadSnapshot:
     stretch_km: dict[str, float] = dataclasses.field(default_factory=dict)
     unknown_lonlat: tuple[tuple[float, float], ...] = ()  # centres of stretches still unknown
     blocked_lonlat: tuple[tuple[float, float], ...] = ()  # centres of blocked stretches
+    network: Any = None  # gcs.routing.network.RoadGraph of the prior roads in raster px (None: no prior)
 
     def __post_init__(self) -> None:
         self.road.setflags(write=False)
@@ -84,6 +85,10 @@ class RoutePlan:
     waypoints_lonlat: tuple[tuple[float, float], ...] = ()
     length_m: float | None = None
     reason: str | None = None
+    #: The planner that found it ("network", "rrt", ...), and the guard's verdict on the items:
+    #: None when the route stays on passable road from the rover's position on, else why not.
+    planner: str | None = None
+    refused: str | None = None
 
     @property
     def ok(self) -> bool:

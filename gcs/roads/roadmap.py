@@ -260,12 +260,13 @@ class RoadMapper:
         """``(road, known)`` for the rover over ``canvas``: the prior stretches by their passability
         (:func:`gcs.roads.routable.routing_layers`) plus detected roads off the prior network; without
         a prior network (or stretch model) the detector's raster and the seen pixels."""
-        road, known = self.raster(canvas), self.seen(canvas) > 0
+        seen = self.seen(canvas)
+        road, known = self.raster(canvas), seen > 0
         if self.passability is None or self.passability.model is None:
             return road, known
         from gcs.roads.routable import routing_layers
 
-        return routing_layers(self.passability, canvas_box(canvas), road, known)
+        return routing_layers(self.passability, canvas_box(canvas), road, known, seen=seen)
 
     # -- frames ---------------------------------------------------------------------------
     def _map_seeds(self, h_g2i: npt.NDArray[np.float64], bbox: tuple[int, int, int, int], w: int, h: int) -> list[tuple[float, float]]:

@@ -14,9 +14,10 @@ into the two rasters the router takes (``road``, ``known``):
   sends the aircraft to look again;
 * both stop ``junction_clear_m`` short of their road's ends, so that a crossing road is
   judged by its own stretches;
-* off the prior network, the detector's road pixels stay as they are (new tracks),
-  except inside a prior corridor (the stretch's verdict wins) and within
-  ``new_road_clear_m`` of a blocked or unknown stretch (no bypass beside it).
+* off the prior network, the detector's road pixels are routable only as *new tracks* accepted
+  on evidence (frames, a road's consistent width, joined to passable road at both ends:
+  :mod:`gcs.roads.new_tracks`), never inside a prior corridor (the stretch's verdict wins) nor
+  within ``new_road_clear_m`` of a blocked or unknown stretch (no bypass beside it).
 
 Pure numpy/OpenCV; global pixels are shifted by the canvas origin.
 """
@@ -29,6 +30,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from gcs.roads.new_tracks import NewTrackParams, accept_new_tracks, join_tracks
 from gcs.roads.passability import PassabilityMap
 
 __all__ = ["RoutableParams", "routing_layers", "state_masks"]
@@ -138,7 +140,9 @@ def state_masks(pmap: PassabilityMap, box: tuple[int, int, int, int], params: Ro
 
 
 def routing_layers(pmap: PassabilityMap, box: tuple[int, int, int, int], detected: npt.NDArray[np.bool_],
-                   known: npt.NDArray[np.bool_], params: RoutableParams = RoutableParams()
+                   known: npt.NDArray[np.bool_], params: RoutableParams = RoutableParams(), *,
+                   seen: npt.NDArray[np.integer] | None = None,
+                   new_tracks: NewTrackParams | None = NewTrackParams(),
                    ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
     """``(road, known)`` for the router over the canvas ``box`` (see the module docstring).
 
@@ -149,10 +153,20 @@ def routing_layers(pmap: PassabilityMap, box: tuple[int, int, int, int], detecte
         The canvas in global pixels (the shape of ``detected`` is ``(h, w)``).
     detected, known : ndarray (h, w) bool
         The detector's fused road raster and the pixels some frame has seen.
+    seen : ndarray (h, w) int, optional
+        How many frames saw each pixel (the evidence a new track needs).
+    new_tracks : NewTrackParams or None
+        Detected road off the network is routable only as an accepted new track
+        (:func:`gcs.roads.new_tracks.accept_new_tracks`); None: all of it (the old behaviour).
     """
     m = state_masks(pmap, box, params)
     # priorities: blocked and unknown (with their extensions) > passable corridors > detection off the network
     new_roads = np.asarray(detected, bool) & ~m["corridor"] & ~m["doubt"]
+    if new_tracks is not None:
+        passable = m["passable"] & ~m["blocked"] & ~m["unknown"]
+        new_roads = accept_new_tracks(new_roads, passable, seen, pmap.res_m_px, new_tracks)
+        new_roads |= join_tracks(new_roads, passable, m["corridor"],
+                                 pmap.res_m_px, new_tracks)
     road = (new_roads | m["passable"]) & ~m["blocked"] & ~m["unknown"]
     known_out = (np.asarray(known, bool) | m["blocked"] | m["passable"]) & ~m["unknown"]
     return road, known_out

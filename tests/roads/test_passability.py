@@ -197,7 +197,9 @@ def test_routing_layers_follow_the_verdicts() -> None:
     road, kn = routing_layers(pm, box, detected, known)
     assert not road[100, 150] and not kn[100, 150]  # everything unknown: not drivable, not known
     assert not road[100, 40]  # (an unknown piece stops 5 m short of its road's end: not drivable there either)
-    assert road[335, 350] and kn[335, 350]        # the new track stays
+    assert not road[335, 350] and kn[335, 350]    # a strip joined to no road is no new track
+    loose, _ = routing_layers(pm, box, detected, known, new_tracks=None)
+    assert loose[335, 350]                        # (without the evidence rule it was routable)
     assert not road[45, 350]                      # no bypass right beside an unknown stretch
     codes = np.ones(len(pm), np.int8)
     mid = [s.id for s in pm.stretches if s.road == 0 and 250 < s.centre_px[0] < 340]

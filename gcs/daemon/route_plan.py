@@ -1,0 +1,103 @@
+"""The rover's route on a road snapshot: network first, raster for new tracks, items the guard accepts.
+
+:func:`plan_rover_route` is the daemon's planning step (pure: a snapshot in, a
+:class:`~gcs.daemon.types.RoutePlan` out):
+
+1. **on the known network** (:func:`gcs.routing.network.plan_on_network`): along the centrelines
+   of the passable prior stretches;
+2. **on the raster** (:func:`gcs.routing.frontier.plan_route`: RRT or grid), which also holds the
+   new tracks the detector found off the network (accepted only on evidence:
+   :mod:`gcs.roads.new_tracks`); it is taken only where the network has no exact route, or where
+   its route is much shorter (``raster_gain``) and on an accepted new track;
+3. the chosen path becomes **items** (:func:`gcs.routing.guard.route_items`): from the rover's own
+   position, every leg inside the passable road less the rover's half-width and the corner margin;
+4. **the guard** (:func:`gcs.routing.guard.check_route`) checks ``rover -> item 1 -> ...`` against
+   the same map; a candidate it refuses gives way to the next, and if none passes the plan
+   carries ``refused`` (the daemon does not push it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.daemon.types import RoadSnapshot, RoutePlan
+from gcs.routing.result import PlanResult
+from gcs.settings import Settings
+
+__all__ = ["plan_rover_route"]
+
+#: The raster's exact route is taken over the network's only when it is this much shorter.
+RASTER_GAIN = 0.85
+
+
+def _lonlat(georef, xy: np.ndarray) -> tuple[tuple[float, float], ...]:
+    lon, lat = georef.pixel_to_lonlat(xy[:, 0], xy[:, 1])
+    return tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
+
+
+def _candidates(snapshot: RoadSnapshot, start: tuple[float, float], goal: tuple[float, float],
+                settings: Settings, gsd: float) -> list[PlanResult]:
+    """Plans in the order they are preferred (see the module docstring); unreachable ones left out
+    unless all are."""
+    from gcs.routing.frontier import RouteParams, plan_route
+    from gcs.routing.network import plan_on_network
+
+    snap_px = settings.route_snap_m / gsd
+    # the raster planners keep the rover's half-width and the corner margin from the road's edge,
+    # so that their path lies where the items may (route_items)
+    clearance_px = (settings.rover_width_m + 2 * settings.route_corner_margin_m) / gsd
+    params = RouteParams(planner=settings.route_planner, snap_px=snap_px, goal_snap_px=snap_px,
+                         start_slack_px=settings.route_start_slack_m / gsd, vehicle_width_px=clearance_px)
+    raster = plan_route(snapshot.road, start, goal, known=snapshot.known, params=params, rng=settings.seed)
+    if snapshot.network is None:
+        return [raster]
+    net = plan_on_network(snapshot.network, snapshot.road, start, goal, known=snapshot.known, snap_px=snap_px,
+                          goal_snap_px=snap_px)
+    exact = [p for p in (net, raster) if p.status.value == "exact"]
+    if net.status.value == "exact" and raster.status.value == "exact" and raster.length_px < RASTER_GAIN * net.length_px:
+        order = [raster, net]
+    elif exact:
+        order = exact + [p for p in (net, raster) if p not in exact]
+    else:
+        order = [net, raster]
+    ok = [p for p in order if p.ok]
+    return ok or [net, raster]
+
+
+def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], goal_lonlat: tuple[float, float],
+                     settings: Settings) -> RoutePlan:
+    """The route the rover is to drive from ``start_lonlat`` (its position) to ``goal_lonlat``.
+
+    ``waypoints_lonlat`` begins with the rover's own position (the mission's home, not an item),
+    then the items. A plan every candidate of which the guard refused has ``refused`` set.
+    """
+    from gcs.routing.guard import allowed_area, check_route, route_items
+
+    g = snapshot.georef
+    gsd = float(g.gsd_m)
+    px = []
+    for ll in (start_lonlat, goal_lonlat):
+        col, row = g.lonlat_to_pixel(ll[0], ll[1])
+        px.append((float(col), float(row)))
+    cands = _candidates(snapshot, px[0], px[1], settings, gsd)
+    if not cands[0].ok:
+        return RoutePlan("unreachable", reason=str(cands[0].stats.get("reason") or "no road path"),
+                         planner=cands[0].planner)
+    allowed = allowed_area(snapshot.road, snapshot.known, settings.rover_width_m / gsd)
+    refusals = []
+    for res in cands:
+        items = route_items(allowed, px[0], res.array, corner_margin_px=settings.route_corner_margin_m / gsd)
+        verdict = check_route(allowed, px[0], items)
+        status = str(getattr(res.status, "value", res.status))
+        reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
+        pts = _lonlat(g, np.vstack([np.asarray(px[0]), items]))
+        plan = RoutePlan(status, pts, float(res.length_px) * gsd, reason, planner=res.planner)
+        if verdict.ok:
+            return plan
+        at = _lonlat(g, np.asarray([verdict.at_xy]))[0] if verdict.at_xy else None
+        where = f" near {at[1]:.6f}, {at[0]:.6f}" if at else ""
+        refusals.append((plan, f"{res.planner} route refused: {verdict.reason.split(' by ')[0]} by "
+                               f"{verdict.worst_px * gsd:.1f} m{where}"))
+    plan, why = refusals[0]
+    return RoutePlan(plan.status, plan.waypoints_lonlat, plan.length_m, plan.reason, planner=plan.planner,
+                     refused="; ".join(w for _, w in refusals))
