@@ -6,8 +6,10 @@
    survey over the prior roads, fly it, mosaic the images as they arrive, detect roads,
    route the rover on them and push the route while it drives, replanning as the map grows;
 4. stop when the rover reaches the goal (or at ``--timeout-s``) and print where the
-   outputs are; the rover's track is checked against the world's ``blockages.geojson``
-   (ground truth, never shown to the daemon): a run that drove through a blockage fails.
+   outputs are; the rover's track (its own GLOBAL_POSITION_INT, :mod:`gcs.commands.demo_track`) is
+   checked against the world's ground truth, never shown to the daemon
+   (:mod:`gcs.commands.demo_checks`): a run that drove through a blockage (``blockages.geojson``)
+   or left the road (``roads_truth.png``) fails; its time to goal is set against an oracle's.
 
 The simulator runs as separate processes: the GCS talks to it exactly as it would to
 real ArduPilot SITL (``gcs run`` is the same daemon without the simulator).
@@ -26,9 +28,15 @@ import sys
 import time
 from typing import Any, Callable
 
+from gcs.commands.demo_checks import exit_code, failures, road_fields, road_line, time_line
+from gcs.commands.demo_track import RoverObserver, haversine_m, time_figures
 from gcs.commands.run import run_daemon_until
+from gcs.geo.track_truth import MAX_EXCURSION_M, MAX_OFF_ROAD_SHARE, ROAD_TOL_M
 
 __all__ = ["blockages_crossed", "load_blockages", "register", "run"]
+
+#: The rover is at the goal within this distance.
+GOAL_RADIUS_M = 6.0
 
 CAMERA_PARAMS = "# enable distance-triggered pictures, as on ArduPilot (protocol.md §8)\nCAM1_TYPE 1\nSERVO9_FUNCTION 10\n"
 
@@ -43,6 +51,13 @@ def register(sub: Any) -> None:
             "the GCS daemon against them: survey flight, live mosaic, road detection, rover routing and "
             "route pushes until the rover reaches the goal. Outputs (mosaic.png, roads_overlay.png, "
             "route.geojson, survey.waypoints/.plan, ...) go to --out."
+        ),
+        epilog=(
+            f"Exit status: 0 when the rover reached the goal (within {GOAL_RADIUS_M:g} m) without driving through a "
+            "blockage of the world's blockages.geojson and without leaving the road (roads_truth.png: more than "
+            f"{MAX_OFF_ROAD_SHARE:.0%} of its track, sampled every 1 m, farther than {ROAD_TOL_M:g} m from the true "
+            f"road surface, or any point farther than {MAX_EXCURSION_M:g} m); 1 otherwise (not reached, a blockage "
+            "crossed, the road left, or an error). OUT/gcs/demo_summary.json holds the figures."
         ),
     )
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("demo_out"), help="output folder")
@@ -178,12 +193,6 @@ def blockages_crossed(track_lonlat: list[tuple[float, float]], blockages: list[d
     return [{"id": b["id"], "kind": b["kind"]} for b in blockages if geom.intersects(b["geometry"])]
 
 
-def _haversine_m(a: tuple[float, float], b: tuple[float, float]) -> float:
-    lon1, lat1, lon2, lat2 = map(math.radians, (*a, *b))
-    h = math.sin((lat2 - lat1) / 2) ** 2 + math.cos(lat1) * math.cos(lat2) * math.sin((lon2 - lon1) / 2) ** 2
-    return 2 * 6371008.8 * math.asin(math.sqrt(h))
-
-
 class _Progress:
     """Prints one status line every few seconds and decides when the demo is done."""
 
@@ -197,7 +206,7 @@ class _Progress:
         self.timed_out = False
         self.stuck_reason: str | None = None
         self._stuck_since: float | None = None
-        #: Rover positions (lon, lat) seen while the demo ran (for the blockage check).
+        #: Rover positions (lon, lat) in the daemon's snapshots (the checks' track when the observer has none).
         self.track: list[tuple[float, float]] = []
 
     def _line(self, s: Any, dist: float | None) -> str:
@@ -235,14 +244,14 @@ class _Progress:
         r = s.vehicles.get("rover")
         dist = None
         if r is not None and r.lat_deg is not None and r.lon_deg is not None:
-            dist = _haversine_m((r.lon_deg, r.lat_deg), self.goal)
+            dist = haversine_m((r.lon_deg, r.lat_deg), self.goal)
             if not self.track or self.track[-1] != (r.lon_deg, r.lat_deg):
                 self.track.append((r.lon_deg, r.lat_deg))
         now = time.monotonic()
         if now - self.last_print >= 5.0:
             self.last_print = now
             _say(self._line(s, dist))
-        if dist is not None and dist < 6.0 and s.pipeline.route_status not in ("idle", "planning"):
+        if dist is not None and dist < GOAL_RADIUS_M and s.pipeline.route_status not in ("idle", "planning"):
             self.reached = True
             _say(f"rover reached the goal ({dist:.1f} m)")
             return True
@@ -304,8 +313,13 @@ async def _demo(args: argparse.Namespace) -> int:
         )
         daemon = Daemon(settings)
         progress = _Progress(daemon, goal, args.timeout_s)
-        await run_daemon_until(daemon, progress, poll_s=0.2,
-                               announce=lambda url: _say(f"status API: {url}/status (dashboard: {url}/)"))
+        async with RoverObserver(f"tcp:127.0.0.1:{5762 + 10 * ri}") as observer:  # the rover's SERIAL1
+            if not observer.ok:
+                _say("rover observer: no GLOBAL_POSITION_INT on SERIAL1; the track comes from the daemon's "
+                     "status (sparse) and no time to goal is measured")
+            observer.mark_start()
+            await run_daemon_until(daemon, progress, poll_s=0.2,
+                                   announce=lambda url: _say(f"status API: {url}/status (dashboard: {url}/)"))
     finally:
         for proc in procs:
             if proc.returncode is None:
@@ -313,9 +327,36 @@ async def _demo(args: argparse.Namespace) -> int:
         for proc in procs:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(proc.wait(), 10)
-    crossed = _check_blockages(world / "blockages.geojson", progress.track)
-    _report(out / "gcs", progress, crossed)
-    return 0 if progress.reached and not crossed else 1
+    track = observer.track_lonlat if observer.samples else progress.track
+    crossed = _check_blockages(world / "blockages.geojson", track)
+    checks = {"track_source": (f"rover GLOBAL_POSITION_INT on SERIAL1 at {observer.rate_hz:g} Hz of its clock"
+                               if observer.samples else "daemon status snapshots every 0.2 wall s"),
+              **_check_road(world, track), **_times(observer, meta, goal)}
+    reasons = failures(progress.reached, crossed, checks.get("left_road"))
+    _report(out / "gcs", progress, crossed, track, observer, {**checks, "failures": reasons})
+    return exit_code(reasons)
+
+
+def _check_road(world: pathlib.Path, track: list[tuple[float, float]]) -> dict[str, Any]:
+    """The road figures (:func:`gcs.commands.demo_checks.road_fields`); empty when the world has no readable truth."""
+    try:
+        fields = road_fields(world, track)
+    except (OSError, ValueError, KeyError) as exc:
+        _say(f"road check skipped: {exc}")
+        return {}
+    _say(road_line(fields))
+    return fields
+
+
+def _times(observer: RoverObserver, meta: dict[str, Any], goal: tuple[float, float]) -> dict[str, Any]:
+    """Time to goal on the rover's clock vs the oracle's (the true shortest route at cruise speed)."""
+    shortest = (meta.get("rover_route") or {}).get("grid_truth_m")
+    fields = {"time_source": "rover GLOBAL_POSITION_INT.time_boot_ms (simulated s)",
+              "mission_start_rover_s": observer.start_s, "cruise_speed_m_s": observer.cruise_m_s,
+              "true_shortest_m": shortest,
+              **time_figures(observer.samples, observer.start_s, goal, GOAL_RADIUS_M, observer.cruise_m_s, shortest)}
+    _say(time_line(fields))
+    return fields
 
 
 def _check_blockages(path: pathlib.Path, track: list[tuple[float, float]]) -> list[dict[str, Any]] | None:
@@ -330,7 +371,8 @@ def _check_blockages(path: pathlib.Path, track: list[tuple[float, float]]) -> li
     return crossed
 
 
-def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]] | None = None) -> None:
+def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]] | None,
+            track: list[tuple[float, float]], observer: RoverObserver, checks: dict[str, Any]) -> None:
     names = ("mosaic.png", "roads_overlay.png", "roads.png", "roads.geojson", "route.geojson",
              "survey.waypoints", "survey.plan", "rover_route.waypoints", "georef.json", "frames.json")
     found = [str(p) for n in names for p in sorted(out.rglob(n))[:1]]
@@ -338,14 +380,16 @@ def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]
     s = progress.daemon.store.snapshot
     summary = {"reached_goal": progress.reached, "timed_out": progress.timed_out,
                "stuck_reason": progress.stuck_reason,
-               "blockages_crossed": crossed, "track_samples": len(progress.track),
-               "track_lonlat": [[round(a, 8), round(b, 8)] for a, b in progress.track],
+               "blockages_crossed": crossed, **checks, "track_samples": len(track),
                "wall_s": round(time.monotonic() - progress.t0, 1),
                "pipeline": {k: v for k, v in vars(s.pipeline).items() if not k.startswith("_")}}
     for key in ("images_rejected", "stretches", "stretch_km"):
         summary["pipeline"][key] = dict(summary["pipeline"].get(key) or {})
+    print(json.dumps(summary, default=str))  # the summary line: the figures without the track
+    summary["track_lonlat"] = [[round(a, 8), round(b, 8)] for a, b in track]
+    if observer.samples:
+        summary["track_t_s"] = [round(t, 2) for t, _, _ in observer.samples]
     (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    print(json.dumps(summary, default=str))
 
 
 def run(args: argparse.Namespace) -> int:
