@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
 """World sweep: ``gcs demo`` on N generated worlds, judged against each world's ground truth.
 
-Per world it prints: reached goal, blockages crossed (rover track vs ``blockages.geojson``),
-share of the rover's track off the true passable roads (``roads_truth.png``, 2 m tolerance),
-driven length vs the true shortest passable route (``world.json`` ``rover_route.grid_truth_m``),
-wall time, and images ingested vs written by the camera; then the totals.
+Per world it prints: reached goal, blockages crossed (rover track vs ``blockages.geojson``);
+the track against the true passable roads (``roads_truth.png``, the full road surface; the track
+sampled every 1 m): the share of it more than 3 m off the road surface, the largest excursion (m)
+and whether it left the road as ``gcs demo`` judges it (:mod:`gcs.geo.track_truth`); driven
+length vs the true shortest passable route (``world.json`` ``rover_route.grid_truth_m``); time to
+goal on the rover's clock vs an oracle driving that route at the rover's cruise speed (from the
+demo's summary, :mod:`gcs.commands.demo_track`); wall time, and images ingested vs written by the
+camera. Then the totals, with the median and the worst world of each figure.
 
 Usage::
 
@@ -26,43 +30,18 @@ import sys
 import tempfile
 import time
 
-import cv2
 import numpy as np
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-#: A track point this close to a true road pixel is on the road (GPS noise and the rover's width).
-ON_ROAD_TOL_M = 2.0
+def track_metrics(world: pathlib.Path, track_lonlat: list[list[float]]) -> dict[str, float | bool | None]:
+    """Driven length (m) and the road figures of :mod:`gcs.geo.track_truth` (the same check as ``gcs demo``)."""
+    from gcs.geo.track_truth import load_truth, track_on_truth
 
-
-def track_metrics(world: pathlib.Path, track_lonlat: list[list[float]]) -> dict[str, float | None]:
-    """Driven length (m) and share of track samples (every 1 m) farther than ``ON_ROAD_TOL_M`` from true road."""
-    from gcs.geo.georef import GeoReference
-
-    meta = json.loads((world / "world.json").read_text())
-    georef = GeoReference.from_matrix(int(meta["epsg"]), np.asarray(meta["ortho_px_to_crs"], float))
-    truth = cv2.imread(str(world / "roads_truth.png"), cv2.IMREAD_GRAYSCALE) > 0
-    if len(track_lonlat) < 2:
-        return {"driven_m": 0.0, "off_road_share": None}
-    ll = np.asarray(track_lonlat, float)
-    e, n = georef.lonlat_to_pixel(ll[:, 0], ll[:, 1])
-    xy = np.column_stack([e, n])
-    gsd = float(meta["gsd_m"])
-    seg = np.hypot(*np.diff(xy, axis=0).T) * gsd
-    driven = float(seg.sum())
-    pts = [xy[0]]
-    for a, b, d in zip(xy[:-1], xy[1:], seg):
-        k = max(1, int(d))
-        pts += [a + (b - a) * t for t in np.arange(1, k + 1) / k]
-    pts = np.asarray(pts)
-    dist_px = cv2.distanceTransform((~truth).astype(np.uint8), cv2.DIST_L2, 5)
-    h, w = truth.shape
-    c = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
-    r = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
-    inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
-    off = ~inside | (dist_px[r, c] * gsd > ON_ROAD_TOL_M)
-    return {"driven_m": driven, "off_road_share": float(off.mean())}
+    a = track_on_truth(load_truth(world), track_lonlat or [])
+    return {"driven_m": a.driven_m, "off_road_share": a.off_road_share, "max_excursion_m": a.max_excursion_m,
+            "left_road": a.left_road() if a.samples else None}
 
 
 def _as_dict(value) -> dict:
@@ -103,8 +82,11 @@ def run_world(seed: int, size: str, out: pathlib.Path, speedup: float, timeout_s
     written = len(list((wdir / "images").glob("*.jpg")))
     row.update(reached=bool(summary.get("reached_goal")), crossed=len(crossed),
                crossed_kinds=",".join(c.get("kind", "?") for c in crossed),
-               off_road=tm["off_road_share"], driven_m=tm["driven_m"],
+               off_road=tm["off_road_share"], max_excursion_m=tm["max_excursion_m"], left_road=tm["left_road"],
+               driven_m=tm["driven_m"],
                length_ratio=(tm["driven_m"] / best) if best and summary.get("reached_goal") else None,
+               time_to_goal_s=summary.get("time_to_goal_s"), oracle_time_s=summary.get("oracle_time_s"),
+               time_ratio=summary.get("time_ratio"),
                ingested=p.get("images_ingested", 0), written=written,
                stretches=_as_dict(p.get("stretches")), stuck=summary.get("stuck_reason"),
                timed_out=summary.get("timed_out"))
@@ -115,28 +97,64 @@ def _fmt(v, spec: str) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
-def print_table(rows: list[dict], size: str) -> None:
-    """Markdown table per world and a totals line."""
-    print(f"\n### gcs demo sweep, {size} m, {len(rows)} worlds\n")
-    print("| seed | reached | blockages crossed | track off road | driven / shortest | wall s | images ingested / written "
-          "| stretches pass/block/unk | note |")
-    print("|---|---|---|---|---|---|---|---|---|")
+#: The figures the totals give a median and a worst world for: (row key, label, format); larger is worse.
+FIGURES = (("off_road", "track off road", ".1%"), ("max_excursion_m", "largest excursion m", ".1f"),
+           ("length_ratio", "driven/shortest", ".2f"), ("time_ratio", "time to goal/oracle", ".2f"))
+
+
+def totals(rows: list[dict]) -> dict[str, dict]:
+    """Per figure of :data:`FIGURES`: ``{"median", "worst", "worst_seed", "n"}`` over the worlds that have it."""
+    out = {}
+    for key, _, _ in FIGURES:
+        have = [r for r in rows if r.get(key) is not None and not (isinstance(r[key], float) and math.isnan(r[key]))]
+        if not have:
+            out[key] = {"median": None, "worst": None, "worst_seed": None, "n": 0}
+            continue
+        worst = max(have, key=lambda r: r[key])
+        out[key] = {"median": float(np.median([r[key] for r in have])), "worst": float(worst[key]),
+                    "worst_seed": worst["seed"], "n": len(have)}
+    return out
+
+
+def table_lines(rows: list[dict], size: str) -> list[str]:
+    """Markdown table per world, then the totals lines."""
+    out = [f"### gcs demo sweep, {size} m, {len(rows)} worlds", "",
+           "| seed | reached | blockages crossed | track off road (> 3 m from the true road surface, 1 m samples) "
+           "| largest excursion m | left road | driven / shortest | time to goal s (rover clock) | oracle s "
+           "| time / oracle | wall s | images ingested / written | stretches pass/block/unk | note |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         st = _as_dict(r.get("stretches"))
         note = r.get("error") or r.get("stuck") or ("timeout" if r.get("timed_out") else "")
-        print(f"| {r['seed']} | {'yes' if r.get('reached') else 'no'} | {r.get('crossed', '-')}"
-              f"{' (' + r['crossed_kinds'] + ')' if r.get('crossed_kinds') else ''} | {_fmt(r.get('off_road'), '.1%')} "
-              f"| {_fmt(r.get('length_ratio'), '.2f')} | {r['wall_s']:.0f} | {r.get('ingested', '-')} / {r.get('written', '-')} "
-              f"| {st.get('passable', '-')}/{st.get('blocked', '-')}/{st.get('unknown', '-')} | {str(note)[:80]} |")
+        left = "-" if r.get("left_road") is None else ("yes" if r["left_road"] else "no")
+        out.append(
+            f"| {r['seed']} | {'yes' if r.get('reached') else 'no'} | {r.get('crossed', '-')}"
+            f"{' (' + r['crossed_kinds'] + ')' if r.get('crossed_kinds') else ''} | {_fmt(r.get('off_road'), '.1%')} "
+            f"| {_fmt(r.get('max_excursion_m'), '.1f')} | {left} | {_fmt(r.get('length_ratio'), '.2f')} "
+            f"| {_fmt(r.get('time_to_goal_s'), '.0f')} | {_fmt(r.get('oracle_time_s'), '.0f')} "
+            f"| {_fmt(r.get('time_ratio'), '.2f')} | {r['wall_s']:.0f} "
+            f"| {r.get('ingested', '-')} / {r.get('written', '-')} "
+            f"| {st.get('passable', '-')}/{st.get('blocked', '-')}/{st.get('unknown', '-')} | {str(note)[:80]} |")
     ok = [r for r in rows if r.get("reached") and not r.get("crossed")]
+    on_road = [r for r in ok if r.get("left_road") is False]
     crossed = sum(r.get("crossed") or 0 for r in rows)
-    ratios = [r["length_ratio"] for r in rows if r.get("length_ratio")]
-    offs = [r["off_road"] for r in rows if r.get("off_road") is not None]
-    print(f"\n**total: {len(ok)}/{len(rows)} reached the goal with 0 blockages crossed**; blockages crossed in all: "
-          f"{crossed}; median driven/shortest {_fmt(float(np.median(ratios)) if ratios else None, '.2f')}; "
-          f"median track off road {_fmt(float(np.median(offs)) if offs else None, '.1%')}; "
-          f"images ingested {sum(r.get('ingested', 0) for r in rows)} of {sum(r.get('written', 0) for r in rows)} written; "
-          f"wall {sum(r['wall_s'] for r in rows) / 60:.1f} min")
+    out += ["", f"**total: {len(ok)}/{len(rows)} reached the goal with 0 blockages crossed, {len(on_road)}/{len(rows)} "
+                f"of them without leaving the road**; blockages crossed in all: {crossed}; left the road: "
+                f"{sum(1 for r in rows if r.get('left_road'))}; "
+                f"images ingested {sum(r.get('ingested', 0) for r in rows)} of {sum(r.get('written', 0) for r in rows)} "
+                f"written; wall {sum(r['wall_s'] for r in rows) / 60:.1f} min",
+            "", "| figure | median | worst (seed) | worlds |", "|---|---|---|---|"]
+    tot = totals(rows)
+    for key, label, spec in FIGURES:
+        t = tot[key]
+        worst = "-" if t["worst"] is None else f"{_fmt(t['worst'], spec)} ({t['worst_seed']})"
+        out.append(f"| {label} | {_fmt(t['median'], spec)} | {worst} | {t['n']} |")
+    return out
+
+
+def print_table(rows: list[dict], size: str) -> None:
+    """Print :func:`table_lines`."""
+    print("\n" + "\n".join(table_lines(rows, size)))
 
 
 def main(argv: list[str] | None = None) -> int:
