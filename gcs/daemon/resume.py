@@ -350,5 +350,5 @@ class ResumeTasks:
         driving = self._uploaded_route is not None and p.route_status != "arrived"
         if role == "rover" and driving and self.settings.drive_rover:
             self.store.note("rover: driving the route again after its reboot")
-            await self._start_rover(vehicle)
-            self.store.update_pipeline(route_status="driving")
+            if await self._start_rover(vehicle, self._uploaded_route):
+                self.store.update_pipeline(route_status="driving")

@@ -23,6 +23,10 @@ from gcs.daemon.types import (
 
 logger = logging.getLogger(__name__)
 
+#: After HOLD, wait up to this long for the rover to stop before its new mission is uploaded.
+HOLD_SETTLE_S = 5.0
+STOPPED_M_S = 0.3
+
 
 class RouteTasks:
     """Mixin of :class:`gcs.daemon.core.Daemon`: the route task: plan the rover route on the latest road snapshot, push and drive it."""
@@ -115,6 +119,8 @@ class RouteTasks:
         if self._uploaded_route is not None and _same_route(self._uploaded_route, items):
             return
         try:
+            if self.settings.drive_rover:
+                await self._hold_rover(rover)
             await self._upload_mission("rover", rover, items, vehicle_type=VEHICLE_TYPE_ROVER)
         except (BridgeError, TimeoutError) as exc:  # e.g. DENIED: another GCS holds the rover's mission
             # no new road map may come to ask again: ask now (planned again after replan_min_interval_s)
@@ -125,13 +131,36 @@ class RouteTasks:
         await asyncio.to_thread(_log_route, self.settings.out_dir / "route_history.jsonl", plan, items)
         self.store.update_pipeline(route_status="uploaded")
         self.store.note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
-        if self.settings.drive_rover:
-            await self._start_rover(rover)
+        if self.settings.drive_rover and await self._start_rover(rover, items):
             self.store.update_pipeline(route_status="driving")
 
-    async def _start_rover(self, rover) -> None:
-        """Drive the new route from item 1.
+    async def _hold_rover(self, rover) -> None:
+        """Stop a driving rover before its mission is replaced.
 
+        ArduPilot writes an uploaded mission into storage while AUTO runs and then restarts the
+        current command: the rover turns at once towards the *new* mission's item at its old
+        index, wherever that is, and drives the straight line to it until told otherwise (in a
+        demo world that leg ran 40 m across yards). Held, it waits on the road for the new route,
+        which then starts from where it stands (:meth:`_start_rover`).
+        """
+        if rover.state.mode != "AUTO" or not rover.state.armed:
+            return
+        waiting = wait_reporter(self.store, "rover", "route_status", "route_reason")
+        await rover.set_mode("HOLD", timeout=self.settings.arm_timeout_s, on_wait=waiting("HOLD"))
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        while loop.time() - t0 < HOLD_SETTLE_S:
+            speed = getattr(rover.state, "groundspeed_m_s", math.nan)
+            if speed < STOPPED_M_S or (not math.isfinite(speed) and loop.time() - t0 > 1.0):
+                return
+            await asyncio.sleep(0.05)
+
+    async def _start_rover(self, rover, items: Sequence[MissionItem]) -> bool:
+        """Drive the new route from the item the guard accepts from where the rover stands now.
+
+        The first item is chosen again from the rover's live position
+        (:func:`gcs.daemon.route_plan.resume_item`): where no leg from there stays on passable road,
+        the rover is not started (it holds) and the route is planned again from where it is.
         ArduPilot does not restart a finished mission on MISSION_SET_CURRENT alone
         (AP_Mission only records the index while the mission is stopped), so an
         AUTO rover goes through HOLD and back to AUTO, which resumes at the new
@@ -148,9 +177,12 @@ class RouteTasks:
 
         waiting = wait_reporter(self.store, "rover", "route_status", "route_reason")
 
+        seq = await self._first_item(rover, items)
+        if seq is None:
+            return False
         try:
+            await rover.set_current(seq)
             if rover.state.mode == "AUTO":
-                await rover.set_current(1)
                 await rover.set_mode("HOLD", timeout=timeout, on_wait=waiting("HOLD"))
             await rover.set_mode("AUTO", timeout=timeout, on_wait=waiting("AUTO"))
             if not rover.state.armed:
@@ -161,6 +193,28 @@ class RouteTasks:
             raise
         if (self.store.snapshot.pipeline.route_reason or "").startswith("rover: waiting for"):
             self.store.update_pipeline(route_reason=None)
+        return True
+
+    async def _first_item(self, rover, items: Sequence[MissionItem]) -> int | None:
+        """The mission seq to start at (see :meth:`_start_rover`); None (and a replan) when none passes."""
+        from gcs.daemon.route_plan import resume_item
+
+        nav = [it for it in items[1:] if it.command == 16]
+        here = (rover.state.lon_deg, rover.state.lat_deg)
+        snapshot = self._snapshot
+        if snapshot is None or not all(math.isfinite(v) for v in here) or not nav:
+            return nav[0].seq if nav else None
+        k, why = await asyncio.to_thread(resume_item, snapshot, here, tuple((it.y, it.x) for it in nav),
+                                         self.settings)
+        if k is None:
+            self._uploaded_route = None
+            self.store.update_pipeline(route_status="refused", route_reason=f"rover not started: {why}")
+            self.store.note(f"rover not started on its new route: {why}; planning again from where it is")
+            self._route_request.set()
+            return None
+        if k > 1:
+            self.store.note(f"rover starts its new route at item {k} (it stands past the first ones)")
+        return nav[k - 1].seq
 
     def _drive_again(self, why: str) -> None:
         """Replan the route from where the rover is, upload it and start it (the route task).

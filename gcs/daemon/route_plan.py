@@ -101,3 +101,39 @@ def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], 
     plan, why = refusals[0]
     return RoutePlan(plan.status, plan.waypoints_lonlat, plan.length_m, plan.reason, planner=plan.planner,
                      refused="; ".join(w for _, w in refusals))
+
+
+def resume_item(snapshot: RoadSnapshot, rover_lonlat: tuple[float, float],
+                items_lonlat: tuple[tuple[float, float], ...], settings: Settings) -> tuple[int | None, str]:
+    """The item (1-based mission seq) a stopped rover is to drive to first, from where it stands *now*.
+
+    The route was planned from where the rover was when planning began; by the time it is uploaded
+    the rover has moved on (or stopped a little further), and ArduPilot drives the straight line from
+    wherever it is to its current item. So the first item is chosen again from the rover's present
+    position: the item at the end of the piece of route nearest the rover, or the next ones, or the
+    earlier ones, whichever first gives a leg the guard accepts. ``(None, why)`` when none does.
+    """
+    from gcs.routing.guard import allowed_area, check_route
+
+    g = snapshot.georef
+    gsd = float(g.gsd_m)
+    pts = np.asarray([rover_lonlat, *items_lonlat], float)
+    col, row = g.lonlat_to_pixel(pts[:, 0], pts[:, 1])
+    xy = np.column_stack([np.atleast_1d(col), np.atleast_1d(row)])
+    rover, items = xy[0], xy[1:]
+    if len(items) == 0:
+        return None, "no items"
+    allowed = allowed_area(snapshot.road, snapshot.known, settings.rover_width_m / gsd)
+    line = np.vstack([items[:1], items]) if len(items) == 1 else items
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    t = np.clip(((rover - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
+    near = int(np.argmin(np.hypot(*(a + ab * t[:, None] - rover).T))) + 1  # 0-based index into items
+    order = list(range(near, len(items))) + list(range(near - 1, -1, -1))
+    last = ""
+    for j in order:
+        verdict = check_route(allowed, (float(rover[0]), float(rover[1])), items[j:])
+        if verdict.ok:
+            return j + 1, ""
+        last = verdict.reason
+    return None, f"no item the rover can drive to on the road from where it stands ({last})"

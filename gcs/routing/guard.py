@@ -8,9 +8,10 @@ checked is not the planner's path but the polyline the rover will drive:
 * :func:`allowed_area`: the pixels where the rover's centre may be: routable road (passable
   corridors and accepted new tracks) whose distance to anything else is at least half the
   rover's width.
-* :func:`route_items`: the fewest items along a planned path such that every leg, from the rover's
-  position on, stays in the allowed area *shrunk by the corner margin* (room for the rover to round
-  an item inside the corner), the path's own vertices kept where needed (dense on curves).
+* :func:`route_items`: few items along a planned path (each leg reaching as far along it as it
+  can) such that every leg, from the rover's position on, stays in the allowed area *shrunk by the
+  corner margin* (room for the rover to round an item inside the corner), the path's own
+  vertices kept where needed (dense on curves).
 * :func:`check_route`: the guard before every push. Each leg is sampled densely against the
   allowed area; the first leg may start off it (the rover stands on the road's edge) but never goes
   farther from it than the rover already is. The verdict says where and how far a leg leaves the
@@ -29,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gcs.routing.frontier import drivable_area
-from gcs.routing.smooth import thin
+from gcs.routing.smooth import greedy_thin
 
 __all__ = ["GuardVerdict", "allowed_area", "check_route", "route_items"]
 
@@ -60,8 +61,14 @@ def route_items(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
     p = np.asarray(path, float).reshape(-1, 2)
     if rover_xy is not None:
         p = np.vstack([np.asarray(rover_xy, float), p])
-    mask = _shrunk(allowed, corner_margin_px)
-    out = thin(mask, p)
+    if len(p) <= 2:
+        out = p
+    else:  # in the path's own window: the distance transform of the whole map is not needed
+        pad = int(math.ceil(corner_margin_px)) + 4
+        x0, y0 = np.maximum(np.floor(p.min(0)).astype(int) - pad, 0)
+        x1, y1 = np.ceil(p.max(0)).astype(int) + pad + 1
+        mask = _shrunk(allowed[y0:y1, x0:x1], corner_margin_px)
+        out = greedy_thin(mask, p - [x0, y0]) + [x0, y0]
     return out[1:] if rover_xy is not None and len(out) > 1 else out
 
 
@@ -104,9 +111,23 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
         q = np.vstack([np.asarray(rover_xy, float), q])
     if len(q) < 2:
         return GuardVerdict(True)
-    h, w = allowed.shape
-    far = float(h + w)
-    dist = cv2.distanceTransform((~allowed).astype(np.uint8), cv2.DIST_L2, 5)
+    # only the window round the route matters (with room for the distance of the rover's start)
+    H, W = allowed.shape
+    pad = 8 + int(math.ceil(tol_px))
+    lo = np.floor(q.min(0)).astype(int) - pad
+    hi = np.ceil(q.max(0)).astype(int) + pad + 1
+    x0, y0 = max(0, lo[0]), max(0, lo[1])
+    x1, y1 = min(W, hi[0]), min(H, hi[1])
+    far = float(H + W)
+    if x1 <= x0 or y1 <= y0:
+        return GuardVerdict(False, "the route lies outside the map", 0, far, (float(q[0, 0]), float(q[0, 1])))
+    window = allowed[y0:y1, x0:x1]
+    h, w = window.shape
+    # beyond the window's own border the distance is not known: outside the raster it is far, else
+    # the border pixels' distance (a route is at least ``pad`` px inside its window unless at the raster edge)
+    dist = cv2.distanceTransform(np.pad(~window, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)
+    dist = dist[1:-1, 1:-1]
+    q = q - np.array([x0, y0], float)
 
     def at(pts: FloatArr) -> FloatArr:
         c, r = np.rint(pts[:, 0]).astype(np.int64), np.rint(pts[:, 1]).astype(np.int64)
@@ -127,7 +148,7 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
         if d[k] > limit:
             item = leg + (0 if rover_xy is not None else 1) + 1
             name = "the leg from the rover to item 1" if leg == 0 and rover_xy is not None else f"the leg to item {item}"
-            return GuardVerdict(False, f"{name} leaves passable road by {d[k]:.1f} px at "
-                                f"({pts[k, 0]:.1f}, {pts[k, 1]:.1f})", leg, float(d[k]),
-                                (float(pts[k, 0]), float(pts[k, 1])))
-    return GuardVerdict(True, worst_px=worst, at_xy=where)
+            at = (float(pts[k, 0] + x0), float(pts[k, 1] + y0))
+            return GuardVerdict(False, f"{name} leaves passable road by {d[k]:.1f} px at ({at[0]:.1f}, {at[1]:.1f})",
+                                leg, float(d[k]), at)
+    return GuardVerdict(True, worst_px=worst, at_xy=None if where is None else (where[0] + x0, where[1] + y0))

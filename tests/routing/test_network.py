@@ -1,0 +1,98 @@
+"""The prior network as a routing graph (gcs.routing.network) and the guard before a push (gcs.routing.guard)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from gcs.routing.guard import check_route, route_items
+from gcs.routing.network import NetworkParams, RoadGraph, plan_on_network
+from tests.routing.onroad import offroad_samples
+
+
+def _raster(lines, shape, width_px=9):
+    m = np.zeros(shape, np.uint8)
+    for p in lines:
+        cv2.polylines(m, [np.round(np.asarray(p)).astype(np.int32).reshape(-1, 1, 2)], False, 1, width_px)
+    return m.astype(bool)
+
+
+def test_crossings_t_junctions_and_shared_ends_are_nodes():
+    # a cross (two lines crossing mid-way), a T whose stem stops 2 px short of the bar, a shared end
+    lines = [np.array([[0.0, 50.0], [100.0, 50.0]]), np.array([[50.0, 0.0], [50.0, 100.0]]),
+             np.array([[150.0, 0.0], [150.0, 100.0]]), np.array([[100.0, 50.0], [148.0, 50.0]]),
+             np.array([[150.0, 100.0], [200.0, 120.0]])]
+    g = RoadGraph.build(lines, NetworkParams(node_spacing_px=1000.0, junction_tol_px=3.0))
+    def node_at(x, y):
+        d = np.hypot(*(g.xy - [x, y]).T)
+        return int(np.argmin(d)), float(d.min())
+    deg = np.bincount(g.edges.ravel(), minlength=len(g.xy))
+    for (x, y), want in (((50, 50), 4), ((150, 50), 3), ((100, 50), 2), ((150, 100), 2)):
+        n, d = node_at(x, y)
+        assert d <= 2.0 and deg[n] == want, ((x, y), d, deg[n])
+    ok = np.ones((130, 210), bool)
+    r = plan_on_network(g, ok, (2.0, 50.0), (198.0, 119.0))
+    assert r.status.value == "exact"
+    assert r.length_px == pytest.approx(148 + 50 + np.hypot(48, 19), abs=3.0)
+
+
+def test_an_edge_is_usable_only_where_all_of_its_centreline_is_on_the_raster():
+    line = np.array([[0.0, 20.0], [200.0, 20.0]])
+    g = RoadGraph.build([line], NetworkParams(node_spacing_px=10.0))
+    ok = _raster([line], (40, 220))
+    ok[:, 101:104] = False  # a blockage across the road between x 101 and 103
+    use = g.usable(ok)
+    mids = g.segments[:, [0, 2]].mean(1)
+    assert not use[(mids > 95) & (mids < 110)].any() and use[(mids < 95) | (mids > 110)].all()
+
+
+def test_a_route_never_ends_at_a_blockage_but_at_the_frontier_into_unmapped_ground():
+    # a loop: the short way east is blocked, the long way round leaves the mapped area
+    a, b = np.array([[20.0, 100.0], [300.0, 100.0]]), np.array([[20.0, 100.0], [20.0, 20.0], [300.0, 20.0]])
+    shape = (130, 360)
+    ok = _raster([a, b], shape)
+    ok[:, 150:155] &= ~(np.arange(shape[0]) > 60)[:, None]  # blocked on the lower road only
+    known = np.ones(shape, bool)
+    known[:, 250:] = False  # beyond x 250 nothing is mapped
+    g = RoadGraph.build([a, b])
+    r = plan_on_network(g, ok, (100.0, 100.0), (330.0, 100.0), known=known)
+    assert r.status.value == "approximate"
+    assert r.goal[1] == pytest.approx(20.0, abs=1.0) and 240 <= r.goal[0] < 250  # the upper road's frontier
+    assert not offroad_samples(ok & known, r.path)
+    # with the upper road blocked as well, there is no frontier to drive to
+    ok[:60, 150:155] = False
+    assert plan_on_network(g, ok, (100.0, 100.0), (330.0, 100.0), known=known).status.value == "unreachable"
+
+
+def test_a_start_far_from_the_usable_network_is_not_snapped():
+    line = np.array([[0.0, 20.0], [200.0, 20.0]])
+    g = RoadGraph.build([line])
+    r = plan_on_network(g, _raster([line], (100, 220)), (50.0, 90.0), (190.0, 20.0), snap_px=30.0)
+    assert r.status.value == "unreachable" and "not within 30 px" in r.stats["reason"]
+
+
+def _curve(n=40):
+    a = np.radians(np.linspace(180, 0, n))
+    return np.column_stack([200 + 150 * np.cos(a), 190 - 150 * np.sin(a)])
+
+
+def test_the_guard_refuses_a_chord_across_a_curve_and_accepts_dense_items():
+    road = _curve()
+    allowed = _raster([road], (220, 400), width_px=15)
+    chord = [road[20], road[-1]]  # item 1 at the top of the curve, item 2 straight down the inside
+    v = check_route(allowed, tuple(road[0]), chord)
+    assert not v.ok and v.leg >= 0 and v.worst_px > 20 and "leaves passable road" in v.reason
+    items = route_items(allowed, tuple(road[0]), road, corner_margin_px=2.0)
+    assert check_route(allowed, tuple(road[0]), items).ok
+    assert 3 <= len(items) < len(road)  # thinned, but dense enough for the curve
+    assert not offroad_samples(allowed, np.vstack([road[0], items]))
+
+
+def test_the_first_leg_may_come_back_to_the_road_but_not_go_further_from_it():
+    line = np.array([[0.0, 50.0], [300.0, 50.0]])
+    allowed = _raster([line], (120, 320), width_px=9)
+    rover = (100.0, 62.0)  # 8 px off the road (a rover that ended up on the verge)
+    assert check_route(allowed, rover, [(130.0, 50.0), (290.0, 50.0)]).ok  # back onto the road, ahead
+    away = check_route(allowed, rover, [(150.0, 90.0), (290.0, 50.0)])
+    assert not away.ok and away.leg == 0 and "from the rover to item 1" in away.reason
