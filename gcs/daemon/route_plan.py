@@ -18,6 +18,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from gcs.daemon.types import RoadSnapshot, RoutePlan
@@ -28,6 +30,9 @@ __all__ = ["plan_rover_route"]
 
 #: The raster's exact route is taken over the network's only when it is this much shorter.
 RASTER_GAIN = 0.85
+#: A rover farther than this from passable road (m) is not driven back to it in a straight line:
+#: beyond the verge or a blocked stretch's extension drawn round where it stopped, it is off the road.
+MAX_START_OFF_M = 8.0
 
 
 def _lonlat(georef, xy: np.ndarray) -> tuple[tuple[float, float], ...]:
@@ -87,7 +92,7 @@ def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], 
     refusals = []
     for res in cands:
         items = route_items(allowed, px[0], res.array, corner_margin_px=settings.route_corner_margin_m / gsd)
-        verdict = check_route(allowed, px[0], items)
+        verdict = check_route(allowed, px[0], items, max_start_off_px=MAX_START_OFF_M / gsd)
         status = str(getattr(res.status, "value", res.status))
         reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
         pts = _lonlat(g, np.vstack([np.asarray(px[0]), items]))
@@ -96,8 +101,8 @@ def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], 
             return plan
         at = _lonlat(g, np.asarray([verdict.at_xy]))[0] if verdict.at_xy else None
         where = f" near {at[1]:.6f}, {at[0]:.6f}" if at else ""
-        refusals.append((plan, f"{res.planner} route refused: {verdict.reason.split(' by ')[0]} by "
-                               f"{verdict.worst_px * gsd:.1f} m{where}"))
+        by = f" by {verdict.worst_px * gsd:.1f} m" if math.isfinite(verdict.worst_px) else ""
+        refusals.append((plan, f"{res.planner} route refused: {verdict.reason}{by}{where}"))
     plan, why = refusals[0]
     return RoutePlan(plan.status, plan.waypoints_lonlat, plan.length_m, plan.reason, planner=plan.planner,
                      refused="; ".join(w for _, w in refusals))
@@ -132,8 +137,9 @@ def resume_item(snapshot: RoadSnapshot, rover_lonlat: tuple[float, float],
     order = list(range(near, len(items))) + list(range(near - 1, -1, -1))
     last = ""
     for j in order:
-        verdict = check_route(allowed, (float(rover[0]), float(rover[1])), items[j:])
+        verdict = check_route(allowed, (float(rover[0]), float(rover[1])), items[j:],
+                              max_start_off_px=MAX_START_OFF_M / gsd)
         if verdict.ok:
             return j + 1, ""
-        last = verdict.reason
+        last = verdict.reason + (f" by {verdict.worst_px * gsd:.1f} m" if math.isfinite(verdict.worst_px) else "")
     return None, f"no item the rover can drive to on the road from where it stands ({last})"

@@ -80,7 +80,7 @@ class GuardVerdict:
     ----------
     ok : bool
     reason : str
-        Empty when ok; else which leg leaves the road, where (px) and how far.
+        Empty when ok; else which leg leaves the road (how far: ``worst_px``, where: ``at_xy``).
     leg : int
         The first leg that leaves (0: rover -> item 1), -1 when ok.
     worst_px : float
@@ -103,9 +103,13 @@ def _samples(a: FloatArr, b: FloatArr, step_px: float) -> FloatArr:
 
 
 def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | None, items: npt.ArrayLike, *,
-                tol_px: float = 1.0, step_px: float = 0.25) -> GuardVerdict:
+                tol_px: float = 1.0, step_px: float = 0.25, max_start_off_px: float = math.inf) -> GuardVerdict:
     """Whether the rover, driving ``rover_xy -> items[0] -> items[1] ...`` in straight legs, stays on
-    ``allowed`` (within ``tol_px``, a pixel's rounding). Outside the raster counts as off the road."""
+    ``allowed`` (within ``tol_px``, a pixel's rounding). Outside the raster counts as off the road.
+
+    The first leg may begin off ``allowed`` (a rover on the verge, or inside a blocked stretch's
+    extension that the map drew round it after it stopped) if the rover is at most
+    ``max_start_off_px`` from it; the leg then never goes farther from it than the rover is."""
     q = np.asarray(items, float).reshape(-1, 2)
     if rover_xy is not None:
         q = np.vstack([np.asarray(rover_xy, float), q])
@@ -123,10 +127,13 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
         return GuardVerdict(False, "the route lies outside the map", 0, far, (float(q[0, 0]), float(q[0, 1])))
     window = allowed[y0:y1, x0:x1]
     h, w = window.shape
+    if not window.any():
+        return GuardVerdict(False, "no passable road wide enough for the rover along the route", 0, math.inf,
+                            (float(q[0, 0]), float(q[0, 1])))
     # beyond the window's own border the distance is not known: outside the raster it is far, else
     # the border pixels' distance (a route is at least ``pad`` px inside its window unless at the raster edge)
     dist = cv2.distanceTransform(np.pad(~window, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)
-    dist = dist[1:-1, 1:-1]
+    dist = np.minimum(dist[1:-1, 1:-1], far)  # (no allowed pixel in the window: FLT_MAX)
     q = q - np.array([x0, y0], float)
 
     def at(pts: FloatArr) -> FloatArr:
@@ -137,6 +144,9 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
         return out
 
     start_off = float(at(q[:1])[0]) if rover_xy is not None else 0.0
+    if start_off > max_start_off_px:
+        at0 = (float(q[0, 0] + x0), float(q[0, 1] + y0))
+        return GuardVerdict(False, "the rover stands off passable road", 0, start_off, at0)
     worst, where = 0.0, None
     for leg, (a, b) in enumerate(zip(q[:-1], q[1:])):
         pts = _samples(a, b, step_px)
@@ -149,6 +159,5 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
             item = leg + (0 if rover_xy is not None else 1) + 1
             name = "the leg from the rover to item 1" if leg == 0 and rover_xy is not None else f"the leg to item {item}"
             at = (float(pts[k, 0] + x0), float(pts[k, 1] + y0))
-            return GuardVerdict(False, f"{name} leaves passable road by {d[k]:.1f} px at ({at[0]:.1f}, {at[1]:.1f})",
-                                leg, float(d[k]), at)
+            return GuardVerdict(False, f"{name} leaves passable road", leg, float(d[k]), at)
     return GuardVerdict(True, worst_px=worst, at_xy=None if where is None else (where[0] + x0, where[1] + y0))

@@ -108,7 +108,7 @@ def test_a_route_through_a_neck_narrower_than_the_rover_is_refused():
     snap = scene.snapshot()
     narrow = Settings(route_planner="astar", rover_width_m=3.0)
     plan = plan_rover_route(snap, scene.lonlat((30, 100)), scene.lonlat((370, 100)), narrow)
-    assert plan.refused and "leaves passable road" in plan.refused
+    assert plan.refused and "no passable road wide enough for the rover" in plan.refused
     fits = plan_rover_route(snap, scene.lonlat((30, 100)), scene.lonlat((370, 100)), SETTINGS)
     assert fits.refused is None and fits.ok
 
@@ -120,3 +120,21 @@ def test_the_raster_fallback_also_gives_items_on_the_road(planner):
     plan = plan_rover_route(scene.snapshot(network=False), scene.lonlat(road[0]), scene.lonlat(road[-1]), settings)
     assert plan.planner == planner
     assert excursion_m(scene, scene.lines, _drive(scene, plan)) <= 0.05
+
+
+def test_a_held_rover_starts_at_the_item_it_can_reach_on_the_road_from_where_it_stands():
+    from gcs.daemon.route_plan import resume_item
+
+    scene, road = _curve_scene(yards=False)
+    snap = scene.snapshot()
+    plan = plan_rover_route(snap, scene.lonlat(road[0]), scene.lonlat(road[-1]), SETTINGS)
+    items = plan.waypoints_lonlat[1:]
+    assert resume_item(snap, scene.lonlat(road[0]), items, SETTINGS) == (1, "")
+    # planned from the start, uploaded when the rover stands half-way round: not back to item 1
+    seq, why = resume_item(snap, scene.lonlat(road[30]), items, SETTINGS)
+    ahead = scene.px(items)[seq - 1]
+    assert seq > 1 and why == "" and excursion_m(scene, scene.lines, np.vstack([road[30], ahead])) <= 0.05
+    assert np.dot(ahead - road[30], road[31] - road[29]) > 0
+    # a rover that stands in a yard far from the road has no leg to take
+    seq, why = resume_item(snap, scene.lonlat((400.0, 400.0)), items, SETTINGS)
+    assert seq is None and "no item the rover can drive to" in why
