@@ -8,6 +8,7 @@
 - ``prior_roads.geojson``: the pre-disaster centrelines (RFC 7946 lon/lat LineStrings with
   ``id``, ``width_m``, ``kind`` main|local|narrow|dirt, ``surface`` asphalt|dirt);
 - ``blockages.geojson``: Polygons (lon/lat) with ``kind`` debris|flood|trees and ``road_id``;
+- ``obstacles.png``: uint8 classes of what a rover cannot cross (:mod:`sitl.world_obstacles`);
 - ``world.json``: origin (the world's *centre*), EPSG, GSD, sizes, ``ortho_px_to_crs`` (pixel
   centre (col,row) -> (E,N), as ``GeoReference.px_to_crs``), ``ground_alt_m`` (the flat ground,
   AMSL), ``home``, and a suggested ``rover_start``/``rover_goal`` whose route must detour
@@ -33,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sitl.world_geo import Georef, transformer, utm_epsg
+from sitl.world_obstacles import CLASSES, OBST_GSD_M, write_layer
 from sitl.world_paint import OCC_GSD_M, paint_world
 from sitl.world_roads import Blockage, NetworkParams, RoadNetwork, choose_blockages, make_network
 from sitl.world_route import RoverRoute, choose_rover_route
@@ -247,6 +249,8 @@ def generate_world(
     route = choose_rover_route(net, blocks, truth_lo, prior_lo, OCC_GSD_M, rng)
     t_paint = time.perf_counter() - t0
     _write_rasters(out, cv.img, cv.truth, geo)
+    if cv.obst is not None:
+        write_layer(out / "obstacles.png", cv.obst)
     (out / "prior_roads.geojson").write_text(json.dumps(_roads_geojson(net, geo)))
     (out / "blockages.geojson").write_text(json.dumps(_blockages_geojson(blocks, geo)))
     meta = {
@@ -258,8 +262,10 @@ def generate_world(
         "home": {"lat_deg": float(origin[0]), "lon_deg": float(origin[1]), "alt_m": float(ground_alt_m)},
         **_route_json(route, geo, blocks),
         "blockages": len(blocks), "counts": counts,
+        "obstacles_gsd_m": OBST_GSD_M, "obstacle_classes": {str(k): v for k, v in CLASSES.items()},
         "files": {"ortho": "ortho.tif", "ortho_png": "ortho.png", "roads_truth": "roads_truth.png",
-                  "prior_roads": "prior_roads.geojson", "blockages": "blockages.geojson"},
+                  "prior_roads": "prior_roads.geojson", "blockages": "blockages.geojson",
+                  "obstacles": "obstacles.png"},
     }
     (out / "world.json").write_text(json.dumps(meta, indent=2))
     logger.info("world: %s %dx%d px in %.1f s (paint %.1f s)", out, *size_px,

@@ -67,7 +67,8 @@ def make_palette(rng: np.random.Generator) -> Palette:
 
 @dataclasses.dataclass(eq=False)
 class Canvas:
-    """Full-resolution RGB raster, passable-road mask, shadow mask and a 1 m occupancy grid."""
+    """Full-resolution RGB raster, passable-road mask, shadow mask, a 1 m occupancy grid and the
+    rover obstacle layer."""
 
     img: npt.NDArray[np.uint8]
     truth: npt.NDArray[np.uint8]
@@ -77,6 +78,7 @@ class Canvas:
     sun_az_rad: float = 0.0
     shadow_len: float = 1.0
     top: list = dataclasses.field(default_factory=list)  # deferred draws above the shadows
+    obst: npt.NDArray[np.uint8] | None = None  # what a rover cannot cross (sitl.world_obstacles)
 
     def px(self, pts_m: npt.ArrayLike) -> npt.NDArray[np.int32]:
         """Metres -> fixed-point pixel coordinates for cv2 (``shift=SHIFT``)."""

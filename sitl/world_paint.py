@@ -37,6 +37,7 @@ from sitl.world_paint_objects import (
     paint_houses,
     paint_trees,
 )
+from sitl.world_obstacles import new_layer
 from sitl.world_roads import Blockage, RoadNetwork, polyline_length_m
 
 __all__ = ["Canvas", "Palette", "make_palette", "paint_world"]
@@ -81,7 +82,8 @@ def paint_world(net: RoadNetwork, blocks: list[Blockage], size_px: tuple[int, in
     img, forest = background(rng, size_px, gsd_m, pal)
     w_px, h_px = size_px
     cv = Canvas(img, np.zeros((h_px, w_px), np.uint8), np.zeros((h_px, w_px), np.uint8),
-                np.zeros(forest.shape, np.uint8), gsd_m, pal.sun_az_rad, pal.shadow_len)
+                np.zeros(forest.shape, np.uint8), gsd_m, pal.sun_az_rad, pal.shadow_len,
+                obst=new_layer((w_px * gsd_m, h_px * gsd_m)))
     paint_roads(cv, net, rng, pal)
     n_cars = paint_cars(cv, net, rng, blocks)
     paint_blockages(cv, blocks, rng)

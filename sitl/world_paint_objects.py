@@ -11,6 +11,7 @@ import math
 import cv2
 import numpy as np
 
+from sitl import world_obstacles as obst
 from sitl.world_canvas import OCC_GSD_M, ONE, SHIFT, Canvas, Color, FloatArr, Palette, _rect
 from sitl.world_paint_ground import _asphalt_color
 from sitl.world_roads import Blockage, Road, RoadNetwork, blob_polygon, point_at
@@ -86,6 +87,7 @@ def _house(cv: Canvas, c: FloatArr, hd: float, front: float, depth: float,
     roof = pal.roofs[int(rng.integers(len(pal.roofs)))]
     height = rng.uniform(6.0, 12.0) if big else rng.uniform(3.5, 7.0)
     poly = _rect(c, hd, front, depth)
+    obst.mark_polygon(cv.obst, poly, obst.BUILDING)
     if rng.random() < 0.07:
         _rubble(cv, c, max(front, depth) / 2, rng)
         return
@@ -192,7 +194,8 @@ def _try_house(cv: Canvas, r: Road, p: FloatArr, hd: float, side: float,
     return 1
 
 
-def _tree(cv: Canvas, c: FloatArr, radius: float, rng: np.random.Generator) -> None:
+def _tree(cv: Canvas, c: FloatArr, radius: float, rng: np.random.Generator, *, wood: bool = False) -> None:
+    obst.mark_disc(cv.obst, c, radius * obst.WOOD_FRACTION if wood else obst.TRUNK_M, obst.TREES)
     height = radius * rng.uniform(2.0, 3.2)
     sv = _shadow_vec_m(cv, height * 0.75)
     r_px = int(round(radius / cv.gsd_m * ONE))
@@ -227,7 +230,7 @@ def paint_trees(cv: Canvas, net: RoadNetwork, forest: np.ndarray, rng: np.random
     keep = (rng.uniform(0, 1, len(pts)) < f * 1.2 - 0.1) & (o == 0)
     n = 0
     for p in pts[keep]:
-        _tree(cv, p, rng.uniform(1.8, 4.2), rng)
+        _tree(cv, p, rng.uniform(1.8, 4.2), rng, wood=True)
         n += 1
     for r in net.roads:
         if rng.random() > 0.25:
@@ -262,6 +265,7 @@ def paint_blockages(cv: Canvas, blocks: list[Blockage], rng: np.random.Generator
             _fallen_trees(cv, b, rng)
         cv.poly(b.polygon_m, 0, img=cv.truth)
         _occ_mark(cv, b.polygon_m)
+        obst.mark_polygon(cv.obst, b.polygon_m, obst.BLOCKAGE_CLASS.get(b.kind, obst.DEBRIS))
 
 
 def _fallen_trees(cv: Canvas, b: Blockage, rng: np.random.Generator) -> None:
