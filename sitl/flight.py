@@ -1,4 +1,5 @@
-"""Flight control of the simulated vehicle: copter and rover stages, RTL, landing, auto-disarm.
+"""Flight control of the simulated vehicle: copter stages, RTL, landing, auto-disarm (the rover
+drives in :mod:`sitl.rover_drive`).
 
 :class:`FlightControl` is a mixin of :class:`sitl.vehicle.VehicleSim` and works on its state.
 """
@@ -14,11 +15,10 @@ from sitl.mission import (
     NAV_LOITER_TURNS,
     NAV_LOITER_UNLIM,
     NAV_RTL,
-    NAV_SPLINE_WAYPOINT,
     NAV_WAYPOINT,
 )
 from sitl.nav_state import MissionState, Stage
-from sitl.physics import CopterLimits, RoverLimits, copter_step, rover_step
+from sitl.physics import CopterLimits, copter_step
 
 __all__ = ["FlightControl"]
 
@@ -28,9 +28,11 @@ class FlightControl:
 
     def _start_rtl(self) -> None:
         hn, he = self.home_local()
-        if self.kind == modes.ROVER:
+        if self.kind == modes.ROVER:  # ModeRTL::_enter: wp_nav.init, then drive home
             self.stage = Stage.RTL_RETURN
             self.target = (hn, he, self.body.alt_m)
+            self._rover_nav_init()
+            self._rover_go((hn, he))
             return
         if self.land_complete:
             self.stage = Stage.IDLE
@@ -207,54 +209,3 @@ class FlightControl:
         self.hold_until = None
         if self.mode in (3, 10) and self.nav_item is not None and self.mis_state == MissionState.RUNNING:
             self._nav_complete()
-
-    # ------------------------------------------------------------------ rover
-    def _rover_limits(self, stage_speed: float | None = None) -> RoverLimits:
-        speed = self._p("WP_SPEED") or self._p("CRUISE_SPEED")
-        if self.speed_override_m_s is not None:
-            speed = self.speed_override_m_s
-        if self.stage == Stage.RTL_RETURN and self._p("RTL_SPEED") > 0:
-            speed = self._p("RTL_SPEED")
-        accel = max(0.1, self._p("WP_ACCEL") or self._p("ATC_ACCEL_MAX"))
-        decel = max(0.1, self._p("ATC_DECEL_MAX") or accel)
-        return RoverLimits(speed_m_s=max(0.1, speed), accel_m_s2=accel, decel_m_s2=decel,
-                           turn_rate_deg_s=max(1.0, self._p("ATC_STR_RAT_MAX")),
-                           turn_max_g=max(0.05, self._p("ATC_TURN_MAX_G")))
-
-    def _rover_stop_at_target(self) -> bool:
-        if self.mode != 10 or self.nav_item is None or self.nav_index is None or self.store is None:
-            return True
-        if self.nav_item.param1 > 0:
-            return True
-        nxt = self.store.read(self.nav_index + 1)
-        return nxt is None or nxt.command not in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT)
-
-    def _rover_logic(self, dt: float) -> None:
-        moving = self.armed and self.stage in (Stage.GOTO, Stage.RTL_RETURN) and self.target is not None
-        target = (self.target[0], self.target[1]) if moving and self.target else None
-        rover_step(self.body, dt, target, self._rover_limits(), stop_at_target=self._rover_stop_at_target())
-        self.land_complete = True
-        if not moving:
-            if self.stage == Stage.LOITER:
-                self._loiter_progress()
-            return
-        if self._rover_reached():
-            if self.stage == Stage.RTL_RETURN:
-                self.stage = Stage.IDLE
-                self.target = None
-                if self.mode == 10 and self.nav_item is not None and self.nav_item.command == NAV_RTL:
-                    self._nav_complete()
-                return
-            self._goto_progress(True)
-
-    def _rover_reached(self) -> bool:
-        assert self.target is not None
-        radius = max(0.05, self._p("WP_RADIUS"))
-        dn, de = self.target[0] - self.body.north_m, self.target[1] - self.body.east_m
-        if math.hypot(dn, de) <= radius:
-            return True
-        # past the finish line (AR_WPNav): the target is behind the vehicle and close
-        yaw = math.radians(self.body.yaw_deg)
-        ahead = dn * math.cos(yaw) + de * math.sin(yaw)
-        return ahead < 0 and math.hypot(dn, de) <= radius + max(self._p("WP_OVERSHOOT"), 0.0) and \
-            abs(self.body.speed_m_s) > 0.1

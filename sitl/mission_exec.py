@@ -88,8 +88,8 @@ class MissionExecutor:
         self.hooks.mission_current_changed()
         return True
 
-    def _next_cmd(self, index: int) -> tuple[int, Item] | None:
-        """``AP_Mission::get_next_cmd`` with DO_JUMP handling (counts incremented)."""
+    def _next_cmd(self, index: int, *, count_jumps: bool = True) -> tuple[int, Item] | None:
+        """``AP_Mission::get_next_cmd`` with DO_JUMP handling (counts incremented if ``count_jumps``)."""
         assert self.store is not None
         loops = 64
         while index < self.store.count():
@@ -104,11 +104,21 @@ class MissionExecutor:
                 return None
             run = self.jump_counts.get(index, 0)
             if times < 0 or run < times:
-                if times >= 0:
+                if times >= 0 and count_jumps:
                     self.jump_counts[index] = run + 1
                 index = target
             else:
                 index += 1
+        return None
+
+    def _next_nav_cmd(self, start: int) -> tuple[int, Item] | None:
+        """``AP_Mission::get_next_nav_cmd``: the next nav command from ``start`` (jumps not counted)."""
+        index = start
+        for _ in range(255):
+            found = self._next_cmd(index, count_jumps=False)
+            if found is None or found[1].command in NAV_CMDS:
+                return found
+            index = found[0] + 1
         return None
 
     def _advance(self, start: int) -> None:
@@ -170,6 +180,7 @@ class MissionExecutor:
             self.target = self.item_target(item)
             if not c:
                 self.target = (self.target[0], self.target[1], self.body.alt_m)
+                self._rover_start_wp(index, item)
         elif cmd == NAV_RTL:
             self._start_rtl()
         elif cmd == NAV_LAND and c:

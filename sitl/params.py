@@ -57,11 +57,16 @@ _COPTER: tuple[tuple[str, float, int], ...] = (
     ("SERVO2_FUNCTION", 34, INT16), ("SERVO3_FUNCTION", 35, INT16), ("SERVO4_FUNCTION", 36, INT16),
 )
 
+# Rover defaults: ArduPilot 4.5 (AR_WPNav WP_SPEED 2, AR_PivotTurn WP_PIVOT_*), with the values
+# Tools/autotest/default_params/rover.parm sets for SITL (CRUISE_SPEED 5, CRUISE_THROTTLE 30,
+# WP_RADIUS 3). WP_OVERSHOOT is kept for GCSs that read it; AR_WPNav no longer uses it.
 _ROVER: tuple[tuple[str, float, int], ...] = (
-    ("FRAME_CLASS", 1, INT8), ("WP_SPEED", 0.0, REAL32), ("CRUISE_SPEED", 2.0, REAL32),
-    ("CRUISE_THROTTLE", 50, INT8), ("WP_RADIUS", 2.0, REAL32), ("WP_OVERSHOOT", 2.0, REAL32),
-    ("WP_PIVOT_ANGLE", 60, INT16), ("WP_ACCEL", 0.0, REAL32), ("TURN_RADIUS", 0.9, REAL32),
-    ("ATC_ACCEL_MAX", 1.0, REAL32), ("ATC_DECEL_MAX", 0.0, REAL32),
+    ("FRAME_CLASS", 1, INT8), ("WP_SPEED", 2.0, REAL32), ("CRUISE_SPEED", 5.0, REAL32),
+    ("CRUISE_THROTTLE", 30, INT8), ("WP_RADIUS", 3.0, REAL32), ("WP_OVERSHOOT", 2.0, REAL32),
+    ("WP_PIVOT_ANGLE", 60, INT16), ("WP_PIVOT_RATE", 60, INT16), ("WP_PIVOT_DELAY", 0.0, REAL32),
+    ("WP_ACCEL", 0.0, REAL32), ("WP_JERK", 0.0, REAL32), ("TURN_RADIUS", 0.9, REAL32),
+    ("ATC_ACCEL_MAX", 1.0, REAL32), ("ATC_DECEL_MAX", 0.0, REAL32), ("ATC_STR_ACC_MAX", 120.0, REAL32),
+    ("ATC_STR_ANG_P", 2.0, REAL32), ("FS_CRASH_CHECK", 0, INT8),
     ("ATC_STR_RAT_MAX", 120.0, REAL32), ("ATC_TURN_MAX_G", 0.6, REAL32), ("RTL_SPEED", 0.0, REAL32),
     ("INITIAL_MODE", 0, INT8), ("MODE1", 0, INT8), ("AUTO_KICKSTART", 0.0, REAL32),
     ("SERVO1_FUNCTION", 26, INT16), ("SERVO3_FUNCTION", 70, INT16), ("SERVO2_FUNCTION", 0, INT16),

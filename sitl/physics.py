@@ -54,13 +54,14 @@ class CopterLimits:
 
 @dataclasses.dataclass(frozen=True)
 class RoverLimits:
-    """Rover limits (CRUISE_SPEED/WP_SPEED, ATC_ACCEL_MAX, ATC_STR_RAT_MAX, ATC_TURN_MAX_G)."""
+    """What the rover's chassis can do: ATC_ACCEL_MAX/ATC_DECEL_MAX, ATC_TURN_MAX_G (grip),
+    TURN_RADIUS (the tightest circle of a car-like rover) and whether it is skid-steered."""
 
-    speed_m_s: float = 2.0
     accel_m_s2: float = 1.0
     decel_m_s2: float = 1.0
-    turn_rate_deg_s: float = 120.0
     turn_max_g: float = 0.6
+    turn_radius_m: float = 0.9
+    skid: bool = False
 
 
 def _shape(dist: float, vmax: float, accel: float) -> float:
@@ -140,30 +141,21 @@ def _copter_attitude(b: Body, an: float, ae: float, wind: tuple[float, float], l
     b.pitch_deg = max(-m, min(m, pitch)) + wobble[1]
 
 
-def rover_step(b: Body, dt: float, target: tuple[float, float] | None, lim: RoverLimits, *,
-               stop_at_target: bool) -> None:
-    """Advance a rover by ``dt`` towards ``target`` (north, east) or brake to a stop.
+def rover_step(b: Body, dt: float, speed_m_s: float, turn_rate_deg_s: float, lim: RoverLimits) -> None:
+    """Drive a rover for ``dt`` at the commanded forward speed and turn rate, within its chassis.
 
-    The steering obeys the turn-rate limit ``ATC_STR_RAT_MAX`` and the lateral
-    acceleration limit ``ATC_TURN_MAX_G``; the speed slows with heading error.
+    The speed changes at most by the acceleration/deceleration limits; the turn rate is
+    bounded by the grip (``ATC_TURN_MAX_G * g / speed``) and, for a car-like (Ackermann)
+    rover, by ``speed / TURN_RADIUS``: it cannot turn on the spot. A skid-steered rover can.
     """
-    want_speed, rate = 0.0, 0.0
-    if target is not None:
-        dn, de = target[0] - b.north_m, target[1] - b.east_m
-        dist = math.hypot(dn, de)
-        err = wrap_180(math.degrees(math.atan2(de, dn)) - b.yaw_deg) if dist > 0.05 else 0.0
-        want_speed = lim.speed_m_s
-        if stop_at_target:
-            want_speed = _shape(dist, want_speed, lim.decel_m_s2)
-        want_speed *= max(0.1, math.cos(math.radians(min(abs(err), 90.0))))
-        lat_limit = math.degrees(lim.turn_max_g * G_M_S2 / max(abs(b.speed_m_s), 0.5))
-        rmax = min(lim.turn_rate_deg_s, lat_limit)
-        rate = max(-rmax, min(rmax, 3.0 * err))
-    ds = want_speed - b.speed_m_s
-    acc = lim.accel_m_s2 if ds > 0 else lim.decel_m_s2
-    ds = max(-acc * dt, min(acc * dt, ds))
-    b.speed_m_s += ds
-    b.yaw_rate_deg_s = rate if abs(b.speed_m_s) > 0.05 or target is not None else 0.0
+    ds = speed_m_s - b.speed_m_s
+    acc = lim.accel_m_s2 if abs(speed_m_s) > abs(b.speed_m_s) else lim.decel_m_s2
+    b.speed_m_s += max(-acc * dt, min(acc * dt, ds))
+    v = abs(b.speed_m_s)
+    rmax = math.degrees(lim.turn_max_g * G_M_S2 / v) if v > 1e-6 else math.inf
+    if not lim.skid:
+        rmax = min(rmax, math.degrees(v / max(lim.turn_radius_m, 0.05)))
+    b.yaw_rate_deg_s = max(-rmax, min(rmax, turn_rate_deg_s))
     b.yaw_deg = wrap_360(b.yaw_deg + b.yaw_rate_deg_s * dt)
     yaw = math.radians(b.yaw_deg)
     b.vn_m_s = b.speed_m_s * math.cos(yaw)

@@ -226,8 +226,9 @@ class Telemetry:
         dn, de = s.target[0] - b.north_m, s.target[1] - b.east_m
         brg = int(math.degrees(math.atan2(de, dn)) % 360)
         dist = int(min(65535, math.hypot(dn, de)))
+        xtrack = s.rnav.crosstrack_m if s.kind == "rover" else 0.0  # AR_WPNav::crosstrack_error
         return mavlink.MAVLink_nav_controller_output_message(
-            b.roll_deg, b.pitch_deg, brg, brg, dist, s.target[2] - b.alt_m, 0, 0)
+            b.roll_deg, b.pitch_deg, brg, brg, dist, s.target[2] - b.alt_m, 0, xtrack)
 
     def position_target_global_int(self) -> Any | None:
         """POSITION_TARGET_GLOBAL_INT while a GUIDED target is active."""

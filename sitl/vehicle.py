@@ -3,7 +3,8 @@ mixins, AUTO missions and flight control).
 
 * start-up and arming checks: :mod:`sitl.prearm` (``AP_Arming``, EKF3 start-up);
 * the AUTO mission executor: :mod:`sitl.mission_exec` (``AP_Mission``);
-* copter/rover stages, RTL, landing: :mod:`sitl.flight`.
+* copter stages, RTL, landing: :mod:`sitl.flight`;
+* how the rover drives (ArduPilot's waypoint controller, the world, crash check): :mod:`sitl.rover_drive`.
 
 Mode changes follow ``Copter::set_mode`` / ``Rover::set_mode``: while disarmed any
 mode is accepted ("allow switching to any mode if disarmed. We rely on the arming
@@ -27,6 +28,7 @@ from sitl.nav_state import MissionState, Stage
 from sitl.params import ParamTable
 from sitl.physics import Body
 from sitl.prearm import EK3_GPS_GOOD_S, ArmingChecks, BootTimeline, Estimator
+from sitl.rover_drive import RoverDrive
 
 __all__ = ["FORCE_ARM_MAGIC", "FORCE_DISARM_MAGIC", "Hooks", "MissionState", "Stage", "VehicleSim"]
 
@@ -56,7 +58,7 @@ class Hooks(Protocol):
         """Send HOME_POSITION to all links."""
 
 
-class VehicleSim(MissionExecutor, FlightControl):
+class VehicleSim(MissionExecutor, FlightControl, RoverDrive):
     """Simulated copter or rover.
 
     Parameters
@@ -90,6 +92,7 @@ class VehicleSim(MissionExecutor, FlightControl):
         self.ground_alt_m = home[2]
         self.body = Body(alt_m=home[2], yaw_deg=home[3] % 360.0)
         self.store: WaypointStore | None = None
+        self.obstacles = None  # sitl.rover_world.ObstacleMap of the world (rover --world)
         self.reset_boot(0.0)
 
     # ------------------------------------------------------------------ boot
@@ -124,6 +127,7 @@ class VehicleSim(MissionExecutor, FlightControl):
         self.pending_restart_index: int | None = None
         self.wobble_phase = self.rng.uniform(0, 2 * math.pi, size=4)
         self.gps_offset_ne = np.zeros(2)
+        self._rover_reset()
 
     # ------------------------------------------------------------------ geometry
     def location(self) -> tuple[float, float, float]:
@@ -305,6 +309,8 @@ class VehicleSim(MissionExecutor, FlightControl):
         c = self.kind == modes.COPTER
         self.target = None
         self.stage = Stage.IDLE
+        if not c and self.mode in (10, 11, 12, 15):
+            self._rover_nav_init()
         if (c and self.mode == 3) or (not c and self.mode == 10):
             if self.armed or c:
                 self._mission_start_or_resume()
@@ -361,6 +367,8 @@ class VehicleSim(MissionExecutor, FlightControl):
         self.guided_target = (n, e, alt)
         self.target = self.guided_target
         self.stage = Stage.GOTO
+        if self.kind == modes.ROVER:
+            self._rover_go((n, e))
         return True
 
     def change_speed(self, speed_m_s: float) -> bool:
