@@ -14,6 +14,7 @@ examples:
   python -m sitl rover -I1 --sysid 2          # TCP 5770, like 'ardurover --model rover -I1'
   python -m sitl copter --speedup 10 --defaults copter_camera.parm
   python -m sitl copter --world W --images W/images   # render a JPEG per CAMERA_FEEDBACK
+  python -m sitl rover --world W               # the rover gets stuck on W's buildings, woods ...
   python -m sitl world --out W                # world tools (see python -m sitl world --help)
 """
 
@@ -39,7 +40,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jitter-ms", type=float, default=0.0, help="random extra latency 0..J ms")
     p.add_argument("--out", action="append", default=[], metavar="udpout:HOST:PORT",
                    help="extra UDP link to HOST:PORT (repeatable)")
-    p.add_argument("--world", default=None, metavar="DIR", help="world folder (sitl world --out)")
+    p.add_argument("--world", default=None, metavar="DIR",
+                   help="world folder (sitl world --out): the copter's camera photographs it (with "
+                        "--images); the rover cannot drive through its buildings, woods, water and blockages")
     p.add_argument("--images", default=None, metavar="OUT", help="write a JPEG per picture here")
     p.add_argument("--gps-warmup", type=float, default=4.0, help="simulated s before the 3-D fix")
     p.add_argument("--ekf-gps", type=float, default=10.0, metavar="S",
@@ -90,7 +93,9 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         raise ValueError(f"--ekf-gps must be >= 0, got {args.ekf_gps}")
     if args.speedup <= 0:
         raise ValueError(f"--speedup must be > 0, got {args.speedup}")
-    if bool(args.world) != bool(args.images):
+    if args.images and not args.world:
+        raise ValueError("--images needs --world")
+    if args.kind == "copter" and args.world and not args.images:
         raise ValueError("--world and --images must be given together")
     if not 0 <= args.instance <= 600:
         raise ValueError(f"-I: instance must be 0..600, got {args.instance}")

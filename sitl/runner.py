@@ -86,6 +86,10 @@ class Runner:
         self.ap = Autopilot(cfg.kind, params, cfg.home, seed=cfg.seed,
                             n_channels=len(self.links.channels), on_camera=on_camera,
                             gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s)
+        if cfg.kind == "rover" and cfg.world_dir:
+            from sitl.rover_world import ObstacleMap
+
+            self.ap.sim.obstacles = ObstacleMap.load(cfg.world_dir, cfg.home[0], cfg.home[1])
         self.sim_now = 0.0
         self._stop = asyncio.Event()
         self._anchor_wall = 0.0
