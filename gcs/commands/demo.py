@@ -289,6 +289,8 @@ async def _demo(args: argparse.Namespace) -> int:
                       "--world", str(world), "--images", str(images)]
         rover_cmd = [py, "-m", "sitl", "rover", "-I", str(ri), "--sysid", "2", "--speedup", speed,
                      "--seed", str(args.seed), "--home", f"{start['lat_deg']},{start['lon_deg']},{ground},0"]
+        if (world / "obstacles.png").is_file():  # the rover gets stuck on the world's obstacles
+            rover_cmd += ["--world", str(world)]
         return copter_cmd, rover_cmd
 
     procs: list[asyncio.subprocess.Process] = []
