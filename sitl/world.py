@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sitl.world_geo import Georef, transformer, utm_epsg
-from sitl.world_obstacles import CLASSES, OBST_GSD_M, write_layer
+from sitl.world_obstacles import CLASSES, OBST_GSD_M, clear_trees_on_roads, write_layer
 from sitl.world_paint import OCC_GSD_M, paint_world
 from sitl.world_roads import Blockage, NetworkParams, RoadNetwork, choose_blockages, make_network
 from sitl.world_route import RoverRoute, choose_rover_route
@@ -250,6 +250,7 @@ def generate_world(
     t_paint = time.perf_counter() - t0
     _write_rasters(out, cv.img, cv.truth, geo)
     if cv.obst is not None:
+        clear_trees_on_roads(cv.obst, cv.truth)
         write_layer(out / "obstacles.png", cv.obst)
     (out / "prior_roads.geojson").write_text(json.dumps(_roads_geojson(net, geo)))
     (out / "blockages.geojson").write_text(json.dumps(_blockages_geojson(blocks, geo)))

@@ -11,7 +11,8 @@ Classes (what a real rover of ~1 m could not cross):
   house covers its footprint);
 * ``trees``: forest stands (a wood: each forest tree blocks 0.6 x its canopy radius, i.e. the
   trunk, undergrowth and low branches), and the trunks (``TRUNK_M`` radius) of street and yard
-  trees, whose canopies may overhang the road without blocking it;
+  trees, whose canopies may overhang the road without blocking it; never on a passable road
+  (a wood ends at the road's edge);
 * ``water``: flood blockages (the only water in the world);
 * ``debris`` and ``fallen_trees``: the other blockages, their whole polygons.
 
@@ -28,8 +29,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["CLASSES", "OBST_GSD_M", "TRUNK_M", "WOOD_FRACTION", "mark_disc", "mark_polygon",
-           "new_layer", "write_layer"]
+__all__ = ["CLASSES", "OBST_GSD_M", "TRUNK_M", "WOOD_FRACTION", "clear_trees_on_roads", "mark_disc",
+           "mark_polygon", "new_layer", "write_layer"]
 
 OBST_GSD_M = 0.25
 TRUNK_M = 0.3
@@ -65,6 +66,13 @@ def mark_disc(layer: npt.NDArray[np.uint8] | None, c_m: npt.ArrayLike, radius_m:
     c = _px(c_m).reshape(2)
     cv2.circle(layer, (int(c[0]), int(c[1])), max(1, int(round(radius_m / OBST_GSD_M * _ONE))), int(cls),
                -1, cv2.LINE_8, _SHIFT)
+
+
+def clear_trees_on_roads(layer: npt.NDArray[np.uint8], truth: npt.NDArray[np.uint8]) -> None:
+    """A wood's edge stops at the road: no ``trees`` where the passable-road truth is set
+    (``truth`` at any resolution over the same extent)."""
+    road = cv2.resize(truth, (layer.shape[1], layer.shape[0]), interpolation=cv2.INTER_NEAREST) > 127
+    layer[road & (layer == TREES)] = FREE
 
 
 def write_layer(path: pathlib.Path, layer: npt.NDArray[np.uint8]) -> None:
