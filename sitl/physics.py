@@ -1,10 +1,11 @@
 """Kinematic copter and rover models (pure: state in, state out).
 
-Not a flight-dynamics model: ArduPilot's position controllers are replaced by
+Not a flight-dynamics model: the copter's position controller is replaced by
 rate- and acceleration-limited straight-line tracking, which is what a GCS can
 observe (speeds, accelerations, acceptance radii, turn rates, attitude that
-follows acceleration). Units are SI; local frame north/east metres, altitude
-AMSL metres.
+follows acceleration). The rover here is only its chassis (speed, grip, turn
+radius); ArduPilot's waypoint controller that steers it is :mod:`sitl.rover_nav`.
+Units are SI; local frame north/east metres, altitude AMSL metres.
 """
 
 from __future__ import annotations
