@@ -75,6 +75,8 @@ class Settings:
         Rover start / goal farther than this from a mapped road cannot be routed.
     rover_width_m : float
         The rover's width: its route keeps half of it from the edge of the passable road.
+    rover_speed_m_s : float
+        The rover's speed between items (its WP_SPEED): how far it cuts and swings round an item.
     route_corner_margin_m : float
         Items are placed so that every leg keeps this much more from the road's edge: room for
         the rover to round an item inside the corner (ArduPilot cuts corners; docs/routing.md).
@@ -140,6 +142,7 @@ class Settings:
     route_snap_m: float = 30.0
     route_start_slack_m: float = 3.0
     rover_width_m: float = 1.0
+    rover_speed_m_s: float = 2.0
     route_corner_margin_m: float = 0.5
     fly_survey: bool = True
     drive_rover: bool = True
@@ -175,7 +178,7 @@ class Settings:
             raise SettingsError("max_side_px", f"must be >= 16 or null, got {self.max_side_px}")
         if self.route_planner not in ("rrt", "astar", "thesis-rrt"):
             raise SettingsError("route_planner", f"expected rrt, astar or thesis-rrt, got {self.route_planner!r}")
-        positive = ("outputs_min_interval_s", "route_snap_m", "survey_alt_m", "survey_speed_m_s", "poll_interval_s",
+        positive = ("outputs_min_interval_s", "route_snap_m", "rover_speed_m_s", "survey_alt_m", "survey_speed_m_s", "poll_interval_s",
                     "telemetry_interval_s", "connect_timeout_s", "arm_timeout_s")
         for name in positive:
             if not getattr(self, name) > 0:

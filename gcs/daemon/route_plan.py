@@ -26,13 +26,20 @@ from gcs.daemon.types import RoadSnapshot, RoutePlan
 from gcs.routing.result import PlanResult
 from gcs.settings import Settings
 
-__all__ = ["plan_rover_route"]
+__all__ = ["plan_rover_route", "resume_item", "rover_turns"]
 
 #: The raster's exact route is taken over the network's only when it is this much shorter.
 RASTER_GAIN = 0.85
 #: A rover farther than this from passable road (m) is not driven back to it in a straight line:
 #: beyond the verge or a blocked stretch's extension drawn round where it stopped, it is off the road.
 MAX_START_OFF_M = 8.0
+
+
+def rover_turns(settings: Settings):
+    """How the rover rounds its items (:class:`gcs.routing.rover_turns.RoverTurnParams`) at its speed."""
+    from gcs.routing.rover_turns import RoverTurnParams
+
+    return RoverTurnParams(wp_speed_m_s=settings.rover_speed_m_s)
 
 
 def _lonlat(georef, xy: np.ndarray) -> tuple[tuple[float, float], ...]:
@@ -89,10 +96,13 @@ def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], 
         return RoutePlan("unreachable", reason=str(cands[0].stats.get("reason") or "no road path"),
                          planner=cands[0].planner)
     allowed = allowed_area(snapshot.road, snapshot.known, settings.rover_width_m / gsd)
+    turns = rover_turns(settings)
     refusals = []
     for res in cands:
-        items = route_items(allowed, px[0], res.array, corner_margin_px=settings.route_corner_margin_m / gsd)
-        verdict = check_route(allowed, px[0], items, max_start_off_px=MAX_START_OFF_M / gsd)
+        items = route_items(allowed, px[0], res.array, corner_margin_px=settings.route_corner_margin_m / gsd,
+                            turns=turns, res_m_px=gsd, road=snapshot.road)
+        verdict = check_route(allowed, px[0], items, max_start_off_px=MAX_START_OFF_M / gsd, turns=turns,
+                              res_m_px=gsd, road=snapshot.road)
         status = str(getattr(res.status, "value", res.status))
         reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
         pts = _lonlat(g, np.vstack([np.asarray(px[0]), items]))
@@ -138,7 +148,8 @@ def resume_item(snapshot: RoadSnapshot, rover_lonlat: tuple[float, float],
     last = ""
     for j in order:
         verdict = check_route(allowed, (float(rover[0]), float(rover[1])), items[j:],
-                              max_start_off_px=MAX_START_OFF_M / gsd)
+                              max_start_off_px=MAX_START_OFF_M / gsd, turns=rover_turns(settings), res_m_px=gsd,
+                              road=snapshot.road)
         if verdict.ok:
             return j + 1, ""
         last = verdict.reason + (f" by {verdict.worst_px * gsd:.1f} m" if math.isfinite(verdict.worst_px) else "")

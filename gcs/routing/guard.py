@@ -30,9 +30,10 @@ import numpy as np
 import numpy.typing as npt
 
 from gcs.routing.frontier import drivable_area
-from gcs.routing.smooth import greedy_thin
+from gcs.routing.rover_turns import RoverTurnParams, corner_cut_m, corner_out_m
+from gcs.routing.smooth import greedy_indices
 
-__all__ = ["GuardVerdict", "allowed_area", "check_route", "route_items"]
+__all__ = ["GuardVerdict", "allowed_area", "bad_corners", "check_route", "corners", "route_items"]
 
 FloatArr = npt.NDArray[np.float64]
 
@@ -50,13 +51,53 @@ def _shrunk(allowed: npt.NDArray[np.bool_], margin_px: float) -> npt.NDArray[np.
     return dist > margin_px
 
 
+def corners(q: FloatArr, turns: RoverTurnParams, res_m_px: float) -> list[tuple[int, FloatArr, FloatArr]]:
+    """For each interior vertex ``i`` of the driven polyline ``q`` (px): the point the rover may reach
+    inside the corner (``corner_cut_m`` along the inner bisector) and outside it (``corner_out_m``)."""
+    out = []
+    for i in range(1, len(q) - 1):
+        u, v = q[i] - q[i - 1], q[i + 1] - q[i]
+        nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
+        if nu < 1e-9 or nv < 1e-9:
+            continue
+        u, v = u / nu, v / nv
+        turn = math.degrees(math.acos(max(-1.0, min(1.0, float(u @ v)))))
+        b = v - u
+        nb = float(np.hypot(*b))
+        if nb < 1e-9:  # no turn
+            continue
+        b = b / nb
+        out.append((i, q[i] + b * corner_cut_m(turn, turns) / res_m_px, q[i] - b * corner_out_m(turn, turns) / res_m_px))
+    return out
+
+
+def _segment_on(mask: npt.NDArray[np.bool_], a: FloatArr, b: FloatArr) -> bool:
+    pts = _samples(a, b, 0.5)
+    h, w = mask.shape
+    c, r = np.rint(pts[:, 0]).astype(np.int64), np.rint(pts[:, 1]).astype(np.int64)
+    inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+    return bool(inside.all() and mask[r, c].all())
+
+
+def bad_corners(q: FloatArr, allowed: npt.NDArray[np.bool_], road: npt.NDArray[np.bool_] | None,
+                turns: RoverTurnParams, res_m_px: float) -> list[int]:
+    """Interior vertices of ``q`` where the rover, rounding the corner, would leave ``allowed`` on the
+    inside or ``road`` (default ``allowed``) on the outside."""
+    road = allowed if road is None else road
+    return [i for i, inner, outer in corners(q, turns, res_m_px)
+            if not (_segment_on(allowed, q[i], inner) and _segment_on(road, q[i], outer))]
+
+
 def route_items(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | None, path: npt.ArrayLike,
-                *, corner_margin_px: float = 0.0) -> FloatArr:
-    """Item positions for ``path`` (px): its fewest vertices (the last kept) whose legs, from the rover's
+                *, corner_margin_px: float = 0.0, turns: RoverTurnParams | None = None, res_m_px: float = 1.0,
+                road: npt.NDArray[np.bool_] | None = None) -> FloatArr:
+    """Item positions for ``path`` (px): few of its vertices (the last kept) whose legs, from the rover's
     position when given, stay on ``allowed`` shrunk by ``corner_margin_px``.
 
     The rover's own position is not an item (it is where the rover is); the path's first vertex is
-    dropped when the rover can drive past it straight to a later one.
+    dropped when the rover can drive past it straight to a later one. With ``turns``, an item where
+    the rover would round the corner off the road (:func:`bad_corners`) brings back the path's
+    vertices on either side of it, so that the turn is taken in smaller steps.
     """
     p = np.asarray(path, float).reshape(-1, 2)
     if rover_xy is not None:
@@ -68,8 +109,26 @@ def route_items(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
         x0, y0 = np.maximum(np.floor(p.min(0)).astype(int) - pad, 0)
         x1, y1 = np.ceil(p.max(0)).astype(int) + pad + 1
         mask = _shrunk(allowed[y0:y1, x0:x1], corner_margin_px)
-        out = greedy_thin(mask, p - [x0, y0]) + [x0, y0]
+        keep = greedy_indices(mask, p - [x0, y0])
+        if turns is not None:
+            keep = _densify_corners(p, keep, allowed, road, turns, res_m_px)
+        out = p[keep]
     return out[1:] if rover_xy is not None and len(out) > 1 else out
+
+
+def _densify_corners(p: FloatArr, keep: list[int], allowed, road, turns, res_m_px, rounds: int = 3) -> list[int]:
+    for _ in range(rounds):
+        bad = bad_corners(p[keep], allowed, road, turns, res_m_px)
+        if not bad:
+            break
+        more = set(keep)
+        for k in bad:
+            more.update(range(keep[k - 1], keep[k + 1] + 1))
+        new = sorted(more)
+        if new == keep:
+            break
+        keep = new
+    return keep
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,13 +162,17 @@ def _samples(a: FloatArr, b: FloatArr, step_px: float) -> FloatArr:
 
 
 def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | None, items: npt.ArrayLike, *,
-                tol_px: float = 1.0, step_px: float = 0.25, max_start_off_px: float = math.inf) -> GuardVerdict:
+                tol_px: float = 1.0, step_px: float = 0.25, max_start_off_px: float = math.inf,
+                turns: RoverTurnParams | None = None, res_m_px: float = 1.0,
+                road: npt.NDArray[np.bool_] | None = None) -> GuardVerdict:
     """Whether the rover, driving ``rover_xy -> items[0] -> items[1] ...`` in straight legs, stays on
     ``allowed`` (within ``tol_px``, a pixel's rounding). Outside the raster counts as off the road.
 
     The first leg may begin off ``allowed`` (a rover on the verge, or inside a blocked stretch's
     extension that the map drew round it after it stopped) if the rover is at most
-    ``max_start_off_px`` from it; the leg then never goes farther from it than the rover is."""
+    ``max_start_off_px`` from it; the leg then never goes farther from it than the rover is.
+    With ``turns`` (and the map's metres per pixel), each item is also rounded as the rover rounds it
+    (:func:`corners`): inside the corner on ``allowed``, outside it on ``road`` (default ``allowed``)."""
     q = np.asarray(items, float).reshape(-1, 2)
     if rover_xy is not None:
         q = np.vstack([np.asarray(rover_xy, float), q])
@@ -160,4 +223,12 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
             name = "the leg from the rover to item 1" if leg == 0 and rover_xy is not None else f"the leg to item {item}"
             at = (float(pts[k, 0] + x0), float(pts[k, 1] + y0))
             return GuardVerdict(False, f"{name} leaves passable road", leg, float(d[k]), at)
+    if turns is not None:
+        win_road = None if road is None else road[y0:y1, x0:x1]
+        bad = bad_corners(q, window, win_road, turns, res_m_px)
+        if bad:
+            i = bad[0]
+            item = i + (0 if rover_xy is not None else 1)
+            at = (float(q[i, 0] + x0), float(q[i, 1] + y0))
+            return GuardVerdict(False, f"the rover would round item {item} off the road", i, 0.0, at)
     return GuardVerdict(True, worst_px=worst, at_xy=None if where is None else (where[0] + x0, where[1] + y0))

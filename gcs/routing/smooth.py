@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from gcs.routing.collision import segment_free, segments_free
 
-__all__ = ["SmoothParams", "densify", "greedy_thin", "pull_corners", "shortcut", "thin"]
+__all__ = ["SmoothParams", "densify", "greedy_indices", "pull_corners", "shortcut", "thin"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -91,14 +91,18 @@ def _farthest_visible(mask: npt.NDArray[np.bool_], p: np.ndarray, i: int) -> int
     return good
 
 
-def greedy_thin(mask: npt.NDArray[np.bool_], path: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Vertices of ``path`` (first and last kept), each the farthest one the previous sees on ``mask``
-    (exponential then binary search: O(n log n) segment checks, where :func:`thin` is O(n · window)).
-    Consecutive vertices are always kept, so a path that leaves ``mask`` keeps its vertices there."""
+def greedy_indices(mask: npt.NDArray[np.bool_], path: npt.ArrayLike) -> list[int]:
+    """Indices of vertices of ``path`` (first and last kept), each the farthest one the previous sees
+    on ``mask`` (exponential then binary search: O(n log n) segment checks, where :func:`thin` is
+    O(n · window)). Consecutive vertices are always kept, so a path that leaves ``mask`` keeps its
+    vertices there."""
     p = np.asarray(path, float).reshape(-1, 2)
     if len(p) <= 2:
-        return p.copy()
-    return _greedy(mask, p)
+        return list(range(len(p)))
+    out = [0]
+    while out[-1] < len(p) - 1:
+        out.append(_farthest_visible(mask, p, out[-1]))
+    return out
 
 
 def _greedy(mask: npt.NDArray[np.bool_], p: np.ndarray) -> np.ndarray:

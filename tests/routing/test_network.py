@@ -96,3 +96,27 @@ def test_the_first_leg_may_come_back_to_the_road_but_not_go_further_from_it():
     assert check_route(allowed, rover, [(130.0, 50.0), (290.0, 50.0)]).ok  # back onto the road, ahead
     away = check_route(allowed, rover, [(150.0, 90.0), (290.0, 50.0)])
     assert not away.ok and away.leg == 0 and "from the rover to item 1" in away.reason
+
+
+def test_a_corner_is_pushed_only_where_the_rover_can_round_it_on_the_road():
+    from gcs.routing.guard import bad_corners
+    from gcs.routing.rover_turns import RoverTurnParams, corner_cut_m
+
+    res = 0.2  # m/px
+    bend = np.vstack([np.column_stack([np.linspace(20, 200, 19), np.full(19, 100.0)]),
+                      np.column_stack([np.full(12, 200.0), np.linspace(100, 220, 13)[1:]])])
+    road = _raster([bend], (240, 360), width_px=31)  # a 6 m road turning through 90 degrees
+    allowed = _raster([bend], (240, 360), width_px=21)
+    turns = RoverTurnParams()
+    rounded = route_items(allowed, tuple(bend[0]), bend, corner_margin_px=2.5, turns=turns, res_m_px=res,
+                          road=road)
+    drive = np.vstack([bend[0], rounded])
+    assert not bad_corners(drive, allowed, road, turns, res)
+    assert check_route(allowed, tuple(bend[0]), rounded, turns=turns, res_m_px=res, road=road).ok
+    assert corner_cut_m(90.0, turns) == pytest.approx(1.02, abs=0.01)
+    # on a track too narrow for the cut, the guard says so rather than pushing the corner
+    tight = _raster([bend], (240, 360), width_px=5)
+    on_tight = route_items(tight, tuple(bend[0]), bend)
+    assert check_route(tight, tuple(bend[0]), on_tight).ok
+    v = check_route(tight, tuple(bend[0]), on_tight, turns=turns, res_m_px=res, road=tight)
+    assert not v.ok and "round item" in v.reason
