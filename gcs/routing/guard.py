@@ -181,6 +181,8 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
     # only the window round the route matters (with room for the distance of the rover's start)
     H, W = allowed.shape
     pad = 8 + int(math.ceil(tol_px))
+    if turns is not None:  # room for the corners' inside and outside points
+        pad += int(math.ceil(max(corner_cut_m(180.0, turns), corner_out_m(180.0, turns)) / res_m_px))
     lo = np.floor(q.min(0)).astype(int) - pad
     hi = np.ceil(q.max(0)).astype(int) + pad + 1
     x0, y0 = max(0, lo[0]), max(0, lo[1])
@@ -230,5 +232,5 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
             i = bad[0]
             item = i + (0 if rover_xy is not None else 1)
             at = (float(q[i, 0] + x0), float(q[i, 1] + y0))
-            return GuardVerdict(False, f"the rover would round item {item} off the road", i, 0.0, at)
+            return GuardVerdict(False, f"the rover would round item {item} off the road", i, math.inf, at)
     return GuardVerdict(True, worst_px=worst, at_xy=None if where is None else (where[0] + x0, where[1] + y0))

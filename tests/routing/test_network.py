@@ -120,3 +120,14 @@ def test_a_corner_is_pushed_only_where_the_rover_can_round_it_on_the_road():
     assert check_route(tight, tuple(bend[0]), on_tight).ok
     v = check_route(tight, tuple(bend[0]), on_tight, turns=turns, res_m_px=res, road=tight)
     assert not v.ok and "round item" in v.reason
+
+
+def test_a_corner_at_the_edge_of_the_route_is_judged_on_the_map_round_it():
+    # the route's own bounding box ends at the corner: its outside point lies beyond that box
+    from gcs.routing.rover_turns import RoverTurnParams
+
+    res = 0.15
+    route = np.array([[20.0, 100.0], [200.0, 100.0], [100.0, 20.0]])  # a hairpin at the box's east end
+    road = _raster([route], (240, 300), width_px=61)  # a wide square
+    allowed = _raster([route], (240, 300), width_px=51)
+    assert check_route(allowed, tuple(route[0]), route[1:], turns=RoverTurnParams(), res_m_px=res, road=road).ok
