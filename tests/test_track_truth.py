@@ -112,3 +112,21 @@ def test_resampling_is_by_length_not_by_recorded_point() -> None:
     pts = resample_polyline([[0, 0], [0.2, 0], [0.4, 0], [10, 0]], 1.0)
     assert len(pts) == 11
     assert np.allclose(np.diff(pts[:, 0]), 1.0)
+
+
+def test_past_the_edge_of_the_picture_the_track_is_judged_on_the_roads_that_run_on():
+    import shapely
+
+    from gcs.geo.track_truth import distance_to_road_m, road_adherence
+
+    road = np.zeros((20, 60), bool)
+    road[8:12, :] = True  # a 4 px road running off the east edge at 1 m/px
+    dist = distance_to_road_m(road, 1.0)
+    on_past_edge = np.array([[40.0, 10.0], [75.0, 10.0]])
+    beyond = shapely.LineString([(0, 10), (200, 10)]).buffer(2.0, cap_style="flat")
+    assert road_adherence(on_past_edge, dist, 1.0, beyond=beyond).max_excursion_m == 0.0
+    # without the roads beyond, the way back into the raster counts (15 m past its edge)
+    assert road_adherence(on_past_edge, dist, 1.0).max_excursion_m > 14.0
+    off_past_edge = np.array([[40.0, 10.0], [75.0, 10.0], [75.0, 30.0]])  # then 18 m off that road
+    a = road_adherence(off_past_edge, dist, 1.0, beyond=beyond)
+    assert a.max_excursion_m == pytest.approx(18.0, abs=0.6)

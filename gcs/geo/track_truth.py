@@ -1,7 +1,9 @@
 """A vehicle's track judged against a true road raster: how much of it was off the road, and how far.
 
 The raster is a world's ``roads_truth.png`` (``sitl world``): the full surface of every road
-still passable, drawn at its width, junctions included, blockages cut out. A track point's
+still passable, drawn at its width, junctions included, blockages cut out. A world's roads run
+on past the edge of its picture (its network is laid out larger than the ortho): there the truth
+is that network (``prior_roads.geojson`` at its widths, less the blockages). A track point's
 *excursion* is its distance (m) to the nearest road pixel (0 anywhere on the surface, so driving
 at the edge of a wide road or across a junction is no excursion). The track is the polyline
 through the recorded positions, sampled every ``step_m`` along its length, so the off-road
@@ -111,18 +113,26 @@ def resample_polyline(xy: npt.ArrayLike, step: float) -> npt.NDArray[np.float64]
     return np.column_stack([np.interp(at, s, p[:, 0]), np.interp(at, s, p[:, 1])])
 
 
-def _lookup_m(dist_m: npt.NDArray[np.floating], pts: npt.NDArray[np.float64], gsd_m: float) -> npt.NDArray[np.float64]:
-    """Distance at each (col, row) point: its nearest pixel's, plus the way back into the raster for
-    points outside it."""
+def _lookup_m(dist_m: npt.NDArray[np.floating], pts: npt.NDArray[np.float64], gsd_m: float,
+              beyond: Any = None) -> npt.NDArray[np.float64]:
+    """Distance at each (col, row) point: its nearest pixel's; for points outside the raster, the
+    distance to ``beyond`` (the roads past the picture, a shapely geometry in pixels) when given,
+    else the way back into the raster plus the distance there."""
     h, w = dist_m.shape
     cl = np.column_stack([np.clip(pts[:, 0], 0, w - 1), np.clip(pts[:, 1], 0, h - 1)])
     c = np.round(cl[:, 0]).astype(int)
     r = np.round(cl[:, 1]).astype(int)
-    return dist_m[r, c].astype(float) + np.hypot(*(pts - cl).T) * gsd_m
+    out = dist_m[r, c].astype(float) + np.hypot(*(pts - cl).T) * gsd_m
+    outside = (pts[:, 0] < -0.5) | (pts[:, 0] > w - 0.5) | (pts[:, 1] < -0.5) | (pts[:, 1] > h - 0.5)
+    if beyond is not None and outside.any():
+        import shapely
+
+        out[outside] = shapely.distance(beyond, shapely.points(pts[outside])) * gsd_m
+    return out
 
 
 def road_adherence(track_px: npt.ArrayLike, dist_m: npt.NDArray[np.floating], gsd_m: float, *,
-                   tol_m: float = ROAD_TOL_M, step_m: float = SAMPLE_STEP_M) -> RoadAdherence:
+                   tol_m: float = ROAD_TOL_M, step_m: float = SAMPLE_STEP_M, beyond: Any = None) -> RoadAdherence:
     """Judge a track against a distance-to-road raster.
 
     Parameters
@@ -137,6 +147,8 @@ def road_adherence(track_px: npt.ArrayLike, dist_m: npt.NDArray[np.floating], gs
         A sample farther than this from the road surface counts as off the road.
     step_m : float
         Sampling step along the track.
+    beyond : shapely geometry, optional
+        The road surface past the raster's edge (pixels): a world's roads run on past its picture.
     """
     xy = np.asarray(track_px, float).reshape(-1, 2)
     xy = xy[np.isfinite(xy).all(axis=1)]
@@ -144,7 +156,7 @@ def road_adherence(track_px: npt.ArrayLike, dist_m: npt.NDArray[np.floating], gs
         return RoadAdherence(0.0, 0, None, None, None, tol_m)
     driven = float(np.hypot(*np.diff(xy, axis=0).T).sum() * gsd_m)
     pts = resample_polyline(xy, step_m / gsd_m)
-    d = _lookup_m(dist_m, pts, gsd_m)
+    d = _lookup_m(dist_m, pts, gsd_m, beyond)
     k = int(np.argmax(d))
     return RoadAdherence(driven_m=driven, samples=len(pts), off_road_share=float(np.mean(d > tol_m)),
                          max_excursion_m=float(d[k]), max_excursion_px=(float(pts[k, 0]), float(pts[k, 1])),
@@ -158,6 +170,8 @@ class TruthRaster:
     dist_m: npt.NDArray[np.float32]
     georef: Any  # gcs.geo.georef.GeoReference
     gsd_m: float
+    #: The world's roads past the edge of its picture (shapely, pixels), or None.
+    beyond: Any = None
 
     def to_px(self, track_lonlat: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """(lon, lat) rows -> (col, row) rows."""
@@ -184,10 +198,42 @@ def load_truth(world: pathlib.Path) -> TruthRaster:
     if img is None:
         raise OSError(f"cannot read {world / 'roads_truth.png'}")
     gsd = float(meta["gsd_m"])
-    return TruthRaster(distance_to_road_m(img > 0, gsd), georef, gsd)
+    return TruthRaster(distance_to_road_m(img > 0, gsd), georef, gsd, _roads_beyond(world, georef, gsd))
+
+
+def _roads_beyond(world: pathlib.Path, georef: Any, gsd_m: float) -> Any:
+    """The road surface the world's network has past its picture: ``prior_roads.geojson`` (the world's
+    own centrelines, which run on past the ortho) at their widths, less the blockages; None without it."""
+    import shapely
+
+    try:
+        roads = json.loads((world / "prior_roads.geojson").read_text())
+    except (OSError, ValueError):
+        return None
+    try:
+        blocks = json.loads((world / "blockages.geojson").read_text())["features"]
+    except (OSError, ValueError, KeyError):
+        blocks = []
+
+    def px(coords: Any) -> npt.NDArray[np.float64]:
+        c = np.asarray(coords, float)[:, :2]
+        col, row = georef.lonlat_to_pixel(c[:, 0], c[:, 1])
+        return np.column_stack([col, row])
+
+    parts = [shapely.LineString(px(f["geometry"]["coordinates"])).buffer(
+        float(f.get("properties", {}).get("width_m", 6.0)) / 2 / gsd_m, cap_style="flat")
+        for f in roads.get("features", []) if (f.get("geometry") or {}).get("type") == "LineString"]
+    if not parts:
+        return None
+    surface = shapely.unary_union(parts)
+    for f in blocks:
+        if (f.get("geometry") or {}).get("type") == "Polygon":
+            surface = surface.difference(shapely.Polygon(px(f["geometry"]["coordinates"][0])))
+    return surface
 
 
 def track_on_truth(truth: TruthRaster, track_lonlat: npt.ArrayLike, *, tol_m: float = ROAD_TOL_M,
                    step_m: float = SAMPLE_STEP_M) -> RoadAdherence:
     """:func:`road_adherence` of a lon/lat track on a world's :class:`TruthRaster`."""
-    return road_adherence(truth.to_px(track_lonlat), truth.dist_m, truth.gsd_m, tol_m=tol_m, step_m=step_m)
+    return road_adherence(truth.to_px(track_lonlat), truth.dist_m, truth.gsd_m, tol_m=tol_m, step_m=step_m,
+                          beyond=truth.beyond)
