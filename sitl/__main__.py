@@ -24,7 +24,8 @@ def _parser() -> argparse.ArgumentParser:
         description="ArduPilot-compatible simulated copter/rover speaking MAVLink2 on TCP "
                     "5760+10*I (and 5762/5763+10*I), like ArduPilot SITL.")
     p.add_argument("kind", choices=("copter", "rover"), help="vehicle type")
-    p.add_argument("-I", "--instance", type=int, default=0, help="instance N: ports 5760+10*N ...")
+    p.add_argument("-I", "--instance", type=int, default=0,
+                   help="instance N: ports 5760+10*N ... (kept in 8 bits, as by ArduPilot)")
     p.add_argument("--home", default=None, metavar="LAT,LON,ALT_M,HDG",
                    help="start location and heading (default CMAC -35.363261,149.165230,584,353)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
@@ -77,6 +78,7 @@ def _udp_out(spec: str) -> tuple[str, int]:
 
 def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
     from sitl.faults import FaultParams
+    from sitl.ports import instance_of
     from sitl.runner import CMAC, SitlConfig
 
     home = _floats(args.home, 4, "--home") if args.home else CMAC
@@ -92,11 +94,15 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         raise ValueError(f"--speedup must be > 0, got {args.speedup}")
     if bool(args.world) != bool(args.images):
         raise ValueError("--world and --images must be given together")
-    if not 0 <= args.instance <= 600:
-        raise ValueError(f"-I: instance must be 0..600, got {args.instance}")
+    if args.instance < 0:
+        raise ValueError(f"-I: instance must be >= 0, got {args.instance}")
+    instance = instance_of(args.instance)
+    if instance != args.instance:  # as arducopter does: SITL_State keeps the instance in a uint8_t
+        print(f"sitl: -I {args.instance}: ArduPilot keeps the instance in 8 bits; using instance "
+              f"{instance} (TCP {5760 + 10 * instance})", file=sys.stderr)
     wind = _floats(args.wind, 2, "--wind") if args.wind else None
     return SitlConfig(
-        kind=args.kind, instance=args.instance, home=home, speedup=args.speedup,  # type: ignore[arg-type]
+        kind=args.kind, instance=instance, home=home, speedup=args.speedup,  # type: ignore[arg-type]
         defaults=tuple(f for f in args.defaults.split(",") if f), sysid=args.sysid, seed=args.seed,
         faults=FaultParams(args.loss, args.dup, args.reorder, args.delay_ms, args.jitter_ms),
         udp_out=tuple(_udp_out(s) for s in args.out), world_dir=args.world, images_dir=args.images,

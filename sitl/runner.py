@@ -18,6 +18,7 @@ from sitl.autopilot import Autopilot
 from sitl.faults import FaultParams
 from sitl.links import Links
 from sitl.params import ParamTable
+from sitl.ports import tcp_ports
 from sitl.signing import Signing, load_key_file, storage_for_key
 
 logger = logging.getLogger(__name__)
@@ -54,8 +55,7 @@ class SitlConfig:
     @property
     def tcp_ports(self) -> list[int]:
         """SERIAL0/1/2 ports: 5760, 5762, 5763 + 10*instance."""
-        base = 5760 + 10 * self.instance
-        return [base, base + 2, base + 3]
+        return list(tcp_ports(self.instance))
 
 
 def build_params(cfg: SitlConfig) -> ParamTable:

@@ -74,13 +74,14 @@ def _port_free(port: int) -> bool:
 
 
 def _free_instances(n: int, skip: set[int] = frozenset()) -> list[int]:
-    found: list[int] = []
-    for i in range(200):
-        if i not in skip and all(_port_free(5760 + 10 * i + d) for d in (0, 2, 3)):
-            found.append(i)
-            if len(found) == n:
-                return found
-    raise RuntimeError("no free simulator ports (5760 + 10*I)")
+    """``n`` simulator instances whose ports are all free (never past 255, where ArduPilot's 8-bit
+    instance wraps: :mod:`sitl.ports`)."""
+    from sitl.ports import free_instances
+
+    try:
+        return free_instances(n, start=0, stop=200, skip=skip)
+    except RuntimeError:
+        raise RuntimeError("no free simulator ports (5760 + 10*I)") from None
 
 
 async def _run_checked(cmd: list[str], what: str) -> None:

@@ -20,27 +20,16 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 
+from sitl.ports import MAX_INSTANCE, free_instances
+
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
-def _port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instance(start: int = 20, stop: int = 400) -> int:
-    """Pick an instance number whose ports 5760/5762/5763 + 10*I are all free."""
-    rng_start = start + (os.getpid() * 7) % (stop - start)
-    for k in range(stop - start):
-        i = start + (rng_start - start + k) % (stop - start)
-        if all(_port_free(5760 + 10 * i + d) for d in (0, 2, 3)):
-            return i
-    raise RuntimeError("no free SITL instance ports")
+def free_instance(start: int = 20, stop: int = MAX_INSTANCE + 1) -> int:
+    """Pick an instance (at most 255: ArduPilot keeps it in 8 bits) whose ports are all free:
+    TCP 5760/5762/5763 + 10*I and the RC input's UDP 5501 + 10*I (:mod:`sitl.ports`)."""
+    stop = min(stop, MAX_INSTANCE + 1)
+    return free_instances(1, start=start, stop=stop, first=start + (os.getpid() * 7) % (stop - start))[0]
 
 
 @dataclasses.dataclass

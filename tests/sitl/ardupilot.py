@@ -23,6 +23,7 @@ from collections.abc import Iterator, Sequence
 
 import pytest
 
+from sitl.ports import tcp_ports
 from tests.helpers.sitl_proc import _wait_port, free_instance, start_sitl
 
 CMAC_HOME = "-35.363261,149.165230,584,353"
@@ -64,7 +65,7 @@ class Vehicle:
 
     @property
     def url(self) -> str:
-        return f"tcp:127.0.0.1:{5760 + 10 * self.instance}"
+        return f"tcp:127.0.0.1:{tcp_ports(self.instance)[0]}"
 
 
 def _parm_file(tmp: pathlib.Path, kind: str, lines: Sequence[str]) -> pathlib.Path | None:
@@ -91,7 +92,7 @@ def _real(kind: str, tmp: pathlib.Path, *, speedup: float, params: Sequence[str]
     with open(tmp / f"{kind}-{inst}.log", "wb") as log:
         proc = subprocess.Popen(cmd, cwd=tmp, stdout=log, stderr=subprocess.STDOUT)
     try:
-        _wait_port(5760 + 10 * inst, proc, 30.0)
+        _wait_port(tcp_ports(inst)[0], proc, 30.0)
         yield Vehicle("ardupilot", kind, inst, proc)
     finally:
         if proc.poll() is None:
