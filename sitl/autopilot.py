@@ -145,9 +145,11 @@ class Autopilot(ChannelServices):
         self.outbox.append((chan, msg))
 
     def send_text_chan(self, severity: int, text: str, chan: int | None) -> None:
-        """Queue a STATUSTEXT (50 chars max); like ArduPilot's statustext queue it goes out
-        after the messages sent directly in the same cycle (e.g. after a MISSION_ACK)."""
-        self._deferred.append((chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode())))
+        """Send a STATUSTEXT (50 chars max) in the order it is made, as ArduPilot does: its
+        ``GCS::send_textv`` services the statustext queue at once from the main thread, so a
+        command's "Arm: ..." texts go out before its COMMAND_ACK (sent when the handler
+        returns) and "Flight plan received" before the final MISSION_ACK."""
+        self.outbox.append((chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode())))
         logger.info("STATUSTEXT %s", text)
 
     def send_deferred(self, chan: int | None, msg: Any) -> None:
@@ -155,7 +157,8 @@ class Autopilot(ChannelServices):
         self._deferred.append((chan, msg))
 
     def drain(self) -> list[tuple[int | None, Any]]:
-        """Return and clear everything queued for sending (direct messages, then texts)."""
+        """Return and clear everything queued for sending (direct messages and texts, then
+        the deferred ``send_message(MSG_...)`` ones)."""
         out = self.outbox + self._deferred
         self.outbox, self._deferred = [], []
         return out

@@ -46,6 +46,29 @@ def wait(conn: Any, types: str | list[str], pred: Any = None, timeout: float = 1
     raise AssertionError(f"no {types} (matching) within {timeout} s")
 
 
+def wait_with_texts(conn: Any, types: str | list[str], pred: Any = None,
+                    timeout: float = 10.0) -> tuple[Any, list[str]]:
+    """Like :func:`wait`, and also return the STATUSTEXTs that came before the message.
+
+    ArduPilot sends a handler's texts as it makes them (``GCS::send_textv`` services the
+    statustext queue at once), so an arming refusal's "Arm: ..." arrive *before* the
+    COMMAND_ACK and "Mission upload timeout" before the MISSION_ACK.
+    """
+    want = [types] if isinstance(types, str) else list(types)
+    texts: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=[*want, "STATUSTEXT"], blocking=True,
+                              timeout=max(0.01, deadline - time.monotonic()))
+        if msg is None:
+            continue
+        if msg.get_type() in want and (pred is None or pred(msg)):
+            return msg, texts
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+    raise AssertionError(f"no {types} (matching) within {timeout} s; texts {texts[-5:]}")
+
+
 def collect(conn: Any, types: str | list[str], duration: float) -> list[Any]:
     """Return every message of ``types`` received during ``duration`` wall seconds."""
     out = []
@@ -99,9 +122,19 @@ def arm_when_ready(conn: Any, timeout: float = 40.0) -> list[str]:
 
 def command(conn: Any, cmd: int, *params: float, timeout: float = 5.0) -> int:
     """Send COMMAND_LONG and return the COMMAND_ACK result."""
+    return command_texts(conn, cmd, *params, timeout=timeout, after=0.0)[0]
+
+
+def command_texts(conn: Any, cmd: int, *params: float, timeout: float = 5.0,
+                  after: float = 0.3) -> tuple[int, list[str]]:
+    """Send COMMAND_LONG; return the COMMAND_ACK result and the STATUSTEXTs around it: those
+    before the ACK (ArduPilot sends them first) and those within ``after`` wall seconds."""
     p = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(conn.target_system, 1, cmd, 0, *p)
-    return wait(conn, "COMMAND_ACK", lambda m: m.command == cmd, timeout).result
+    ack, texts = wait_with_texts(conn, "COMMAND_ACK", lambda m: m.command == cmd, timeout)
+    if after > 0:
+        texts += [m.text for m in collect(conn, "STATUSTEXT", after)]
+    return ack.result, texts
 
 
 def set_mode(conn: Any, custom_mode: int) -> int:

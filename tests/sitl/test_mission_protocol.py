@@ -13,7 +13,7 @@ import pytest
 
 from tests.helpers.sitl_proc import start_sitl
 from tests.sitl.mavclient import (CMAC, collect, command, connect, download, item_int, mavlink,
-                                  offset, set_mode, upload, wait, wait_fix)
+                                  offset, set_mode, upload, wait, wait_fix, wait_with_texts)
 
 SPEEDUP = 5.0
 ACCEPTED, ERROR, NO_SPACE, INVALID_SEQUENCE, DENIED, CANCELLED = 0, 1, 4, 13, 14, 15
@@ -70,9 +70,8 @@ def test_request_resent_after_1s_and_upload_cancelled_after_8s_keeping_truncatio
     t_first = time.monotonic()
     wait(conn, "MISSION_REQUEST", lambda m: m.seq == 0, 3)
     resend_sim_s = (time.monotonic() - t_first) * SPEEDUP
-    ack = wait(conn, "MISSION_ACK", None, 4)
+    ack, texts = wait_with_texts(conn, "MISSION_ACK", None, 4)  # ArduPilot: the text first
     cancel_sim_s = (time.monotonic() - t0) * SPEEDUP
-    texts = [m.text for m in collect(conn, "STATUSTEXT", 0.2)]
     assert ack.type == CANCELLED
     assert 0.8 <= resend_sim_s <= 1.8, resend_sim_s
     assert 7.5 <= cancel_sim_s <= 9.5, cancel_sim_s
@@ -138,10 +137,10 @@ def test_seq0_is_home_and_legacy_request_gets_mission_item(copter):
     back = download(conn)
     assert abs(back[0].x * 1e-7 - CMAC[0]) < 1e-6 and abs(back[0].y * 1e-7 - CMAC[1]) < 1e-6
     conn.mav.mission_request_send(1, 1, 1)
-    it = wait(conn, "MISSION_ITEM")
+    it, texts = wait_with_texts(conn, "MISSION_ITEM")   # the warning may come first
     assert it.seq == 1 and abs(it.z - 21.0) < 1e-3
     assert abs(it.x - items[1].x * 1e-7) < 1e-5
-    texts = [m.text for m in collect(conn, "STATUSTEXT", 0.3)]
+    texts += [m.text for m in collect(conn, "STATUSTEXT", 0.3)]
     assert "got MISSION_REQUEST; use MISSION_REQUEST_INT!" in texts
 
 

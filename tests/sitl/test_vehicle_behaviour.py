@@ -10,6 +10,7 @@ from tests.sitl.mavclient import (
     CMAC,
     collect,
     command,
+    command_texts,
     connect,
     distance_m,
     item_int,
@@ -25,27 +26,23 @@ from tests.sitl.mavclient import (
 FAILED, ACCEPTED, DENIED = 4, 0, 2
 
 
-def _texts(conn, duration=0.15):
-    return [m.text for m in collect(conn, "STATUSTEXT", duration)]
-
-
 def test_copter_arming_checks_force_arm_and_missing_takeoff_cmd():
     with start_sitl("copter", speedup=10, extra=["--gps-warmup", "20"]) as sim:
         conn = connect(sim.url)
         # before the GPS fix: refused with an "Arm: " text; 21196 (MAVLink's value) is no force-arm
-        assert command(conn, 400, 1) == FAILED
-        assert any(t.startswith("Arm: ") for t in _texts(conn))
+        res, texts = command_texts(conn, 400, 1)   # texts before the ACK, as ArduPilot sends them
+        assert res == FAILED and any(t.startswith("Arm: ") for t in texts)
         assert command(conn, 400, 1, 21196) == FAILED
         assert set_mode(conn, 4) == ACCEPTED  # disarmed: any mode (Copter::set_mode ignore_checks)
-        assert command(conn, 400, 1, 2989) == FAILED  # force-arm keeps the mandatory checks ...
-        assert any(t.startswith("Arm: AHRS: ") for t in _texts(conn))  # AHRS aligned, a position
+        res, texts = command_texts(conn, 400, 1, 2989)  # force-arm keeps the mandatory checks ...
+        assert res == FAILED and any(t.startswith("Arm: AHRS: ") for t in texts)  # AHRS, a position
         assert set_mode(conn, 0) == ACCEPTED  # STABILIZE: only a healthy AHRS is mandatory
         conn.mav.command_long_send(1, 1, 511, 0, 193, 100000, 0, 0, 0, 0, 0)
         wait(conn, "EKF_STATUS_REPORT", lambda m: m.flags & 1, 10)  # attitude aligned
         assert command(conn, 400, 1, 2989) == ACCEPTED  # ArduPilot's magic force-arm
         assert wait(conn, "HEARTBEAT").base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        assert set_mode(conn, 4) == FAILED  # armed: GUIDED needs a position estimate
-        assert "Mode change to GUIDED failed: requires position" in _texts(conn)
+        res, texts = command_texts(conn, 176, 1, 4)  # armed: GUIDED needs a position estimate
+        assert res == FAILED and "Mode change to GUIDED failed: requires position" in texts
         assert command(conn, 400, 0) == ACCEPTED
         request_streams(conn, 5)
         wait_fix(conn)
@@ -54,8 +51,8 @@ def test_copter_arming_checks_force_arm_and_missing_takeoff_cmd():
         items.append(item_int(conn, 1, 16, 3, lat=lat, lon=lon, alt=20))
         assert upload(conn, items) == ACCEPTED
         assert set_mode(conn, 4) == ACCEPTED and command(conn, 400, 1) == ACCEPTED
-        assert set_mode(conn, 3) == FAILED  # armed on the ground, no takeoff first
-        assert "Auto: Missing Takeoff Cmd" in _texts(conn)
+        res, texts = command_texts(conn, 176, 1, 3)  # armed on the ground, no takeoff first
+        assert res == FAILED and "Auto: Missing Takeoff Cmd" in texts
         assert wait(conn, "HEARTBEAT").custom_mode == 4
         # GUIDED takeoff: COMMAND_INT needs GLOBAL_RELATIVE_ALT
         conn.mav.command_int_send(1, 1, 0, 22, 0, 0, 0, 0, 0, 0, 0, 0, 10.0)
