@@ -52,6 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key-file", default=None, metavar="FILE",
                    help="MAVLink2 signing key (64 hex digits or a passphrase; mode 0600): sign every frame "
                         "and drop unsigned ones except on SERIAL0 and RADIO_STATUS, as ArduPilot does")
+    p.add_argument("--no-wait", action="store_true",
+                   help="boot at once instead of waiting for a client on SERIAL0 (as arducopter "
+                        "--serial0 tcp:0; its default tcp:0:wait waits)")
     p.add_argument("--log-level", default="WARNING", help="logging level (INFO shows STATUSTEXT)")
     return p
 
@@ -107,7 +110,7 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         faults=FaultParams(args.loss, args.dup, args.reorder, args.delay_ms, args.jitter_ms),
         udp_out=tuple(_udp_out(s) for s in args.out), world_dir=args.world, images_dir=args.images,
         gps_warmup_s=args.gps_warmup, ekf_gps_s=args.ekf_gps, gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
-        bind_host=args.bind, signing_key_file=args.signing_key_file)
+        bind_host=args.bind, signing_key_file=args.signing_key_file, wait_serial0=not args.no_wait)
 
 
 def _join_negative_values(argv: list[str]) -> list[str]:

@@ -107,6 +107,7 @@ class Autopilot(ChannelServices):
                               ekf_gps_s=ekf_gps_s)
         self.store = WaypointStore(self._home_item, self._can_clear)
         self.sim.store = self.store
+        self.store.ready = lambda: self.sim.ekf.storage_ready(self.sim.time_boot_s)
         self.fence = ItemStore(FENCE, MAX_FENCE_ITEMS)
         self.rally = ItemStore(RALLY, MAX_RALLY_ITEMS)
         self.telemetry = Telemetry(self)

@@ -167,6 +167,7 @@ class Links:
         self.deliver = deliver
         self.on_change = on_change
         self.bind_host = bind_host
+        self.wait_serial0 = False  # only says so (the runner holds the clock)
         names = [f"SERIAL{i} tcp:{p}" for i, p in enumerate(tcp_ports)]
         names += [f"udpout:{h}:{p}" for h, p in udp_out]
         self.channels = [ChannelIO(i, n, faults, seed) for i, n in enumerate(names)]
@@ -184,6 +185,8 @@ class Links:
                                               reuse_address=True)
             self._servers.append(server)
             print(f"Serial port {i} on TCP port {port}", flush=True)  # as ArduPilot's SITL says it
+            if i == 0 and self.wait_serial0:
+                print("Waiting for connection ....", flush=True)
         for chan, (host, port) in zip(self.channels[len(self.tcp_ports):], self.udp_out):
             transport, _ = await loop.create_datagram_endpoint(
                 lambda c=chan: _UdpOut(c, self.deliver, self.on_change), remote_addr=(host, port))

@@ -8,7 +8,8 @@ MissionItemProtocol.cpp``) and ``MissionItemProtocol_Waypoints`` exactly:
   "Mission upload timeout") after 8 s without an accepted item;
 * a wrong ``seq`` gets ``MAV_MISSION_INVALID_SEQUENCE`` and the transfer goes
   on; another sysid/compid gets ``MAV_MISSION_DENIED``; ``count > max`` gets
-  ``MAV_MISSION_NO_SPACE``; ``MISSION_COUNT`` truncates the stored mission;
+  ``MAV_MISSION_NO_SPACE`` (max is 0 at boot, before ``AP_Mission::init``);
+  ``MISSION_COUNT`` truncates the stored mission;
   ``count == 0`` completes at once; items are written as they arrive (not
   atomic, as on ArduPilot);
 * seq 0 of the waypoint mission is home: reading it returns the vehicle's
@@ -193,6 +194,11 @@ class ItemStore:
         self.max_items = max_items
         self.items: list[Item] = []
         self.change_count = 0
+        self.ready: Callable[[], bool] = lambda: True  # the storage is initialised
+
+    def capacity(self) -> int:
+        """``max_items()``: 0 until the storage is initialised (``AP_Mission::init``)."""
+        return self.max_items if self.ready() else 0
 
     def count(self) -> int:
         """Return the number of stored items (including home for the waypoint mission)."""
@@ -341,9 +347,9 @@ class ItemProtocol:
                 return
             self._pending = None
         count = int(msg.count)
-        if count > self.store.max_items:
+        if count > self.store.capacity():
             self._ack(chan, src[0], src[1], NO_SPACE)
-            self._text(SEV_WARNING, f"Only {self.store.max_items} items are supported", None)
+            self._text(SEV_WARNING, f"Only {self.store.capacity()} items are supported", None)
             return
         if self._buffered:
             self._pending = []

@@ -32,6 +32,9 @@ COPTER_ARMABLE = frozenset({0, 1, 2, 4, 5, 13, 16, 17, 11})
 COPTER = "copter"
 ROVER = "rover"
 
+#: Rover's ``mode_initializing``: the mode of ``init_ardupilot`` until INITIAL_MODE is set.
+ROVER_INITIALISING = 16
+
 
 def mode_table(kind: str) -> dict[int, str]:
     """Return the ``custom_mode -> name`` table for a vehicle kind."""

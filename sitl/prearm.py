@@ -55,6 +55,7 @@ __all__ = [
 SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
 PREARM_DISPLAY_PERIOD_S = 30.0      # AP_Arming.h PREARM_DISPLAY_PERIOD
 PREARM_CHECK_PERIOD_S = 1.0         # AP_Arming::update runs at 1 Hz
+PREARM_REPORT_SOON_S = 4.0          # AP_Arming::update: report_immediately after 4 s
 GYRO_CONSISTENT_S = 10.0            # ins_gyros_consistent: consistent for 10 s
 EK3_GPS_GOOD_S = 10.0               # calcGpsGoodToAlign: 10 s without a GPS check failure
 N_IMUS = 2                          # SITL's default IMU count: one EKF3 core per IMU
@@ -76,7 +77,13 @@ class BootTimeline:
     Attributes
     ----------
     init_s : float
-        ``hal.scheduler->is_system_initialized()`` becomes true.
+        ``init_ardupilot`` ends: ``hal.scheduler->is_system_initialized()`` becomes true,
+        the copter sets INITIAL_MODE (``ModeReason::INITIALISED``; a mode a GCS set
+        before is replaced) and reports STANDBY instead of BOOT.
+    storage_s : float
+        ``AP_Mission::init()`` has run (inside ``init_ardupilot``, before the INS
+        calibration): until then ``num_commands_max()`` is 0 and a MISSION_COUNT gets
+        ``MAV_MISSION_NO_SPACE`` with "Only 0 items are supported".
     ekf_start_s, tilt_s : float
         EKF3 cores start; tilt and initial yaw alignment complete.
     gps_detect_s, fix_s : float
@@ -96,6 +103,7 @@ class BootTimeline:
     fix_s: float
     gps_good_s: float
     use_gps_after_s: float
+    storage_s: float = 0.0
 
     @classmethod
     def draw(cls, rng: np.random.Generator, *, gps_warmup_s: float,
@@ -112,15 +120,20 @@ class BootTimeline:
             Seconds of good GPS EKF3 waits for (ArduPilot: 10); up to 6 s of
             seeded jitter is added, as the GPS drift checks take that long to
             settle in ArduPilot SITL.
+
+        ``init_ardupilot`` takes 2-3.5 s: on ArduPilot 4.7 SITL the first PreArm report
+        (due after 30 s of ``AP_HAL::millis()``) lands ~28 s into the dataflash log,
+        which starts with the main loop.
         """
-        init = float(rng.uniform(1.0, 2.0))
+        init = float(rng.uniform(2.0, 3.5))
         ekf_start = init + float(rng.uniform(0.1, 0.4))
         tilt = ekf_start + float(rng.uniform(0.6, 1.2))
         detect = init + float(rng.uniform(0.3, 1.2))
         jitter = float(rng.uniform(0.0, 6.0)) if ekf_gps_s > 0 else 0.0
         return cls(init_s=init, ekf_start_s=ekf_start, tilt_s=tilt, gps_detect_s=detect,
                    fix_s=max(detect, float(gps_warmup_s)), gps_good_s=max(0.0, ekf_gps_s) + jitter,
-                   use_gps_after_s=float(rng.uniform(0.1, 0.5)))
+                   use_gps_after_s=float(rng.uniform(0.1, 0.5)),
+                   storage_s=init - float(rng.uniform(0.6, 1.2)))
 
 
 class Estimator:
@@ -185,6 +198,10 @@ class Estimator:
             self.using_gps = True
             out += [(SEV_INFO, f"EKF3 IMU{i} is using GPS") for i in range(N_IMUS)]
         return out
+
+    def storage_ready(self, t: float) -> bool:
+        """``AP_Mission::init()`` has run: the mission storage holds items."""
+        return t >= self.timeline.storage_s
 
     def gyros_consistent(self, t: float) -> bool:
         """``ins_gyros_consistent``: consistent for 10 s since the checks started (at init)."""
@@ -267,16 +284,28 @@ class ArmingChecks:
         self.passed = False
         self._next_check_s = 0.0
         self._last_display_s = 0.0
+        self._report_immediately = False
 
     # ------------------------------------------------------------------ periodic
     def update(self, t: float) -> list[str]:
-        """1 Hz pre-arm check; return the "PreArm: ..." texts to report now (every 30 s)."""
+        """1 Hz pre-arm check (``AP_Arming::update``); return the "PreArm: ..." texts due now.
+
+        They are shown when more than 30 s (``PREARM_DISPLAY_PERIOD``) of boot time passed
+        since the last display, which starts at 0: the first after 30 s of boot. When the
+        checks go from passing to failing (``report_immediately``) they are shown as soon
+        as 4 s passed since the last display. Armed, the checks pass (``run_pre_arm_checks``
+        returns at once).
+        """
         if t < self._next_check_s:
             return []
         self._next_check_s = t + PREARM_CHECK_PERIOD_S
-        failures = self.failures(t)
+        failures = [] if getattr(self.v, "armed", False) else self.failures(t)
+        if failures and self.passed:
+            self._report_immediately = True
         self.passed = not failures
-        if t - self._last_display_s > PREARM_DISPLAY_PERIOD_S:  # AP_Arming::update
+        since = t - self._last_display_s
+        if (self._report_immediately and since > PREARM_REPORT_SOON_S) or since > PREARM_DISPLAY_PERIOD_S:
+            self._report_immediately = False
             self._last_display_s = t
             return [f"PreArm: {f}" for f in failures]
         return []

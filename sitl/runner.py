@@ -4,6 +4,11 @@ The simulation advances in fixed steps of :data:`DT_S` simulated seconds
 (ArduPilot's camera and mission code run at 50 Hz or faster). The loop wakes
 every :data:`TICK_S` wall seconds, runs the steps due by then and flushes the
 outbox; received messages are handled as soon as they arrive.
+
+Like ArduPilot SITL (SERIAL0 is ``"tcp:0:wait"``: ``UARTDriver`` blocks in ``accept`` before
+the vehicle's ``setup``), the vehicle does not start until a client connects to SERIAL0,
+and again after a reboot: simulated time stands still and nothing is answered until then
+(``--no-wait`` starts at once, as ``--serial0 tcp:0`` does).
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ class SitlConfig:
     wind: tuple[float, float] | None = None
     bind_host: str = "0.0.0.0"
     signing_key_file: str | None = None
+    wait_serial0: bool = True
 
     @property
     def tcp_ports(self) -> list[int]:
@@ -83,6 +89,7 @@ class Runner:
         self.signing = Signing(storage_for_key(key))
         self.links = Links(cfg.tcp_ports, list(cfg.udp_out), cfg.faults, cfg.seed, self._deliver,
                            self._links_changed, cfg.bind_host, signing=self.signing)
+        self.links.wait_serial0 = cfg.wait_serial0
         self.ap = Autopilot(cfg.kind, params, cfg.home, seed=cfg.seed,
                             n_channels=len(self.links.channels), on_camera=on_camera,
                             gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s)
@@ -91,9 +98,12 @@ class Runner:
         self._anchor_wall = 0.0
         self._anchor_sim = 0.0
         self._speedup = cfg.speedup
+        self.waiting = cfg.wait_serial0
 
     # ------------------------------------------------------------------ I/O glue
     def _deliver(self, msg: Any, chan: int) -> None:
+        if self.waiting:
+            return  # ArduPilot is still blocked in SERIAL0's accept: nothing runs
         if msg.get_type() == "SETUP_SIGNING":
             if msg.target_system in (0, self.ap.sysid):
                 self.signing.setup(msg)
@@ -107,6 +117,9 @@ class Runner:
     def _links_changed(self) -> None:
         for ch in self.links.channels:
             self.ap.set_channel_active(ch.index, ch.active)
+        if self.waiting and self.links.channels[0].writers:
+            self.waiting = False  # the boot starts now (simulated time resumes from here)
+            self._reanchor(asyncio.get_running_loop())
 
     def _flush(self) -> None:
         for chan, msg in self.ap.drain():
@@ -150,6 +163,7 @@ class Runner:
         await asyncio.sleep(REBOOT_WALL_S)
         self.ap.boot(self.sim_now)
         self.signing.load()
+        self.waiting = self.cfg.wait_serial0
         await self.links.start()
         self._reanchor(asyncio.get_running_loop())
 
@@ -162,7 +176,8 @@ class Runner:
         self._reanchor(loop)
         try:
             while not self._stop.is_set():
-                self._advance(loop)
+                if not self.waiting:
+                    self._advance(loop)
                 self._flush()
                 if self.ap.reboot_requested:
                     await self._reboot()

@@ -37,7 +37,7 @@ MSG_STREAM = {mid: sid for sid, (_, ids) in STREAMS.items() for mid in ids}
 MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER = 2, 10
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 FLAG_CUSTOM, FLAG_GUIDED, FLAG_STABILIZE, FLAG_MANUAL, FLAG_ARMED = 1, 8, 16, 64, 128
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
+MAV_STATE_BOOT, MAV_STATE_CALIBRATING, MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 1, 2, 3, 4
 
 # SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR): gyro, accel, mag, baro, gps, ahrs, battery, prearm
 SENSOR_GPS, SENSOR_AHRS, SENSOR_PREARM_CHECK = 32, 0x200000, 0x10000000
@@ -100,7 +100,17 @@ class Telemetry:
             base |= FLAG_ARMED
         return mavlink.MAVLink_heartbeat_message(
             MAV_TYPE_QUADROTOR if copter else MAV_TYPE_GROUND_ROVER, MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base, s.mode, MAV_STATE_ACTIVE if s.armed else MAV_STATE_STANDBY, 3)
+            base, s.mode, self._system_status(), 3)
+
+    def _system_status(self) -> int:
+        """``vehicle_system_status``: copter BOOT until ``ap.initialised`` (``land_complete`` is
+        set at the end of ``init_ardupilot``), rover CALIBRATING in ``mode_initializing``."""
+        s = self.sim
+        if s.kind == modes.COPTER and not s.initialised:
+            return MAV_STATE_BOOT
+        if s.kind == modes.ROVER and s.mode == modes.ROVER_INITIALISING:
+            return MAV_STATE_CALIBRATING
+        return MAV_STATE_ACTIVE if s.armed else MAV_STATE_STANDBY
 
     def sys_status(self) -> Any:
         """SYS_STATUS with a simulated 3S battery.

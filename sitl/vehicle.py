@@ -8,6 +8,10 @@ mixins, AUTO missions and flight control).
 Mode changes follow ``Copter::set_mode`` / ``Rover::set_mode``: while disarmed any
 mode is accepted ("allow switching to any mode if disarmed. We rely on the arming
 check"); once armed a mode that needs a position is refused without one.
+
+The start-up (``init_ardupilot``) answers the GCS already, but ends by setting
+INITIAL_MODE (``ModeReason::INITIALISED``): a mode set before is replaced. Until then the
+copter sits in STABILIZE and reports MAV_STATE_BOOT, the rover in INITIALISING (16).
 """
 
 from __future__ import annotations
@@ -104,7 +108,8 @@ class VehicleSim(MissionExecutor, FlightControl):
         self.checks = ArmingChecks(self, self.ekf)
         self.home_set = False
         self.home = self.origin
-        self.mode = 0 if self.kind == modes.COPTER else int(self.params.get("INITIAL_MODE"))
+        self.mode = 0 if self.kind == modes.COPTER else modes.ROVER_INITIALISING
+        self.initialised = False
         self.stage = Stage.IDLE
         self.target: tuple[float, float, float] | None = None
         self.land_complete = True
@@ -189,7 +194,7 @@ class VehicleSim(MissionExecutor, FlightControl):
     def mode_allows_arming(self) -> bool:
         """``Mode::allows_arming`` for a GCS request (copter AUTO only with AUTO_OPTIONS bit 0)."""
         if self.kind != modes.COPTER:
-            return True
+            return self.mode != modes.ROVER_INITIALISING
         return self.mode in modes.COPTER_ARMABLE or bool(self.mode == 3 and int(self._p("AUTO_OPTIONS")) & 1)
 
     def arm(self, force: bool) -> bool:
@@ -323,6 +328,29 @@ class VehicleSim(MissionExecutor, FlightControl):
         if self.mis_state != MissionState.RUNNING:
             self._mission_start_or_resume()
 
+    def _init_done(self) -> None:
+        """End of ``init_ardupilot``: ``set_mode(INITIAL_MODE, ModeReason::INITIALISED)``,
+        falling back to STABILIZE / MANUAL (``ModeReason::UNAVAILABLE``) if refused."""
+        self.initialised = True
+        fallback = 0
+        wanted = int(self._p("INITIAL_MODE"))
+        if not self._force_mode(wanted):
+            self._force_mode(fallback)
+
+    def _force_mode(self, number: int) -> bool:
+        """Switch without the GCS's refusal texts (the start-up's own mode change)."""
+        supported = modes.COPTER_SUPPORTED if self.kind == modes.COPTER else modes.ROVER_SUPPORTED
+        if number not in supported:
+            return False
+        if number == self.mode:
+            return True
+        if self.kind == modes.ROVER and number == 10 and (self.store is None or self.store.count() <= 1):
+            return False
+        self._leave_mode()
+        self.mode = number
+        self._enter_mode()
+        return True
+
     # ------------------------------------------------------------------ commands
     def user_takeoff(self, alt_rel_m: float) -> bool:
         """GUIDED (or LOITER/ALT_HOLD/POSHOLD) takeoff (``Mode::do_user_takeoff``)."""
@@ -398,6 +426,8 @@ class VehicleSim(MissionExecutor, FlightControl):
     def _gps_update(self, dt: float) -> None:
         for severity, text in self.ekf.update(self.time_boot_s):
             self.hooks.text(severity, text)
+        if self.ekf.initialised and not self.initialised:
+            self._init_done()
         if self.ekf.position_ok and not self.home_set:  # Copter::update_home_from_EKF / Rover::update_home
             self.set_home_here()
             self.hooks.text(SEV_INFO, f"Field Elevation Set: {self.home[2]:.0f}m")

@@ -18,8 +18,25 @@ from pymavlink.dialects.v20 import (
 CMAC = (-35.363261, 149.165230, 584.0)
 
 
-def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 15.0) -> Any:
-    """Open ``url`` (``tcp:HOST:PORT``) and wait for the vehicle's HEARTBEAT."""
+MAV_STATE_BOOT, ROVER_INITIALISING = 1, 16
+
+
+def booting(hb: Any) -> bool:
+    """A HEARTBEAT sent during ``init_ardupilot``: the copter reports MAV_STATE_BOOT (until
+    ``land_complete`` is set at its end), the rover is in mode INITIALISING (16)."""
+    rover = hb.type in (mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_TYPE_SURFACE_BOAT)
+    return hb.system_status == MAV_STATE_BOOT or (rover and hb.custom_mode == ROVER_INITIALISING)
+
+
+def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 15.0,
+            after_boot: bool = True) -> Any:
+    """Open ``url`` (``tcp:HOST:PORT``) and wait for the vehicle's HEARTBEAT.
+
+    With ``after_boot`` (as a GCS script must, after the vehicle starts) also wait until
+    the HEARTBEAT no longer says the start-up is running (:func:`booting`): before that
+    ArduPilot answers already, but a MISSION_COUNT gets NO_SPACE ("Only 0 items are
+    supported") and a mode set is replaced by INITIAL_MODE at the end.
+    """
     deadline = time.monotonic() + timeout
     while True:
         try:
@@ -33,6 +50,8 @@ def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 1
     hb = conn.wait_heartbeat(timeout=timeout)
     assert hb is not None, f"no HEARTBEAT from {url}"
     conn.target_component = 1
+    if after_boot:
+        wait(conn, "HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not booting(m), timeout)
     return conn
 
 
