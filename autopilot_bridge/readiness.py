@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 
 from autopilot_bridge.codec import message
 from autopilot_bridge.errors import CommandError, CommandTimeout, ModeError, NotReadyError
-from autopilot_bridge.telemetry import ARM_TEXT_PREFIXES, MODE_TEXT_PREFIXES, statustext
+from autopilot_bridge.telemetry import ARM_TEXT_PREFIXES, MODE_TEXT_PREFIXES, is_booting, statustext
 from autopilot_bridge.types import MavCmd, MavResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -169,6 +169,9 @@ class RetryPolicy:
         How long to wait after a refusal for the vehicle's STATUSTEXT.
     confirm_s : float
         How long an accepted command may take to show in HEARTBEAT.
+    boot_wait_s : float
+        How long a mode change waits for the end of the vehicle's start-up (a mode set
+        during ``init_ardupilot`` is replaced by INITIAL_MODE at its end).
     """
 
     first_s: float = 0.5
@@ -176,6 +179,7 @@ class RetryPolicy:
     max_s: float = 4.0
     text_wait_s: float = 0.5
     confirm_s: float = 5.0
+    boot_wait_s: float = 60.0
 
     def delays(self) -> Iterator[float]:
         """Yield the backoff delays."""
@@ -185,7 +189,8 @@ class RetryPolicy:
             d = min(self.max_s, d * self.factor)
 
 
-async def _notify(on_wait: OnWait | None, reason: str) -> None:
+async def notify_wait(on_wait: OnWait | None, reason: str) -> None:
+    """Hand ``reason`` to an ``on_wait`` callback (sync or async); its errors are logged."""
     if on_wait is None:
         return
     try:
@@ -245,10 +250,12 @@ def _prearm_passing(v: Vehicle) -> bool:
 async def _retry(v: Vehicle, command: int, params: Sequence[float], *, what: str,
                  prefixes: tuple[str, ...], fallback_text: Callable[[], str | None],
                  timeout_s: float, on_wait: OnWait | None, policy: RetryPolicy,
-                 wake: Callable[[], bool] | None = None) -> None:
+                 wake: Callable[[], bool] | None = None,
+                 before: Callable[[float], Awaitable[None]] | None = None) -> None:
     """Send ``command`` until it is ACCEPTED; retry refusals with backoff until ``timeout_s``.
 
-    ``wake`` cuts a backoff short when it turns true (arming: the pre-arm bit turns healthy).
+    ``wake`` cuts a backoff short when it turns true (arming: the pre-arm bit turns healthy);
+    ``before(seconds_left)`` runs before every attempt (arming: put the mode back).
     """
     loop = asyncio.get_running_loop()
     start = loop.time()
@@ -257,6 +264,8 @@ async def _retry(v: Vehicle, command: int, params: Sequence[float], *, what: str
     attempts, last_text, last_reason = 0, None, None
     while True:
         attempts += 1
+        if before is not None:
+            await before(end - loop.time())
         was = bool(wake()) if wake is not None else False
         result, texts = await _attempt(v, command, params, prefixes, policy)
         if result == MavResult.ACCEPTED:
@@ -268,7 +277,7 @@ async def _retry(v: Vehicle, command: int, params: Sequence[float], *, what: str
         if reason != last_reason:
             last_reason = reason
             logger.info("%r %s: %s", v, what, reason)
-            await _notify(on_wait, reason)
+            await notify_wait(on_wait, reason)
         left = end - loop.time()
         if left <= 0:
             raise NotReadyError(command, result, vehicle_text=last_text,
@@ -278,10 +287,48 @@ async def _retry(v: Vehicle, command: int, params: Sequence[float], *, what: str
         await _backoff(min(next(delays), left), wake, was)
 
 
+async def _wait_boot_end(v: Vehicle, what: str, on_wait: OnWait | None, policy: RetryPolicy) -> None:
+    """Wait (up to ``policy.boot_wait_s``) until the HEARTBEAT no longer shows the start-up."""
+    if not v.state.booting:
+        return
+    await notify_wait(on_wait, f"{what}: waiting for the end of the vehicle's start-up (HEARTBEAT "
+                               f"{'MAV_STATE_BOOT' if v.kind != 'rover' else 'INITIALISING'}): a mode "
+                               "set now would be replaced by INITIAL_MODE")
+    await v._wait_heartbeat(lambda f: not is_booting(f.get("kind", ""), f.get("system_status"),
+                                                     f.get("custom_mode")), policy.boot_wait_s)
+
+
+def _mode_keeper(v: Vehicle, mode: tuple[str, int], on_wait: OnWait | None,
+                 policy: RetryPolicy) -> Callable[[float], Awaitable[None]]:
+    """Before each arming attempt: put ``mode`` back if the vehicle is in another one.
+
+    ArduPilot changes the mode itself: the end of ``init_ardupilot`` sets INITIAL_MODE over
+    a mode a GCS set during the start-up, and the RC mode switch sets its mode when first
+    read. Disarmed, any mode is accepted (``Copter::set_mode``: ``ignore_checks``).
+    """
+    name, number = mode
+
+    async def keep(left_s: float) -> None:
+        if v.state.custom_mode == number and not v.state.booting:
+            return
+        if not v.state.booting:
+            await notify_wait(on_wait, f"in {v.state.mode}, not {name} (the vehicle changed it): "
+                                       f"setting {name} again")
+        await change_mode(v, name, number, timeout_s=max(1.0, left_s), on_wait=on_wait, policy=policy)
+
+    return keep
+
+
 async def arm_when_ready(v: Vehicle, *, timeout_s: float = 120.0, force: bool = False,
                          on_wait: OnWait | None = None,
-                         policy: RetryPolicy = RetryPolicy()) -> None:
+                         policy: RetryPolicy = RetryPolicy(),
+                         mode: tuple[str, int] | None = None) -> None:
     """Arm, retrying refusals until ``timeout_s``; confirmed by HEARTBEAT.
+
+    With ``mode`` = (name, custom_mode) it arms in that mode: before every attempt the mode
+    is set again if the vehicle left it (the end of its start-up, its mode switch), and if
+    it still armed in another one the mode is changed once the vehicle accepts it (armed,
+    a mode needing a position waits for the EKF: "requires position" goes to ``on_wait``).
 
     Parameters
     ----------
@@ -304,14 +351,21 @@ async def arm_when_ready(v: Vehicle, *, timeout_s: float = 120.0, force: bool = 
     CommandError
         Refused for good (DENIED, UNSUPPORTED), or HEARTBEAT never showed armed.
     """
-    if v.state.armed:
-        return
-    await _retry(v, MavCmd.COMPONENT_ARM_DISARM, (1, FORCE_ARM_MAGIC if force else 0),
-                 what="arm", prefixes=ARM_TEXT_PREFIXES,
-                 fallback_text=lambda: v.state.last_arm_text, timeout_s=timeout_s,
-                 on_wait=on_wait, policy=policy, wake=lambda: _prearm_passing(v))
-    if not await v._wait_heartbeat(lambda f: f.get("armed") is True, policy.confirm_s):
-        raise CommandError(MavCmd.COMPONENT_ARM_DISARM, None, "HEARTBEAT never showed armed")
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    if not v.state.armed:
+        await _retry(v, MavCmd.COMPONENT_ARM_DISARM, (1, FORCE_ARM_MAGIC if force else 0),
+                     what="arm", prefixes=ARM_TEXT_PREFIXES,
+                     fallback_text=lambda: v.state.last_arm_text, timeout_s=timeout_s,
+                     on_wait=on_wait, policy=policy, wake=lambda: _prearm_passing(v),
+                     before=None if mode is None else _mode_keeper(v, mode, on_wait, policy))
+        if not await v._wait_heartbeat(lambda f: f.get("armed") is True, policy.confirm_s):
+            raise CommandError(MavCmd.COMPONENT_ARM_DISARM, None, "HEARTBEAT never showed armed")
+    if mode is not None and v.state.custom_mode != mode[1]:
+        await notify_wait(on_wait, f"armed in {v.state.mode}, not {mode[0]}: changing the mode once "
+                                   "the vehicle accepts it")
+        await change_mode(v, mode[0], mode[1], timeout_s=max(1.0, end - loop.time()),
+                          on_wait=on_wait, policy=policy)
 
 
 async def change_mode(v: Vehicle, name: str, number: int, *, timeout_s: float = 5.0,
@@ -321,6 +375,10 @@ async def change_mode(v: Vehicle, name: str, number: int, *, timeout_s: float = 
 
     Falls back to the SET_MODE message when DO_SET_MODE is unsupported or unanswered.
 
+    While the HEARTBEAT shows the vehicle's start-up it first waits for its end (up to
+    ``policy.boot_wait_s``): ArduPilot accepts a mode then, but replaces it by INITIAL_MODE
+    when ``init_ardupilot`` ends.
+
     Raises
     ------
     NotReadyError
@@ -328,6 +386,7 @@ async def change_mode(v: Vehicle, name: str, number: int, *, timeout_s: float = 
     ModeError
         HEARTBEAT never showed the mode.
     """
+    await _wait_boot_end(v, f"mode {name}", on_wait, policy)
     try:
         await _retry(v, MavCmd.DO_SET_MODE, (1, number), what=f"mode {name}",
                      prefixes=MODE_TEXT_PREFIXES, fallback_text=lambda: v.state.last_mode_text,
@@ -363,5 +422,5 @@ async def wait_ready(v: Vehicle, *, timeout_s: float, on_wait: OnWait | None = N
             return r
         if why != last:
             last = why
-            await _notify(on_wait, why)
+            await notify_wait(on_wait, why)
         await asyncio.sleep(poll_s)

@@ -17,8 +17,11 @@ from autopilot_bridge.codec import Message
 from autopilot_bridge.modes import mode_name
 
 __all__ = ["ARM_TEXT_PREFIXES", "MODE_TEXT_PREFIXES", "SENSOR_PREARM_CHECK", "TelemetryTracker",
-           "VehicleState", "kind_of_mav_type", "statustext"]
+           "VehicleState", "is_booting", "kind_of_mav_type", "statustext"]
 
+#: HEARTBEAT.system_status during the copter's start-up (MAV_STATE_BOOT), and the rover's
+#: mode then (``mode_initializing``).
+MAV_STATE_BOOT, ROVER_INITIALISING = 1, 16
 #: SYS_STATUS sensor bit of the pre-arm checks (MAV_SYS_STATUS_PREARM_CHECK).
 SENSOR_PREARM_CHECK = 0x10000000
 #: STATUSTEXT prefixes of ArduPilot's arming reports (AP_Arming::check_failed).
@@ -83,6 +86,14 @@ class VehicleState:
     last_mode_text: str | None = None
     last_heartbeat_age_s: float = math.inf
     link_loss_pct: float = 0.0
+
+    @property
+    def booting(self) -> bool:
+        """The HEARTBEAT says ArduPilot's ``init_ardupilot`` still runs: the copter reports
+        MAV_STATE_BOOT (until ``land_complete`` is set at its end), the rover is in
+        ``mode_initializing`` (INITIALISING, 16). The link answers already, but the mission
+        storage may not be initialised and a mode set now is replaced by INITIAL_MODE."""
+        return is_booting(self.kind, self.system_status, self.custom_mode)
 
     def as_dict(self) -> dict:
         """Plain dict (NaN/inf become ``None``) for JSON output."""
@@ -172,6 +183,15 @@ class TelemetryTracker:
         total = int(getattr(m, "total", 65535))
         if total != 65535:                          # UINT16_MAX: not reported
             self.fields["mission_total"] = total
+
+
+def is_booting(kind: str, system_status: int | None, custom_mode: int | None) -> bool:
+    """See :attr:`VehicleState.booting` (HEARTBEAT fields of a vehicle in ``init_ardupilot``).
+
+    >>> is_booting("copter", 1, 0), is_booting("copter", 3, 0), is_booting("rover", 2, 16)
+    (True, False, True)
+    """
+    return system_status == MAV_STATE_BOOT or (kind == "rover" and custom_mode == ROVER_INITIALISING)
 
 
 def statustext(m: Message) -> str:

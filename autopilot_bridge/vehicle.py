@@ -58,6 +58,9 @@ STREAM_OF_MESSAGE = {
     "SYSTEM_TIME": 12, "EKF_STATUS_REPORT": 12, "VIBRATION": 12,
 }
 
+#: A time_boot_ms going back by more than this (ms) is a reboot.
+REBOOT_BACK_MS = 2000
+
 #: Messages :meth:`Vehicle.request_telemetry` asks for (name -> highest rate in Hz, or None
 #: for the requested rate): position/attitude, readiness (SYS_STATUS, GPS_RAW_INT,
 #: EKF_STATUS_REPORT, HOME_POSITION) and mission progress.
@@ -88,16 +91,62 @@ class Vehicle:
         self._tm = TelemetryTracker(sysid, mav_type)
         self._hb_event = asyncio.Event()
         self.transfer_params = mt.TransferParams()
+        #: Reboots seen (the start-up in a HEARTBEAT again, or time_boot_ms going back).
+        self.reboots = 0
+        self._rates: dict[str, float] = {}      # what set_message_rate asked for
+        self._seen_up = False
+        self._boot_ms = -1
+        self._connects = self._link_connects()
+        self._reapply: asyncio.Task | None = None
 
     def __repr__(self) -> str:
         return f"<Vehicle sysid={self.sysid} {self.kind} on {self.link.name}>"
 
     def _on_message(self, msg: Message) -> None:
         self._tm.update(msg, self.link.clock.monotonic())
-        if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == self.compid:
+        mtype = msg.get_type()
+        if mtype == "HEARTBEAT" and msg.get_srcComponent() == self.compid:
             self.kind = self._tm.fields["kind"]
             self.autopilot = int(msg.autopilot)
             self._hb_event.set()
+            booting = self.state.booting
+            connects = self._link_connects()
+            if booting and (self._seen_up or connects != self._connects):
+                self._rebooted("its HEARTBEAT shows the start-up again")
+            elif connects != self._connects:
+                self._ask_again("the link reconnected")  # SITL drops TCP when it reboots
+            self._connects = connects
+            self._seen_up = self._seen_up or not booting
+        elif mtype in ("SYSTEM_TIME", "ATTITUDE", "GLOBAL_POSITION_INT"):
+            ms = int(msg.time_boot_ms)
+            if 0 <= ms < self._boot_ms - REBOOT_BACK_MS:
+                self._rebooted(f"time_boot_ms went back from {self._boot_ms} to {ms}")
+            self._boot_ms = ms
+
+    def _rebooted(self, why: str) -> None:
+        """ArduPilot forgets at a reboot what the GCS asked to stream (SET_MESSAGE_INTERVAL,
+        REQUEST_DATA_STREAM; the copter's SRn_* default to 0): ask for it again."""
+        self.reboots += 1
+        self._seen_up = False
+        self._boot_ms = -1
+        self._ask_again(f"rebooted: {why}")
+
+    def _link_connects(self) -> int:
+        return int(getattr(self.link.transport, "connects", 0))
+
+    def _ask_again(self, why: str) -> None:
+        if not self._rates:
+            return
+        logger.warning("%r %s: asking again for %d message rates", self, why, len(self._rates))
+        if self._reapply is None or self._reapply.done():
+            self._reapply = asyncio.ensure_future(self._request_rates_again())
+
+    async def _request_rates_again(self) -> None:
+        for name, rate in list(self._rates.items()):
+            try:
+                await self.set_message_rate(name, rate)
+            except Exception as exc:  # noqa: BLE001 - the link may be going away; HEARTBEATs tell
+                logger.info("%r: %s at %g Hz not requested again: %s", self, name, rate, exc)
 
     @property
     def state(self) -> VehicleState:
@@ -187,18 +236,30 @@ class Vehicle:
         await readiness.arm_when_ready(self, timeout_s=timeout, force=force, on_wait=on_wait)
 
     async def arm_when_ready(self, *, timeout_s: float = 120.0, force: bool = False,
-                             on_wait: readiness.OnWait | None = None) -> None:
+                             on_wait: readiness.OnWait | None = None,
+                             mode: str | None = None) -> None:
         """Arm as soon as the vehicle lets it: retry refusals with backoff until ``timeout_s``.
 
         ``on_wait(reason)`` is called (sync or async) whenever the reason changes, e.g.
-        "Arm: Gyros inconsistent" then "Arm: Need Position Estimate".
+        "Arm: Gyros inconsistent" then "Arm: Need Position Estimate". With ``mode`` it arms
+        in that mode, setting it again whenever the vehicle left it (ArduPilot's start-up
+        ends by setting INITIAL_MODE); see :func:`autopilot_bridge.readiness.arm_when_ready`.
 
         Raises
         ------
         NotReadyError
             Still refused after ``timeout_s``; ``.vehicle_text`` is the vehicle's reason.
+        ModeError
+            Unknown ``mode``, or the HEARTBEAT never showed it.
         """
-        await readiness.arm_when_ready(self, timeout_s=timeout_s, force=force, on_wait=on_wait)
+        wanted = None
+        if mode is not None:
+            try:
+                wanted = (mode.strip().upper(), mode_number(self.kind, mode))
+            except ValueError as exc:
+                raise ModeError(mode, str(exc)) from None
+        await readiness.arm_when_ready(self, timeout_s=timeout_s, force=force, on_wait=on_wait,
+                                       mode=wanted)
 
     async def wait_ready(self, *, timeout_s: float,
                          on_wait: readiness.OnWait | None = None) -> readiness.Readiness:
@@ -238,12 +299,13 @@ class Vehicle:
 
     # -- message rates --------------------------------------------------------------------
     async def set_message_rate(self, name: str, rate_hz: float) -> str:
-        """Ask for ``name`` at ``rate_hz`` (0 stops it).
+        """Ask for ``name`` at ``rate_hz`` (0 stops it); asked again after a reboot.
 
         Uses MAV_CMD_SET_MESSAGE_INTERVAL, falling back to REQUEST_DATA_STREAM; returns
         ``"interval"`` or ``"stream"`` saying which worked.
         """
         interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        self._rates[name] = rate_hz
         try:
             await self.command_long(MavCmd.SET_MESSAGE_INTERVAL, msg_id(name), interval_us,
                                     retries=1, timeout_s=0.7)
@@ -290,12 +352,19 @@ class Vehicle:
 
     # -- missions -------------------------------------------------------------------------
     async def upload_mission(self, items: Sequence[MissionItem], *,
-                             mission_type: int = MissionType.MISSION,
-                             verify: bool = True) -> mt.UploadReport:
-        """Upload items (seq 0 = home placeholder for MISSION) and verify by download."""
+                             mission_type: int = MissionType.MISSION, verify: bool = True,
+                             on_wait: readiness.OnWait | None = None) -> mt.UploadReport:
+        """Upload items (seq 0 = home placeholder for MISSION) and verify by download.
+
+        A MISSION_COUNT answered NO_SPACE while the vehicle is starting ("Only 0 items are
+        supported", or a HEARTBEAT in the start-up) is sent again with backoff for up to
+        ``transfer_params.boot_wait_s``; ``on_wait`` hears why. A mission larger than the
+        capacity the vehicle names fails at once.
+        """
         return await mt.upload(self.link, self.sysid, items, target_component=self.compid,
                                mission_type=mission_type, params=self.transfer_params,
-                               verify=verify, ardupilot=self.autopilot == 3)
+                               verify=verify, ardupilot=self.autopilot == 3,
+                               booting=lambda: self.state.booting, on_wait=on_wait)
 
     async def download_mission(self, *, mission_type: int = MissionType.MISSION
                                ) -> list[MissionItem]:

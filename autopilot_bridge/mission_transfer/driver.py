@@ -6,13 +6,15 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from autopilot_bridge.errors import MissionTransferError, MissionVerifyError
+from autopilot_bridge.mission_transfer.boot_wait import NoSpace, capacity_of, no_space_verdict
 from autopilot_bridge.mission_transfer.download_machine import ClearMachine, DownloadMachine
 from autopilot_bridge.mission_transfer.machine import MISSION_MESSAGES, TransferParams, _Machine
 from autopilot_bridge.mission_transfer.upload_machine import UploadMachine
@@ -21,6 +23,7 @@ from autopilot_bridge.types import MissionItem, MissionResult, MissionType
 
 if TYPE_CHECKING:  # pragma: no cover
     from autopilot_bridge.link import MavLink
+    from autopilot_bridge.readiness import OnWait
 
 logger = logging.getLogger(__name__)
 
@@ -71,6 +74,8 @@ class UploadReport:
         Counters of the last upload machine (sent, retransmits, nacks, restarts).
     ack : MissionResult or None
         Final MISSION_ACK of the upload (``None`` if lost).
+    boot_waits : int
+        MISSION_COUNTs answered NO_SPACE while the vehicle was starting, and sent again.
     """
 
     count: int
@@ -80,12 +85,79 @@ class UploadReport:
     attempts: int
     stats: dict
     ack: MissionResult | None
+    boot_waits: int = 0
+
+
+def _count_refused_no_space(exc: MissionTransferError) -> bool:
+    return exc.result == MissionResult.NO_SPACE and exc.phase == "count"
+
+
+async def _capacity_said(sub, wait_s: float = 0.3) -> int | None:
+    """N of the vehicle's "Only N items are supported" (it follows the NO_SPACE ACK)."""
+    from autopilot_bridge.telemetry import statustext
+
+    loop = asyncio.get_running_loop()
+    end = loop.time() + wait_s
+    while (left := end - loop.time()) > 0:
+        msg = await sub.get(timeout=left)
+        if msg is None:
+            break
+        cap = capacity_of(statustext(msg))
+        if cap is not None:
+            return cap
+    return None
+
+
+async def _upload_through_boot(link: MavLink, items: Sequence[MissionItem], make: Callable[[], UploadMachine],
+                               params: TransferParams, booting: Callable[[], bool] | None,
+                               on_wait: OnWait | None) -> tuple[UploadMachine, int]:
+    """Run upload machines until one gets through, sending the MISSION_COUNT again while a
+    NO_SPACE means the vehicle is still starting (:func:`no_space_verdict`).
+
+    Returns the last machine (done, or ended with a maybe-lost final ACK) and the waits.
+    """
+    from autopilot_bridge.readiness import notify_wait
+
+    loop = asyncio.get_running_loop()
+    first: float | None = None
+    waits, delay, last_reason = 0, params.boot_retry_s, None
+    while True:
+        up = make()
+        async with link.subscribe("STATUSTEXT", sysid=up.ts) as texts:
+            try:
+                await run_machine(link, up)
+                return up, waits
+            except MissionTransferError as exc:
+                if up.maybe_complete:
+                    return up, waits
+                if not _count_refused_no_space(exc):
+                    raise
+                capacity = await _capacity_said(texts)
+        now = loop.time()
+        first = now if first is None else first
+        ns = NoSpace(len(items), capacity, bool(booting and booting()), now - first, params.boot_wait_s)
+        reason = no_space_verdict(ns)
+        said = "" if capacity is None else f" (the vehicle: Only {capacity} items are supported)"
+        if reason is None:
+            raise MissionTransferError(MissionResult.NO_SPACE, "count", None,
+                                       f"{len(items)} items refused{said}"
+                                       + (f" for {ns.waited_s:.0f} s" if ns.waited_s else ""))
+        waits += 1
+        text = f"MISSION_COUNT {len(items)} answered NO_SPACE: {reason}"
+        if text != last_reason:
+            last_reason = text
+            logger.info("upload: %s", text)
+            await notify_wait(on_wait, text)
+        await asyncio.sleep(delay)
+        delay = min(4.0, delay * 2)
 
 
 async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem], *,
                  target_component: int = 1, mission_type: int = MissionType.MISSION,
                  params: TransferParams = TransferParams(), verify: bool = True,  # noqa: B008 (frozen)
-                 attempts: int = 2, ardupilot: bool = True) -> UploadReport:
+                 attempts: int = 2, ardupilot: bool = True,
+                 booting: Callable[[], bool] | None = None,
+                 on_wait: OnWait | None = None) -> UploadReport:
     """Upload ``items`` and verify them by download.
 
     Parameters
@@ -107,6 +179,11 @@ async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem]
     ardupilot : bool
         The vehicle runs ArduPilot: accept a read-back that differs only as AP_Mission's
         storage changes items (:func:`ardupilot_item_matches`); otherwise compare exactly.
+    booting : callable, optional
+        Whether the vehicle's HEARTBEAT says it is starting; with "Only 0 items are
+        supported" it makes a NO_SPACE answer a wait (``params.boot_wait_s``), not a failure.
+    on_wait : callable, optional
+        Told (sync or async) why the upload waits, whenever the reason changes.
 
     Returns
     -------
@@ -115,7 +192,8 @@ async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem]
     Raises
     ------
     MissionTransferError
-        Rejected (``result`` = MAV_MISSION_RESULT, ``phase``, ``item_seq``).
+        Rejected (``result`` = MAV_MISSION_RESULT, ``phase``, ``item_seq``); NO_SPACE only
+        when the mission does not fit or the vehicle still refuses after ``boot_wait_s``.
     MissionTransferTimeout
         The vehicle stopped answering.
     MissionVerifyError
@@ -124,19 +202,18 @@ async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem]
     compare_home = int(mission_type) != MissionType.MISSION
     t0 = time.monotonic()
     last: MissionTransferError | None = None
+    waits = 0
     for attempt in range(1, attempts + 1):
-        up = UploadMachine(items, target_system=target_system,
-                           target_component=target_component, mission_type=mission_type,
-                           params=params)
-        try:
-            await run_machine(link, up)
-        except MissionTransferError:
-            if not up.maybe_complete:
-                raise
+        up, w = await _upload_through_boot(
+            link, items, lambda: UploadMachine(items, target_system=target_system,
+                                               target_component=target_component,
+                                               mission_type=mission_type, params=params),
+            params, booting, on_wait)
+        waits += w
         t_up = time.monotonic()
         if not verify:
             return UploadReport(len(items), t_up - t0, t_up - t0, 0.0, attempt, up.stats,
-                                up.ack_result)
+                                up.ack_result, waits)
         got = await download(link, target_system, target_component=target_component,
                              mission_type=mission_type, params=params)
         bad = _first_mismatch(up.items, got, compare_home, ardupilot)
@@ -145,7 +222,7 @@ async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem]
             logger.info("upload: %d items verified in %.2f s (%s)", len(items), t_end - t0,
                         up.stats)
             return UploadReport(len(items), t_end - t0, t_up - t0, t_end - t_up, attempt,
-                                up.stats, up.ack_result)
+                                up.stats, up.ack_result, waits)
         last = MissionVerifyError(up.ack_result, "verify", bad,
                                   f"read back {len(got)} items, sent {len(items)}")
         logger.warning("upload attempt %d: %s", attempt, last)

@@ -45,6 +45,11 @@ class TransferParams:
         Upload restarts (MISSION_COUNT again) after the vehicle cancelled.
     fast_retransmit : bool
         Resend from the awaited item as soon as an INVALID_SEQUENCE NACK shows a gap.
+    boot_wait_s : float
+        Upload: how long a MISSION_COUNT answered NO_SPACE is sent again while the vehicle
+        may still be starting (:mod:`~autopilot_bridge.mission_transfer.boot_wait`).
+    boot_retry_s : float
+        First pause before such a retry (doubling, at most 4 s).
     """
 
     handshake_retry_s: float = 0.12
@@ -57,6 +62,8 @@ class TransferParams:
     stall_timeout_s: float = 10.0
     max_restarts: int = 3
     fast_retransmit: bool = True
+    boot_wait_s: float = 60.0
+    boot_retry_s: float = 0.5
 
 
 class _Rtt:

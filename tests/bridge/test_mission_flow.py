@@ -3,7 +3,9 @@
 Copter: GUIDED, arm after the boot, NAV_TAKEOFF, AUTO with DO_SET_CAM_TRIGG_DIST, RTL,
 land and disarm. Rover: AUTO while disarmed, arm, drive a pushed route, a re-push while it
 drives ("Auto mission changed, restarted command", MISSION_CURRENT kept, then set to 1).
-Conformance tests: ``python -m sitl`` and, with ``ARDUPILOT_DIR``, real ArduPilot SITL.
+Conformance tests: ``python -m sitl`` and, with ``ARDUPILOT_DIR``, real ArduPilot SITL. On
+ArduPilot 4.7 SITL both uploads, sent in the start-up, were answered MAV_MISSION_NO_SPACE
+(issue 26): the bridge sends the MISSION_COUNT again until the mission storage is up.
 """
 
 from __future__ import annotations
@@ -52,9 +54,9 @@ async def test_copter_guided_takeoff_auto_survey_with_camera_rtl_and_landing(bac
             v = await link.wait_vehicle(timeout=15)
             await v.request_telemetry(5)
             await v.set_message_rate("CAMERA_FEEDBACK", 10)
-            await v.upload_mission(items)
+            await v.upload_mission(items)                  # NO_SPACE during the start-up: waited out
             await v.set_mode("GUIDED")
-            await v.arm_when_ready(timeout_s=60)
+            await v.arm_when_ready(timeout_s=60, mode="GUIDED")
             await v.takeoff(10.0)
             await _until(lambda: (v.state.alt_rel_m or 0) > 8.0, 30, "GUIDED takeoff")
             shots: list = []
@@ -88,9 +90,9 @@ async def test_rover_auto_route_repushed_while_driving(backend, tmp_path):
         async with await connect(veh.url) as link:
             v = await link.wait_vehicle(timeout=15)
             await v.request_telemetry(5)
-            await v.upload_mission(first)
+            await v.upload_mission(first)                          # NO_SPACE while it starts: waited out
             await v.set_mode("AUTO")                               # disarmed: accepted at once
-            await v.arm_when_ready(timeout_s=60)
+            await v.arm_when_ready(timeout_s=60, mode="AUTO")
             await _until(lambda: v.state.mission_seq >= 2 and (v.state.groundspeed_m_s or 0) > 0.5,
                          40, "driving the first route")
             texts: list[str] = []

@@ -1,7 +1,9 @@
 """The bridge waits for a vehicle's readiness (:mod:`autopilot_bridge.readiness`).
 
 Conformance tests (``backend``) run on ``python -m sitl`` and, with ``ARDUPILOT_DIR`` set,
-on real ArduPilot SITL.
+on real ArduPilot SITL. On ArduPilot 4.7 SITL (issue 26) a GUIDED set at once was replaced by
+STABILIZE at the end of the start-up and the copter armed in STABILIZE at ~21 s: GUIDED is
+refused ("requires position") until the EKF uses GPS at ~34-39 s.
 """
 
 from __future__ import annotations
@@ -24,14 +26,16 @@ async def test_arm_when_ready_gets_through_the_boot(backend, tmp_path):
         async with await connect(veh.url) as link:
             v = await link.wait_vehicle(timeout=15)
             await v.request_telemetry(5)
-            await v.set_mode("GUIDED")          # accepted while disarmed
             reasons: list[str] = []
-            await v.arm_when_ready(timeout_s=60, on_wait=reasons.append)
+            await v.set_mode("GUIDED", on_wait=reasons.append)  # after the start-up: disarmed, at once
+            # armed in GUIDED: the mode is set again if the vehicle changed it (INITIAL_MODE at
+            # the end of its start-up, its mode switch); GUIDED needs the EKF's position
+            await v.arm_when_ready(timeout_s=60, on_wait=reasons.append, mode="GUIDED")
             state, ready = v.state, v.readiness
             await v.disarm()
     assert state.armed and state.mode == "GUIDED"
-    assert reasons and reasons[0].startswith("Arm: ")           # the vehicle's own words
-    assert len(set(reasons)) == len(reasons)                    # reported when they change
+    assert any(r.startswith("Arm: ") for r in reasons)          # the vehicle's own words
+    assert all(a != b for a, b in zip(reasons, reasons[1:]))    # reported when they change
     assert ready.gps_ok and ready.ekf_ok and ready.home_set
     assert state.home_lat_deg == pytest.approx(CMAC[0], abs=1e-4)
     assert state.home_alt_msl_m == pytest.approx(CMAC[2], abs=1.0)

@@ -192,3 +192,22 @@ async def test_rover_auto_mission_reports_progress_stream():
             assert reached[-1] == 2 and v.state.mission_total == 2
             # the stream's subscription was removed when the generator finished
             assert all(s.types != frozenset({"MISSION_ITEM_REACHED"}) for s in link._subs)
+
+
+async def test_telemetry_is_asked_for_again_after_a_reboot():
+    """A reboot makes ArduPilot forget the rates a GCS asked for (SET_MESSAGE_INTERVAL; the
+    copter's SRn_* are 0) and, in SITL, drops the TCP connection: the bridge reconnects, sees
+    the start-up again in the HEARTBEAT (MAV_STATE_BOOT) and asks for its telemetry again."""
+    with start_sitl("copter", speedup=10) as sim:
+        async with await connect(sim.url) as link:
+            v = await link.wait_vehicle(timeout=15)
+            await v.request_telemetry(5)
+            before = await v.wait_message("ATTITUDE", timeout=5)
+            await v.command_long(246, 1)                       # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+            loop = asyncio.get_running_loop()
+            end = loop.time() + 20
+            while v.reboots == 0 and loop.time() < end:
+                await asyncio.sleep(0.1)
+            after = await v.wait_message("ATTITUDE", timeout=10)
+    assert before is not None and v.reboots == 1
+    assert after is not None and after.time_boot_ms < before.time_boot_ms + 5000  # the new boot's
