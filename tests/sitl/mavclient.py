@@ -55,6 +55,30 @@ def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 1
     return conn
 
 
+def wait_closed(conn: Any, timeout: float = 15.0) -> None:
+    """Read until the vehicle closes the TCP connection, then close ours.
+
+    A SITL reboot re-executes the process (``HAL_SITL::actually_reboot``); the accepted
+    socket is ``FD_CLOEXEC``, so the GCS sees EOF, and the new process waits for a client on
+    SERIAL0 again before it boots.
+    """
+    sock = conn.port
+    sock.settimeout(0.2)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            try:
+                if not sock.recv(65536):
+                    return
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+        raise AssertionError(f"the vehicle kept the connection open for {timeout} s")
+    finally:
+        conn.close()
+
+
 def wait(conn: Any, types: str | list[str], pred: Any = None, timeout: float = 10.0) -> Any:
     """Return the first message of ``types`` satisfying ``pred``; fail after ``timeout`` s."""
     deadline = time.monotonic() + timeout
@@ -110,6 +134,15 @@ EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128
 def ekf_has_position(m: Any) -> bool:
     """EKF_STATUS_REPORT: absolute horizontal position, not in constant-position mode."""
     return bool(m.flags & EKF_POS_HORIZ_ABS) and not m.flags & EKF_CONST_POS_MODE
+
+
+EKF_PRED_POS_HORIZ_ABS = 512
+
+
+def ekf_position_ok_disarmed(m: Any) -> bool:
+    """What ``Rover::ekf_position_ok`` / ``Copter::ekf_has_absolute_position`` accept while
+    disarmed: an absolute or a *predicted* absolute horizontal position."""
+    return bool(m.flags & (EKF_POS_HORIZ_ABS | EKF_PRED_POS_HORIZ_ABS))
 
 
 def wait_fix(conn: Any, timeout: float = 40.0) -> Any:

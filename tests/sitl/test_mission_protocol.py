@@ -200,3 +200,23 @@ def test_clear_refused_while_running_armed_and_upload_allowed_in_auto():
         assert _ack(conn).type == ACCEPTED
     from tests.sitl.mavclient import distance_m
     assert distance_m(pos.lat * 1e-7, pos.lon * 1e-7, lat, lon) < 6.0  # drove to the NEW item 2
+
+
+def test_an_upload_in_the_start_up_gets_no_space_then_goes_through():
+    """``MissionItemProtocol::handle_mission_count``: count > ``max_items()`` -> NO_SPACE and
+    "Only N items are supported". Until ``AP_Mission::init()`` (part-way through
+    ``init_ardupilot``) N is 0, and the link already answers: as ArduPilot 4.7 SITL answered
+    the mission-flow uploads (issue 26). Once the start-up is over the same upload is accepted."""
+    with start_sitl("copter", speedup=1) as sim:
+        conn = connect(sim.url, after_boot=False)
+        items = _mission(conn)
+        conn.mav.mission_count_send(1, 1, len(items), 0)
+        ack, before = wait_with_texts(conn, "MISSION_ACK", None, 5)
+        texts = before + [m.text for m in collect(conn, "STATUSTEXT", 0.3)]
+        early = conn.messages["HEARTBEAT"]
+        wait(conn, "HEARTBEAT", lambda m: m.system_status != 1, 10)   # MAV_STATE_BOOT no more
+        again = upload(conn, items)
+        back = download(conn)
+    assert early.system_status == 1                                   # MAV_STATE_BOOT
+    assert ack.type == NO_SPACE and "Only 0 items are supported" in texts
+    assert again == ACCEPTED and len(back) == len(items)

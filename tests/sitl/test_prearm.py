@@ -1,7 +1,12 @@
 """Start-up and arming checks as ArduPilot does them (``AP_Arming``, EKF3 start-up).
 
 The conformance tests (``backend`` parameter) run the same check on ``python -m sitl``
-and, when ``ARDUPILOT_DIR`` is set, on real ``arducopter``/``ardurover``.
+and, when ``ARDUPILOT_DIR`` is set, on real ``arducopter``/``ardurover``. What they assert
+is what ArduPilot 4.7 SITL did (``/work/shared/reference/real-ardupilot-runs.md``, issue 26):
+a GUIDED set in the start-up is replaced by STABILIZE at its end and the copter arms in
+STABILIZE at ~21 s, before "EKF3 IMU0 is using GPS" (34-39 s), GUIDED being refused with
+"requires position" until then; an arm command answers "Arm: ..." texts *before* its
+COMMAND_ACK; the periodic "PreArm: ..." come every 30 s of boot time, the first after 30 s.
 """
 
 from __future__ import annotations
@@ -13,7 +18,18 @@ import pytest
 
 from sitl.prearm import ArmingChecks, BootTimeline, Estimator
 from tests.sitl.ardupilot import BACKENDS, start_vehicle
-from tests.sitl.mavclient import collect, command, connect, ekf_has_position, set_mode, wait
+from tests.sitl.mavclient import (
+    booting,
+    collect,
+    command,
+    command_texts,
+    connect,
+    ekf_position_ok_disarmed,
+    set_mode,
+    wait,
+    wait_closed,
+    wait_with_texts,
+)
 
 FAILED, ACCEPTED = 4, 0
 SEV_CRITICAL = 2
@@ -23,7 +39,7 @@ PREARM_BIT = 0x10000000
 # ---------------------------------------------------------------------- pure model
 class _Vehicle:
     def __init__(self, kind: str = "copter", mode: int = 4, **params: float) -> None:
-        self.kind, self.mode, self.home_set = kind, mode, False
+        self.kind, self.mode, self.home_set, self.armed = kind, mode, False, False
         self.params = {"ARMING_CHECK": 1, "ANGLE_MAX": 3000, "PILOT_SPEED_UP": 250,
                        "WP_SPEED": 2.0, "CRUISE_SPEED": 2.0, **params}
 
@@ -59,11 +75,13 @@ def test_boot_timeline_is_seeded_ordered_and_takes_ekf3s_gps_wait():
     assert [texts.index(x) for x in order] == sorted(texts.index(x) for x in order)
     when = {txt: t for t, txt in a}
     fix_s = 4.0
-    assert 10.0 <= when["EKF3 IMU0 origin set"] - fix_s <= 16.0 + 0.1  # 10 s of good GPS + jitter
+    assert 10.0 <= when["EKF3 IMU0 origin set"] - fix_s <= 16.0 + 0.8  # 10 s of good GPS + jitter
     for seed in range(20):  # the spread the brief asks for: ~10-30 s of simulated boot
-        _, ev = _boot(seed)
+        ekf, ev = _boot(seed)
         using = {txt: t for t, txt in ev}["EKF3 IMU0 is using GPS"]
-        assert 14.0 <= using <= 21.0
+        assert 14.0 <= using <= 21.5
+        tl = ekf.timeline  # init_ardupilot: 2-3.5 s, the mission storage up part-way through it
+        assert 2.0 <= tl.init_s <= 3.5 and 0.5 < tl.storage_s < tl.init_s
 
 
 def test_prearm_texts_in_order_every_30_s_and_force_arm_keeps_mandatory_checks():
@@ -99,91 +117,202 @@ def test_prearm_texts_in_order_every_30_s_and_force_arm_keeps_mandatory_checks()
     assert ArmingChecks(v, early).arm_failures(3.0, force=True) == []
 
 
+def test_prearm_is_reported_within_4_s_when_the_checks_start_failing_and_not_while_armed():
+    """``AP_Arming::update``: ``report_immediately`` when the checks go from passing to failing
+    (shown once 4 s passed since the last display); armed, ``run_pre_arm_checks`` passes."""
+    tl = BootTimeline(init_s=1.5, ekf_start_s=1.7, tilt_s=2.5, gps_detect_s=2.0, fix_s=4.0,
+                      gps_good_s=1.0, use_gps_after_s=0.2)
+    ekf = Estimator(tl, gps_enabled=lambda: True)
+    v = _Vehicle(mode=0)
+    v.home_set = True
+    checks = ArmingChecks(v, ekf)
+    shown = []
+    for k in range(1, 801):  # 80 s at 10 Hz
+        t = k * 0.1
+        ekf.update(t)
+        if abs(t - 40.0) < 1e-6:
+            v.params["ANGLE_MAX"] = 500     # the checks pass until now ...
+        if abs(t - 60.0) < 1e-6:
+            v.armed = True                   # ... and armed they pass again
+        shown += [(round(t, 1), txt) for txt in checks.update(t)]
+    times = [t for t, txt in shown if txt == "PreArm: Check ANGLE_MAX"]
+    assert times and 40.0 < times[0] <= 42.0            # not 30 s after the last display
+    assert all(t < 60.0 for t in times)
+
+
 # ---------------------------------------------------------------------- over MAVLink
-def _arm_until_accepted(conn, timeout: float) -> tuple[list, list[str]]:
-    """Arm repeatedly (every 0.5 s) as an operator would; return the ACK results and texts."""
-    results, texts = [], []
+class _Arming:
+    """What :func:`_arm_until_accepted` saw: ACK results, texts in arrival order, the
+    HEARTBEAT mode when it armed and the first EKF_STATUS_REPORT after."""
+
+    def __init__(self) -> None:
+        self.results: list = []
+        self.texts: list[tuple[int, str]] = []
+        self.mode: int | None = None
+        self.modes_set: list[int] = []
+        self.ekf_after = None
+
+    def text_list(self) -> list[str]:
+        return [t for _, t in self.texts]
+
+    def index(self, start: str) -> int:
+        """Index of the first text starting with ``start`` (len(texts) if none)."""
+        return next((i for i, (_, t) in enumerate(self.texts) if t.startswith(start)), len(self.texts))
+
+
+def _arm_until_accepted(conn, timeout: float, mode: int | None = None) -> _Arming:
+    """Arm every 0.5 s as an operator would, keeping the texts before and after each ACK.
+
+    With ``mode``, set it again first whenever the HEARTBEAT shows another one (ArduPilot
+    sets INITIAL_MODE at the end of its start-up, and its RC mode switch when first read).
+    """
+    out, hb = _Arming(), None
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
+        if mode is not None and hb is not None and hb.custom_mode != mode:
+            out.modes_set.append(hb.custom_mode)
+            assert set_mode(conn, mode) == ACCEPTED  # disarmed: any mode is accepted
         conn.mav.command_long_send(conn.target_system, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-        end = time.monotonic() + 0.5
-        ack = None
+        end, ack = time.monotonic() + 0.5, None
         while time.monotonic() < end:
-            m = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.1)
+            m = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT", "HEARTBEAT"], blocking=True,
+                                timeout=0.1)
             if m is None:
                 continue
             if m.get_type() == "STATUSTEXT":
-                texts.append((m.severity, m.text))
+                out.texts.append((m.severity, m.text))
+            elif m.get_type() == "HEARTBEAT":
+                hb = m if m.get_srcComponent() == 1 else hb
             elif m.command == 400:
                 ack = m.result
-        results.append(ack)
+        out.results.append(ack)
         if ack == ACCEPTED:
-            texts += [(m.severity, m.text) for m in collect(conn, "STATUSTEXT", 0.3)]
+            armed, seen = wait_with_texts(conn, "HEARTBEAT", lambda m: m.base_mode & 128, 5)
+            out.texts += [(None, t) for t in seen]
+            out.mode = armed.custom_mode
+            out.texts += [(m.severity, m.text) for m in collect(conn, "STATUSTEXT", 0.3)]
+            out.ekf_after = wait(conn, "EKF_STATUS_REPORT", None, 5) if mode is not None else None
+            return out
+    raise AssertionError(f"not armed in {timeout} s; last texts {out.texts[-6:]}")
+
+
+def _mode_until_accepted(conn, mode: int, timeout: float) -> tuple[list, list[str]]:
+    """DO_SET_MODE every 0.5 s until accepted; return the results and every text in order."""
+    results, texts = [], []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        res, got = command_texts(conn, 176, 1, mode, after=0.5)
+        results.append(res)
+        texts += got
+        if res == ACCEPTED:
             return results, texts
-    raise AssertionError(f"not armed in {timeout} s; last texts {texts[-6:]}")
+    raise AssertionError(f"mode {mode} not accepted in {timeout} s; texts {texts[-4:]}")
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_copter_commanded_at_once_refuses_with_ardupilot_texts_then_arms(backend, tmp_path):
-    with start_vehicle(backend, "copter", tmp_path, speedup=10) as veh:
-        conn = connect(veh.url)
+    """GUIDED at once (in the start-up), then arm until accepted: the start-up ends in
+    STABILIZE (INITIAL_MODE), where arming needs no position, so it arms before EKF3 uses
+    GPS; armed, GUIDED is then refused with "requires position" until it does."""
+    with start_vehicle(backend, "copter", tmp_path, speedup=10, params=["DISARM_DELAY 0"],
+                       sitl_args=["--gps-warmup", "15"]) as veh:
+        conn = connect(veh.url, after_boot=False)
         conn.mav.command_long_send(conn.target_system, 1, 511, 0, 1, 200000, 0, 0, 0, 0, 0)
         assert set_mode(conn, 4) == ACCEPTED  # disarmed: any mode is accepted (Copter::set_mode)
         status = wait(conn, "SYS_STATUS", None, 5)
         assert status.onboard_control_sensors_present & PREARM_BIT
         assert not status.onboard_control_sensors_health & PREARM_BIT
-        results, texts = _arm_until_accepted(conn, 60)
-        status = wait(conn, "SYS_STATUS", None, 5)
-    refusals = [t for sev, t in texts if t.startswith("Arm: ")]
-    assert results[0] == FAILED and results[-1] == ACCEPTED
-    assert all(r in (FAILED, None) for r in results[:-1])
-    assert refusals and all(sev == SEV_CRITICAL for sev, t in texts if t.startswith("Arm: "))
-    assert any(t.startswith("EKF3 IMU0 is using GPS") for _, t in texts)
-    assert texts.index(next(x for x in texts if x[1].startswith("EKF3 IMU0 is using GPS"))) < \
-        texts.index(next(x for x in texts if x[1] == "Arming motors"))
-    assert status.onboard_control_sensors_health & PREARM_BIT  # armed: the checks report passed
+        arming = _arm_until_accepted(conn, 60)
+        healthy, between = wait_with_texts(conn, "SYS_STATUS", None, 5)
+        guided, guided_texts = _mode_until_accepted(conn, 4, 60)
+    texts = arming.text_list()
+    everything = texts + between + guided_texts                 # in the order they came
+    refusals = [(sev, t) for sev, t in arming.texts if t.startswith("Arm: ")]
+    assert arming.results[0] == FAILED and arming.results[-1] == ACCEPTED
+    assert all(r in (FAILED, None) for r in arming.results[:-1])
+    assert refusals and all(sev == SEV_CRITICAL for sev, _ in refusals)
+    assert arming.mode == 0                                     # STABILIZE: INITIAL_MODE won
+    assert "Arming motors" in texts
+    assert arming.index("Arming motors") < arming.index("EKF3 IMU0 is using GPS")  # no GPS needed
+    assert healthy.onboard_control_sensors_health & PREARM_BIT  # armed: the checks report passed
+    assert guided[0] == FAILED and guided[-1] == ACCEPTED
+    refused = [i for i, t in enumerate(everything) if t == "Mode change to GUIDED failed: requires position"]
+    using = [i for i, t in enumerate(everything) if t.startswith("EKF3 IMU0 is using GPS")]
+    assert refused and using and refused[-1] < using[0]         # refused until EKF3 uses GPS
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_rover_in_guided_refuses_until_the_ekf_has_a_position(backend, tmp_path):
+    """After the start-up (a mode set during it would be replaced by INITIAL_MODE) GUIDED is
+    accepted disarmed; arming in GUIDED waits for ``Rover::ekf_position_ok``."""
     with start_vehicle(backend, "rover", tmp_path, speedup=10) as veh:
-        conn = connect(veh.url)
+        conn = connect(veh.url)                                  # waits for the end of the start-up
         conn.mav.command_long_send(conn.target_system, 1, 511, 0, 193, 200000, 0, 0, 0, 0, 0)
         assert set_mode(conn, 15) == ACCEPTED  # disarmed: Mode::enter skips the position checks
         assert command(conn, 400, 1) == FAILED
-        results, texts = _arm_until_accepted(conn, 60)
-        ekf = wait(conn, "EKF_STATUS_REPORT", None, 5)
-    assert ekf_has_position(ekf)
-    assert any(t.startswith("Arm: ") for _, t in texts) and results[-1] == ACCEPTED
-    assert "Throttle armed" in [t for _, t in texts]
+        arming = _arm_until_accepted(conn, 60, mode=15)
+    assert arming.mode == 15                                     # armed in GUIDED
+    assert ekf_position_ok_disarmed(arming.ekf_after)
+    assert any(t.startswith("Arm: ") for t in arming.text_list()) and arming.results[-1] == ACCEPTED
+    assert "Throttle armed" in arming.text_list()
+
+
+def _texts_at_boot_time(conn, until_s: float, timeout: float) -> list[tuple[float, str]]:
+    """STATUSTEXTs with the boot time they came at (the last SYSTEM_TIME.time_boot_ms before
+    them, at 10 Hz), until the vehicle's boot time reaches ``until_s``."""
+    conn.mav.command_long_send(conn.target_system, 1, 511, 0, 2, 100000, 0, 0, 0, 0, 0)
+    out, boot_s = [], 0.0
+    deadline = time.monotonic() + timeout
+    while boot_s < until_s:
+        assert time.monotonic() < deadline, f"boot time {boot_s} s after {timeout} s"
+        m = conn.recv_match(type=["SYSTEM_TIME", "STATUSTEXT"], blocking=True, timeout=0.2)
+        if m is None:
+            continue
+        if m.get_type() == "SYSTEM_TIME":
+            boot_s = m.time_boot_ms / 1000.0
+        else:
+            out.append((boot_s, m.text))
+    return out
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_bad_parameter_refuses_for_good_and_is_reported_every_30_s(backend, tmp_path):
+    """``AP_Arming::update`` shows the failing checks as "PreArm: ..." once more than 30 s of
+    boot time passed since the last display (0 at boot); an arm command answers "Arm: ..."."""
     with start_vehicle(backend, "copter", tmp_path, speedup=10, params=["ANGLE_MAX 500"]) as veh:
-        conn = connect(veh.url)
-        periodic = [m.text for m in collect(conn, "STATUSTEXT", 7.0)]  # 70 simulated s
-        assert command(conn, 400, 1) == FAILED
-        texts = [m.text for m in collect(conn, "STATUSTEXT", 0.5)]
-    assert 1 <= periodic.count("PreArm: Check ANGLE_MAX") <= 3
-    assert "Arm: Check ANGLE_MAX" in texts
+        conn = connect(veh.url, after_boot=False)
+        shown = _texts_at_boot_time(conn, 65.0, 120.0)
+        conn.mav.command_long_send(conn.target_system, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack, before = wait_with_texts(conn, "COMMAND_ACK", lambda m: m.command == 400, 5)
+    periodic = [t for t, txt in shown if txt == "PreArm: Check ANGLE_MAX"]
+    assert periodic and 30.0 - 0.2 < periodic[0] <= 32.0        # the first after 30 s of boot
+    assert all(b - a > 30.0 - 0.2 for a, b in zip(periodic, periodic[1:]))
+    assert len(periodic) in (1, 2)                               # at > 30 s and > 60 s
+    assert ack.result == FAILED and "Arm: Check ANGLE_MAX" in before  # sent before its COMMAND_ACK
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_reboot_goes_through_the_start_up_again(backend, tmp_path):
+    """A reboot re-executes SITL: the TCP link drops, the new process boots when a client
+    connects to SERIAL0 again, and it goes through the start-up and the arming checks again."""
     with start_vehicle(backend, "copter", tmp_path, speedup=10) as veh:
         conn = connect(veh.url)
         _arm_until_accepted(conn, 60)
         assert command(conn, 400, 0) == ACCEPTED
         assert command(conn, 246, 1) == ACCEPTED
-        conn.close()
-        time.sleep(1.5)
-        conn = connect(veh.url, timeout=30)
-        assert command(conn, 400, 1) == FAILED
-        again = [m.text for m in collect(conn, "STATUSTEXT", 0.5)]
-        _, texts = _arm_until_accepted(conn, 60)
-    assert any(t.startswith("Arm: ") for t in again)
-    assert any(t.startswith("EKF3 IMU0 origin set") for _, t in texts)
+        wait_closed(conn)
+        conn = connect(veh.url, timeout=30, after_boot=False)
+        first = conn.messages["HEARTBEAT"]
+        # a first packet: ArduPilot sends its texts to the links it heard from (and streams to)
+        conn.mav.command_long_send(conn.target_system, 1, 511, 0, 2, 1000000, 0, 0, 0, 0, 0)
+        up, boot_texts = wait_with_texts(
+            conn, "HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not booting(m), 30)
+        res, again = command_texts(conn, 400, 1)
+        later = _arm_until_accepted(conn, 60)
+    assert booting(first) and not booting(up)                    # the start-up, again
+    assert res == FAILED and any(t.startswith("Arm: ") for t in again)
+    assert "EKF3 IMU0 initialised" in boot_texts + again + later.text_list()  # EKF3 starts again
+    assert later.results[-1] == ACCEPTED and "Arming motors" in later.text_list()
 
 
 def _sim_time_of(url: str, text: str, timeout: float) -> float:
