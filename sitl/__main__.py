@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ekf-gps", type=float, default=10.0, metavar="S",
                    help="simulated s of good GPS EKF3 waits for before it uses GPS (ArduPilot: 10; "
                         "plus 0-6 s seeded jitter unless 0)")
+    p.add_argument("--init", type=float, default=None, metavar="S",
+                   help="simulated s of the start-up (init_ardupilot: MISSION_COUNT gets NO_SPACE "
+                        "until near its end, a mode set in it is replaced); default 2-3.5 seeded")
     p.add_argument("--gps-noise", type=float, default=None, metavar="M", help="SIM_GPS_NOISE (m)")
     p.add_argument("--wind", default=None, metavar="SPD,DIR", help="SIM_WIND_SPD (m/s), SIM_WIND_DIR (deg from)")
     p.add_argument("--bind", default="0.0.0.0", help="address the TCP ports listen on")
@@ -97,6 +100,8 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         raise ValueError(f"--speedup must be > 0, got {args.speedup}")
     if bool(args.world) != bool(args.images):
         raise ValueError("--world and --images must be given together")
+    if args.init is not None and args.init <= 0:
+        raise ValueError(f"--init must be > 0, got {args.init}")
     if args.instance < 0:
         raise ValueError(f"-I: instance must be >= 0, got {args.instance}")
     instance = instance_of(args.instance)
@@ -109,7 +114,8 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         defaults=tuple(f for f in args.defaults.split(",") if f), sysid=args.sysid, seed=args.seed,
         faults=FaultParams(args.loss, args.dup, args.reorder, args.delay_ms, args.jitter_ms),
         udp_out=tuple(_udp_out(s) for s in args.out), world_dir=args.world, images_dir=args.images,
-        gps_warmup_s=args.gps_warmup, ekf_gps_s=args.ekf_gps, gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
+        gps_warmup_s=args.gps_warmup, ekf_gps_s=args.ekf_gps, init_s=args.init,
+        gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
         bind_host=args.bind, signing_key_file=args.signing_key_file, wait_serial0=not args.no_wait)
 
 

@@ -87,12 +87,15 @@ class Autopilot(ChannelServices):
         Called with a :class:`CameraEvent` for each picture.
     gps_warmup_s, ekf_gps_s : float
         Boot: seconds to the GPS fix, and of good GPS EKF3 waits for (:mod:`sitl.prearm`).
+    init_s : float, optional
+        Length of the start-up (``init_ardupilot``); drawn (2-3.5 s) when None.
     """
 
     def __init__(self, kind: str, params: ParamTable, home: tuple[float, float, float, float], *,
                  seed: int = 0, n_channels: int = 4, epoch_unix_s: float = 1767225600.0,
                  on_camera: Callable[[CameraEvent], None] | None = None,
-                 gps_warmup_s: float = 4.0, ekf_gps_s: float = 10.0) -> None:
+                 gps_warmup_s: float = 4.0, ekf_gps_s: float = 10.0,
+                 init_s: float | None = None) -> None:
         self.kind = kind
         self.params = params
         self.now = 0.0
@@ -104,7 +107,7 @@ class Autopilot(ChannelServices):
         self.reboot_requested = False
         self.rng = np.random.default_rng(seed)
         self.sim = VehicleSim(kind, params, home, self.rng, self, gps_warmup_s=gps_warmup_s,
-                              ekf_gps_s=ekf_gps_s)
+                              ekf_gps_s=ekf_gps_s, init_s=init_s)
         self.store = WaypointStore(self._home_item, self._can_clear)
         self.sim.store = self.store
         self.store.ready = lambda: self.sim.ekf.storage_ready(self.sim.time_boot_s)

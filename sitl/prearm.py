@@ -107,7 +107,7 @@ class BootTimeline:
 
     @classmethod
     def draw(cls, rng: np.random.Generator, *, gps_warmup_s: float,
-             ekf_gps_s: float = EK3_GPS_GOOD_S) -> BootTimeline:
+             ekf_gps_s: float = EK3_GPS_GOOD_S, init_s: float | None = None) -> BootTimeline:
         """Draw a boot from the vehicle's seeded generator.
 
         Parameters
@@ -120,12 +120,15 @@ class BootTimeline:
             Seconds of good GPS EKF3 waits for (ArduPilot: 10); up to 6 s of
             seeded jitter is added, as the GPS drift checks take that long to
             settle in ArduPilot SITL.
+        init_s : float, optional
+            Length of ``init_ardupilot`` (default: drawn, 2-3.5 s); a slow board's start-up.
 
         ``init_ardupilot`` takes 2-3.5 s: on ArduPilot 4.7 SITL the first PreArm report
         (due after 30 s of ``AP_HAL::millis()``) lands ~28 s into the dataflash log,
         which starts with the main loop.
         """
         init = float(rng.uniform(2.0, 3.5))
+        init = init if init_s is None else max(0.7, float(init_s))
         ekf_start = init + float(rng.uniform(0.1, 0.4))
         tilt = ekf_start + float(rng.uniform(0.6, 1.2))
         detect = init + float(rng.uniform(0.3, 1.2))

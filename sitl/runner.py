@@ -52,6 +52,7 @@ class SitlConfig:
     images_dir: str | None = None
     gps_warmup_s: float = 4.0
     ekf_gps_s: float = 10.0
+    init_s: float | None = None
     gps_noise_m: float | None = None
     wind: tuple[float, float] | None = None
     bind_host: str = "0.0.0.0"
@@ -92,7 +93,8 @@ class Runner:
         self.links.wait_serial0 = cfg.wait_serial0
         self.ap = Autopilot(cfg.kind, params, cfg.home, seed=cfg.seed,
                             n_channels=len(self.links.channels), on_camera=on_camera,
-                            gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s)
+                            gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s,
+                            init_s=cfg.init_s)
         self.sim_now = 0.0
         self._stop = asyncio.Event()
         self._anchor_wall = 0.0

@@ -79,17 +79,20 @@ class VehicleSim(MissionExecutor, FlightControl):
         Simulated seconds from boot to the GPS's 3-D fix.
     ekf_gps_s : float
         Seconds of good GPS EKF3 waits for before it uses GPS (ArduPilot: 10).
+    init_s : float, optional
+        Length of the start-up (``init_ardupilot``); drawn when None.
     """
 
     def __init__(self, kind: str, params: ParamTable, home: tuple[float, float, float, float],
                  rng: np.random.Generator, hooks: Hooks, *, gps_warmup_s: float = 4.0,
-                 ekf_gps_s: float = EK3_GPS_GOOD_S) -> None:
+                 ekf_gps_s: float = EK3_GPS_GOOD_S, init_s: float | None = None) -> None:
         self.kind = kind
         self.params = params
         self.rng = rng
         self.hooks = hooks
         self.gps_warmup_s = gps_warmup_s
         self.ekf_gps_s = ekf_gps_s
+        self.init_s = init_s
         self.origin = (home[0], home[1], home[2])
         self.ground_alt_m = home[2]
         self.body = Body(alt_m=home[2], yaw_deg=home[3] % 360.0)
@@ -103,7 +106,7 @@ class VehicleSim(MissionExecutor, FlightControl):
         self.time_boot_s = 0.0
         self.armed = False
         self.ekf = Estimator(BootTimeline.draw(self.rng, gps_warmup_s=self.gps_warmup_s,
-                                               ekf_gps_s=self.ekf_gps_s),
+                                               ekf_gps_s=self.ekf_gps_s, init_s=self.init_s),
                              gps_enabled=lambda: not self._p("SIM_GPS_DISABLE"))
         self.checks = ArmingChecks(self, self.ekf)
         self.home_set = False

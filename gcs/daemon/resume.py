@@ -225,12 +225,22 @@ class ResumeTasks:
             if self.journal is not None:
                 await asyncio.to_thread(self.journal.record_pending, name, items, vehicle_type=vehicle_type,
                                         survey=survey)
-            await self._transfer(role, lambda: vehicle.upload_mission(list(items)))
+            await self._transfer(role, lambda: vehicle.upload_mission(list(items),
+                                                                      on_wait=self._upload_waits(role)))
             self._journal_missions[name] = MissionRow(name, tuple(items), vehicle_type, survey, True)
             self._journal_pending.pop(name, None)
         if self.journal is not None:
             await asyncio.to_thread(self.journal.record_mission, name, items, vehicle_type=vehicle_type,
                                     survey=survey, uploaded=True)
+
+    def _upload_waits(self, role: str):
+        """``on_wait`` of an upload: a MISSION_COUNT answered NO_SPACE while the vehicle starts
+        ("Only 0 items are supported": ArduPilot's mission storage is initialised part-way
+        through its start-up) is sent again by the bridge; say so in the notes and the status."""
+        from gcs.daemon.types import wait_reporter
+
+        status, reason = ("survey_status", "last_error") if role == "copter" else ("route_status", "route_reason")
+        return wait_reporter(self.store, role, status, reason)("the mission upload")
 
     async def _transfer(self, role: str, fn: Any) -> Any:
         """Run a mission transfer, retried on a refusal (DENIED while another GCS transfers) or a timeout."""

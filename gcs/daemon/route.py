@@ -130,8 +130,8 @@ class RouteTasks:
                 await rover.set_current(1)
                 await rover.set_mode("HOLD", timeout=timeout, on_wait=waiting("HOLD"))
             await rover.set_mode("AUTO", timeout=timeout, on_wait=waiting("AUTO"))
-            if not rover.state.armed:
-                await rover.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"))
+            if not rover.state.armed:  # in AUTO: set again if the vehicle left it (its start-up's end)
+                await rover.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"), mode="AUTO")
         except NotReadyError as exc:
             self._uploaded_route = None  # not driving it: the next request uploads and starts it again
             self.store.update_pipeline(route_status="failed", route_reason=f"rover: {exc}")

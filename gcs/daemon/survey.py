@@ -201,7 +201,9 @@ class SurveyTasks:
         A freshly booted ArduPilot refuses to arm until its EKF is ready (tens of seconds,
         again after a reboot); ``arm_when_ready`` retries with backoff for ``arm_timeout_s``
         and every new reason is published ("copter: waiting for pre-arm: Arm: Gyros
-        inconsistent"). After the timeout the start fails with the vehicle's own text.
+        inconsistent"). It arms in GUIDED: ArduPilot's start-up ends in STABILIZE, where it
+        would arm long before it has a position and then refuse GUIDED and AUTO ("requires
+        position"). After the timeout the start fails with the vehicle's own text.
         """
         from autopilot_bridge import CommandError
 
@@ -212,9 +214,11 @@ class SurveyTasks:
 
         waiting = wait_reporter(self.store, "copter", "survey_status", "last_error")
 
-        await copter.set_mode("GUIDED", timeout=timeout, on_wait=waiting("GUIDED"))  # disarmed: at once
+        # disarmed: at once, once the start-up is over (a mode set during it is replaced by
+        # INITIAL_MODE); armed in GUIDED: the bridge sets it again if the vehicle left it
+        await copter.set_mode("GUIDED", timeout=timeout, on_wait=waiting("GUIDED"))
         if not copter.state.armed:
-            await copter.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"))
+            await copter.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"), mode="GUIDED")
         await copter.set_mode("AUTO", timeout=timeout, on_wait=waiting("AUTO"))
         if (self.store.snapshot.pipeline.last_error or "").startswith("copter: waiting for"):
             self.store.update_pipeline(last_error=None)

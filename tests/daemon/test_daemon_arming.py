@@ -158,3 +158,28 @@ async def test_daemon_starts_again_a_copter_that_disarmed_before_taking_off(tmp_
         finally:
             daemon.stop()
             await asyncio.wait_for(task, 15)
+
+
+async def test_daemon_waits_out_an_upload_refused_during_the_copters_start_up(tmp_path):
+    """ArduPilot answers a MISSION_COUNT before ``AP_Mission::init()`` with NO_SPACE and "Only 0
+    items are supported" (issue 26, both mission-flow uploads on real SITL): the survey upload
+    is a wait, told in the notes, not a failed survey. A slow start-up (``--init 60``: 6 s wall)
+    makes sure the daemon's upload comes during it."""
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    start, goal = to_ll(0.0, 0.0), to_ll(200.0, 200.0)
+    home = f"--home={start[1]:.7f},{start[0]:.7f},584,0"
+    with start_sitl("copter", speedup=SPEEDUP, extra=[home, "--init", "60"]) as cop:
+        daemon = Daemon(_settings(tmp_path, cop, None, goal, rover_start_lonlat=start, fly_survey=False))
+        task = asyncio.create_task(daemon.run())
+        try:
+            await daemon.wait_started()
+            state = await daemon.store.wait_for(lambda s: s.pipeline.survey_status in ("uploaded", "failed"),
+                                                timeout=60)
+        finally:
+            daemon.stop()
+            await asyncio.wait_for(task, 15)
+    assert state.pipeline.survey_status == "uploaded", (state.pipeline.last_error, state.notes[-5:])
+    waits = [n for n in state.notes if n.startswith("copter: waiting for the mission upload: ")]
+    assert waits and "NO_SPACE" in waits[0] and "Only 0 items are supported" in waits[0], state.notes
+    assert not any("mission transfer failed" in n for n in state.notes)
