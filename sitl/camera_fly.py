@@ -1,6 +1,6 @@
 """Fly a mission file with plain pymavlink (for ``python -m sitl camera --mission FILE``).
 
-ArduPilot's own recipe (autotest): upload with MISSION_COUNT / MISSION_REQUEST(_INT) /
+ArduPilot's own recipe (autotest): once the start-up is over, upload with MISSION_COUNT / MISSION_REQUEST(_INT) /
 MISSION_ITEM_INT, wait for a 3-D fix, arm in LOITER (copter) or HOLD (rover), switch to AUTO;
 a copter on the ground also needs throttle above zero (RC3 override 1500) to start the
 takeoff. Only what a camera run needs, so no GCS is required to get pictures of a world.
@@ -83,6 +83,22 @@ def _recv(conn: Any, types: list[str], sysid: int, timeout_s: float) -> Any:
     raise RuntimeError(f"no {'/'.join(types)} from system {sysid} within {timeout_s:.0f} s")
 
 
+def _wait_started(conn: Any, sysid: int, timeout_s: float) -> None:
+    """Wait for a HEARTBEAT past ArduPilot's start-up (``init_ardupilot``): before it a
+    MISSION_COUNT gets NO_SPACE ("Only 0 items are supported") and a mode set is replaced by
+    INITIAL_MODE. The copter says MAV_STATE_BOOT (1) then, the rover is in INITIALISING (16)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        hb = _recv(conn, ["HEARTBEAT"], sysid, max(0.5, deadline - time.monotonic()))
+        if hb.get_srcComponent() != 1:
+            continue
+        rover = hb.type in GROUND_TYPES
+        if hb.system_status != 1 and not (rover and hb.custom_mode == 16):
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError("the vehicle did not finish its start-up")
+
+
 def _upload(conn: Any, sysid: int, compid: int, items: list[WplItem]) -> None:
     conn.mav.mission_count_send(sysid, compid, len(items), 0)
     while True:
@@ -112,6 +128,7 @@ def start_mission(conn: Any, sysid: int, compid: int, vehicle_type: int, items: 
                   timeout_s: float = 60.0) -> None:
     """Upload ``items``, arm and switch to AUTO (raises RuntimeError saying which step failed)."""
     conn.mav.request_data_stream_send(sysid, compid, 0, 4, 1)
+    _wait_started(conn, sysid, timeout_s)
     _upload(conn, sysid, compid, items)
     logger.info("camera: mission of %d items uploaded", len(items))
     deadline = time.monotonic() + timeout_s

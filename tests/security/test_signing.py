@@ -29,7 +29,7 @@ from autopilot_bridge.signing import (
 )
 from sitl.signing import SigningKeyError as SitlKeyError
 from sitl.signing import load_key_file as sitl_load_key_file
-from tests.helpers.sitl_proc import start_sitl
+from tests.helpers.sitl_proc import _wait_port, start_sitl
 
 KEY = bytes(range(1, 33))
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -194,6 +194,8 @@ def test_signing_timestamp_survives_a_reboot(key_file):
         assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3) is not None
         conn.close()
         time.sleep(1.5)
+        # the rebooted SITL boots once a client comes to SERIAL0 (tcp:0:wait), as arducopter does
+        _wait_port(sim.port, sim.proc, 10.0)
         conn = _client(sim.port + 2, key=KEY, link_id=8)
         _, after = _signed_heartbeat(conn, KEY)
         # stored timestamp + one minute (10 us units): never goes back, so old frames stay replays

@@ -19,6 +19,7 @@ from autopilot_bridge.missionfile import load_mission
 from gcs.cli import main
 from tests.conftest import shared_path
 from tests.helpers.sitl_proc import start_sitl
+from tests.sitl.mavclient import booting
 
 START, GOAL = "48.1352,10.0685", "48.1365,10.0705"  # inside the Bavaria OSM extract
 SPEEDUP = 10
@@ -37,6 +38,15 @@ def _recv(mav, types, timeout_s):
         if msg is not None:
             return msg
     raise TimeoutError(f"no {types} in {timeout_s} s")
+
+
+def _recv_until(mav, pred, timeout_s):
+    """The first HEARTBEAT of the autopilot matching ``pred``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        hb = _recv(mav, ["HEARTBEAT"], max(0.5, deadline - time.monotonic()))
+        if hb.get_srcComponent() == 1 and pred(hb):
+            return hb
 
 
 def _upload(mav, items):
@@ -91,6 +101,7 @@ def test_planned_survey_flies_with_camera_feedback_at_trigger_spacing(tmp_path, 
         try:
             mav.wait_heartbeat(timeout=15)
             mav.mav.request_data_stream_send(mav.target_system, mav.target_component, 0, 4, 1)
+            _recv_until(mav, lambda m: not booting(m), 15)  # NO_SPACE during the start-up
             _upload(mav, items)
             _wait_gps_fix(mav)
             _set_mode(mav, 5)  # LOITER

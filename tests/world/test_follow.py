@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.camera_follow import follow
 from tests.helpers.sitl_proc import REPO, start_sitl
+from tests.sitl.mavclient import booting
 
 LAT0, LON0 = -35.363261, 149.165230
 
@@ -136,6 +137,15 @@ def _item(seq, frame, cmd, p1=0.0, p2=0.0, p3=0.0, lat=0.0, lon=0.0, alt=0.0):
     return (seq, frame, cmd, p1, p2, p3, lat, lon, alt)
 
 
+def _recv_until(mav, pred, timeout_s):
+    """The first HEARTBEAT of the autopilot matching ``pred``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        hb = _recv(mav, ["HEARTBEAT"], max(0.5, deadline - time.monotonic()))
+        if hb.get_srcComponent() == 1 and pred(hb):
+            return hb
+
+
 def _upload(mav, items):
     mav.mav.mission_count_send(mav.target_system, mav.target_component, len(items), 0)
     while True:
@@ -182,6 +192,7 @@ def test_triggered_survey_on_sitl_copter_gives_an_image_per_feedback(small_world
         try:
             mav.wait_heartbeat(timeout=15)
             mav.mav.request_data_stream_send(mav.target_system, mav.target_component, 0, 4, 1)
+            _recv_until(mav, lambda m: not booting(m), 15)  # NO_SPACE during the start-up
             _upload(mav, items)
             deadline = time.monotonic() + 30
             while not any("following system" in ln for ln in lines):  # the camera is listening
