@@ -13,9 +13,24 @@ import time
 import pytest
 
 from autopilot_bridge import MissionTransferError, connect, items_equal
+from autopilot_bridge.mission_transfer.boot_wait import NoSpace, capacity_of, no_space_verdict
+from autopilot_bridge.telemetry import is_booting
 from sitl.mission import MAX_MISSION_ITEMS
 from tests.bridge.conftest import make_items
 from tests.helpers.sitl_proc import start_sitl
+
+
+def test_no_space_is_a_wait_only_while_the_vehicle_may_be_starting():
+    assert capacity_of("Only 0 items are supported") == 0 and capacity_of("Only 718 items are supported") == 718
+    wait = lambda cap, booting, waited: no_space_verdict(NoSpace(20, cap, booting, waited, 60.0))  # noqa: E731
+    assert "not initialised" in wait(0, False, 0.0)           # ArduPilot before AP_Mission::init
+    assert wait(718, True, 0.0) is not None                   # it would fit: not "too big"
+    assert wait(10, True, 0.0) is None                        # really too big: fail at once
+    assert "starting" in wait(None, True, 5.0)                # no text, but the HEARTBEAT says so
+    assert wait(None, False, 5.0) is not None                 # no reason given: a bounded wait
+    assert wait(0, True, 60.0) is None and wait(None, True, 61.0) is None   # past the window
+    assert is_booting("copter", 1, 0) and is_booting("rover", 2, 16)
+    assert not is_booting("copter", 3, 4) and not is_booting("rover", 3, 15)
 
 
 async def test_an_upload_during_the_start_up_is_answered_no_space_and_sent_again(tmp_path):
