@@ -63,10 +63,12 @@ REBOOT_BACK_MS = 2000
 
 #: Messages :meth:`Vehicle.request_telemetry` asks for (name -> highest rate in Hz, or None
 #: for the requested rate): position/attitude, readiness (SYS_STATUS, GPS_RAW_INT,
-#: EKF_STATUS_REPORT, HOME_POSITION) and mission progress.
+#: EKF_STATUS_REPORT, HOME_POSITION), mission progress, and SYSTEM_TIME (its time_boot_ms
+#: going back tells a reboot; the copter's SRn_* are 0, so it only comes when asked for).
 TELEMETRY_MESSAGES: dict[str, float | None] = {
     "GLOBAL_POSITION_INT": None, "ATTITUDE": None, "GPS_RAW_INT": None, "SYS_STATUS": None,
     "VFR_HUD": None, "MISSION_CURRENT": None, "EKF_STATUS_REPORT": 2.0, "HOME_POSITION": 0.5,
+    "SYSTEM_TIME": 1.0,
 }
 
 

@@ -183,3 +183,31 @@ async def test_daemon_waits_out_an_upload_refused_during_the_copters_start_up(tm
     waits = [n for n in state.notes if n.startswith("copter: waiting for the mission upload: ")]
     assert waits and "NO_SPACE" in waits[0] and "Only 0 items are supported" in waits[0], state.notes
     assert not any("mission transfer failed" in n for n in state.notes)
+
+
+async def test_daemon_tells_a_copter_reboot_although_the_copter_streams_nothing_by_itself(tmp_path):
+    """A reboot makes ArduPilot forget the requested rates (the copter's SRn_* are 0: after it,
+    no SYSTEM_TIME comes unless asked for). The bridge asks again once it sees the start-up, and
+    the daemon tells the reboot by SYSTEM_TIME.time_boot_ms going back."""
+    from tests.sitl.mavclient import command, connect
+
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    start, goal = to_ll(0.0, 0.0), to_ll(200.0, 200.0)
+    with start_sitl("copter", speedup=SPEEDUP, extra=[f"--home={start[1]:.7f},{start[0]:.7f},584,0"]) as cop:
+        daemon = Daemon(_settings(tmp_path, cop, None, goal, rover_start_lonlat=start, fly_survey=False))
+        task = asyncio.create_task(daemon.run())
+        try:
+            await daemon.wait_started()
+            await daemon.store.wait_for(lambda s: s.pipeline.survey_status in ("uploaded", "failed"), timeout=60)
+            await asyncio.sleep(3.0)                      # SYSTEM_TIME well past REBOOT_BACK_MS
+            other = await asyncio.to_thread(connect, cop.url_serial1)
+            assert await asyncio.to_thread(command, other, 246, 1) == 0
+            other.close()
+            state = await daemon.store.wait_for(
+                lambda s: any(n.startswith("copter mission verified (after a reboot)") for n in s.notes),
+                timeout=30)
+        finally:
+            daemon.stop()
+            await asyncio.wait_for(task, 15)
+    assert any("copter rebooted" in n for n in state.notes), state.notes[-8:]
