@@ -25,7 +25,8 @@ def _parser() -> argparse.ArgumentParser:
         description="ArduPilot-compatible simulated copter/rover speaking MAVLink2 on TCP "
                     "5760+10*I (and 5762/5763+10*I), like ArduPilot SITL.")
     p.add_argument("kind", choices=("copter", "rover"), help="vehicle type")
-    p.add_argument("-I", "--instance", type=int, default=0, help="instance N: ports 5760+10*N ...")
+    p.add_argument("-I", "--instance", type=int, default=0,
+                   help="instance N: ports 5760+10*N ... (kept in 8 bits, as by ArduPilot)")
     p.add_argument("--home", default=None, metavar="LAT,LON,ALT_M,HDG",
                    help="start location and heading (default CMAC -35.363261,149.165230,584,353)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
@@ -48,12 +49,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--ekf-gps", type=float, default=10.0, metavar="S",
                    help="simulated s of good GPS EKF3 waits for before it uses GPS (ArduPilot: 10; "
                         "plus 0-6 s seeded jitter unless 0)")
+    p.add_argument("--init", type=float, default=None, metavar="S",
+                   help="simulated s of the start-up (init_ardupilot: MISSION_COUNT gets NO_SPACE "
+                        "until near its end, a mode set in it is replaced); default 2-3.5 seeded")
     p.add_argument("--gps-noise", type=float, default=None, metavar="M", help="SIM_GPS_NOISE (m)")
     p.add_argument("--wind", default=None, metavar="SPD,DIR", help="SIM_WIND_SPD (m/s), SIM_WIND_DIR (deg from)")
     p.add_argument("--bind", default="0.0.0.0", help="address the TCP ports listen on")
     p.add_argument("--signing-key-file", default=None, metavar="FILE",
                    help="MAVLink2 signing key (64 hex digits or a passphrase; mode 0600): sign every frame "
                         "and drop unsigned ones except on SERIAL0 and RADIO_STATUS, as ArduPilot does")
+    p.add_argument("--no-wait", action="store_true",
+                   help="boot at once instead of waiting for a client on SERIAL0 (as arducopter "
+                        "--serial0 tcp:0; its default tcp:0:wait waits)")
     p.add_argument("--log-level", default="WARNING", help="logging level (INFO shows STATUSTEXT)")
     return p
 
@@ -80,6 +87,7 @@ def _udp_out(spec: str) -> tuple[str, int]:
 
 def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
     from sitl.faults import FaultParams
+    from sitl.ports import instance_of
     from sitl.runner import CMAC, SitlConfig
 
     home = _floats(args.home, 4, "--home") if args.home else CMAC
@@ -97,16 +105,23 @@ def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
         raise ValueError("--images needs --world")
     if args.kind == "copter" and args.world and not args.images:
         raise ValueError("--world and --images must be given together")
-    if not 0 <= args.instance <= 600:
-        raise ValueError(f"-I: instance must be 0..600, got {args.instance}")
+    if args.init is not None and args.init <= 0:
+        raise ValueError(f"--init must be > 0, got {args.init}")
+    if args.instance < 0:
+        raise ValueError(f"-I: instance must be >= 0, got {args.instance}")
+    instance = instance_of(args.instance)
+    if instance != args.instance:  # as arducopter does: SITL_State keeps the instance in a uint8_t
+        print(f"sitl: -I {args.instance}: ArduPilot keeps the instance in 8 bits; using instance "
+              f"{instance} (TCP {5760 + 10 * instance})", file=sys.stderr)
     wind = _floats(args.wind, 2, "--wind") if args.wind else None
     return SitlConfig(
-        kind=args.kind, instance=args.instance, home=home, speedup=args.speedup,  # type: ignore[arg-type]
+        kind=args.kind, instance=instance, home=home, speedup=args.speedup,  # type: ignore[arg-type]
         defaults=tuple(f for f in args.defaults.split(",") if f), sysid=args.sysid, seed=args.seed,
         faults=FaultParams(args.loss, args.dup, args.reorder, args.delay_ms, args.jitter_ms),
         udp_out=tuple(_udp_out(s) for s in args.out), world_dir=args.world, images_dir=args.images,
-        gps_warmup_s=args.gps_warmup, ekf_gps_s=args.ekf_gps, gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
-        bind_host=args.bind, signing_key_file=args.signing_key_file)
+        gps_warmup_s=args.gps_warmup, ekf_gps_s=args.ekf_gps, init_s=args.init,
+        gps_noise_m=args.gps_noise, wind=wind,  # type: ignore[arg-type]
+        bind_host=args.bind, signing_key_file=args.signing_key_file, wait_serial0=not args.no_wait)
 
 
 def _join_negative_values(argv: list[str]) -> list[str]:

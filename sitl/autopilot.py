@@ -87,12 +87,15 @@ class Autopilot(ChannelServices):
         Called with a :class:`CameraEvent` for each picture.
     gps_warmup_s, ekf_gps_s : float
         Boot: seconds to the GPS fix, and of good GPS EKF3 waits for (:mod:`sitl.prearm`).
+    init_s : float, optional
+        Length of the start-up (``init_ardupilot``); drawn (2-3.5 s) when None.
     """
 
     def __init__(self, kind: str, params: ParamTable, home: tuple[float, float, float, float], *,
                  seed: int = 0, n_channels: int = 4, epoch_unix_s: float = 1767225600.0,
                  on_camera: Callable[[CameraEvent], None] | None = None,
-                 gps_warmup_s: float = 4.0, ekf_gps_s: float = 10.0) -> None:
+                 gps_warmup_s: float = 4.0, ekf_gps_s: float = 10.0,
+                 init_s: float | None = None) -> None:
         self.kind = kind
         self.params = params
         self.now = 0.0
@@ -104,9 +107,10 @@ class Autopilot(ChannelServices):
         self.reboot_requested = False
         self.rng = np.random.default_rng(seed)
         self.sim = VehicleSim(kind, params, home, self.rng, self, gps_warmup_s=gps_warmup_s,
-                              ekf_gps_s=ekf_gps_s)
+                              ekf_gps_s=ekf_gps_s, init_s=init_s)
         self.store = WaypointStore(self._home_item, self._can_clear)
         self.sim.store = self.store
+        self.store.ready = lambda: self.sim.ekf.storage_ready(self.sim.time_boot_s)
         self.fence = ItemStore(FENCE, MAX_FENCE_ITEMS)
         self.rally = ItemStore(RALLY, MAX_RALLY_ITEMS)
         self.telemetry = Telemetry(self)
@@ -145,9 +149,11 @@ class Autopilot(ChannelServices):
         self.outbox.append((chan, msg))
 
     def send_text_chan(self, severity: int, text: str, chan: int | None) -> None:
-        """Queue a STATUSTEXT (50 chars max); like ArduPilot's statustext queue it goes out
-        after the messages sent directly in the same cycle (e.g. after a MISSION_ACK)."""
-        self._deferred.append((chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode())))
+        """Send a STATUSTEXT (50 chars max) in the order it is made, as ArduPilot does: its
+        ``GCS::send_textv`` services the statustext queue at once from the main thread, so a
+        command's "Arm: ..." texts go out before its COMMAND_ACK (sent when the handler
+        returns) and "Flight plan received" before the final MISSION_ACK."""
+        self.outbox.append((chan, mavlink.MAVLink_statustext_message(severity, text[:50].encode())))
         logger.info("STATUSTEXT %s", text)
 
     def send_deferred(self, chan: int | None, msg: Any) -> None:
@@ -155,7 +161,8 @@ class Autopilot(ChannelServices):
         self._deferred.append((chan, msg))
 
     def drain(self) -> list[tuple[int | None, Any]]:
-        """Return and clear everything queued for sending (direct messages, then texts)."""
+        """Return and clear everything queued for sending (direct messages and texts, then
+        the deferred ``send_message(MSG_...)`` ones)."""
         out = self.outbox + self._deferred
         self.outbox, self._deferred = [], []
         return out

@@ -18,8 +18,25 @@ from pymavlink.dialects.v20 import (
 CMAC = (-35.363261, 149.165230, 584.0)
 
 
-def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 15.0) -> Any:
-    """Open ``url`` (``tcp:HOST:PORT``) and wait for the vehicle's HEARTBEAT."""
+MAV_STATE_BOOT, ROVER_INITIALISING = 1, 16
+
+
+def booting(hb: Any) -> bool:
+    """A HEARTBEAT sent during ``init_ardupilot``: the copter reports MAV_STATE_BOOT (until
+    ``land_complete`` is set at its end), the rover is in mode INITIALISING (16)."""
+    rover = hb.type in (mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_TYPE_SURFACE_BOAT)
+    return hb.system_status == MAV_STATE_BOOT or (rover and hb.custom_mode == ROVER_INITIALISING)
+
+
+def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 15.0,
+            after_boot: bool = True) -> Any:
+    """Open ``url`` (``tcp:HOST:PORT``) and wait for the vehicle's HEARTBEAT.
+
+    With ``after_boot`` (as a GCS script must, after the vehicle starts) also wait until
+    the HEARTBEAT no longer says the start-up is running (:func:`booting`): before that
+    ArduPilot answers already, but a MISSION_COUNT gets NO_SPACE ("Only 0 items are
+    supported") and a mode set is replaced by INITIAL_MODE at the end.
+    """
     deadline = time.monotonic() + timeout
     while True:
         try:
@@ -33,7 +50,33 @@ def connect(url: str, *, sysid: int = 255, compid: int = 190, timeout: float = 1
     hb = conn.wait_heartbeat(timeout=timeout)
     assert hb is not None, f"no HEARTBEAT from {url}"
     conn.target_component = 1
+    if after_boot:
+        wait(conn, "HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not booting(m), timeout)
     return conn
+
+
+def wait_closed(conn: Any, timeout: float = 15.0) -> None:
+    """Read until the vehicle closes the TCP connection, then close ours.
+
+    A SITL reboot re-executes the process (``HAL_SITL::actually_reboot``); the accepted
+    socket is ``FD_CLOEXEC``, so the GCS sees EOF, and the new process waits for a client on
+    SERIAL0 again before it boots.
+    """
+    sock = conn.port
+    sock.settimeout(0.2)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            try:
+                if not sock.recv(65536):
+                    return
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+        raise AssertionError(f"the vehicle kept the connection open for {timeout} s")
+    finally:
+        conn.close()
 
 
 def wait(conn: Any, types: str | list[str], pred: Any = None, timeout: float = 10.0) -> Any:
@@ -44,6 +87,29 @@ def wait(conn: Any, types: str | list[str], pred: Any = None, timeout: float = 1
         if msg is not None and (pred is None or pred(msg)):
             return msg
     raise AssertionError(f"no {types} (matching) within {timeout} s")
+
+
+def wait_with_texts(conn: Any, types: str | list[str], pred: Any = None,
+                    timeout: float = 10.0) -> tuple[Any, list[str]]:
+    """Like :func:`wait`, and also return the STATUSTEXTs that came before the message.
+
+    ArduPilot sends a handler's texts as it makes them (``GCS::send_textv`` services the
+    statustext queue at once), so an arming refusal's "Arm: ..." arrive *before* the
+    COMMAND_ACK and "Mission upload timeout" before the MISSION_ACK.
+    """
+    want = [types] if isinstance(types, str) else list(types)
+    texts: list[str] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = conn.recv_match(type=[*want, "STATUSTEXT"], blocking=True,
+                              timeout=max(0.01, deadline - time.monotonic()))
+        if msg is None:
+            continue
+        if msg.get_type() in want and (pred is None or pred(msg)):
+            return msg, texts
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+    raise AssertionError(f"no {types} (matching) within {timeout} s; texts {texts[-5:]}")
 
 
 def collect(conn: Any, types: str | list[str], duration: float) -> list[Any]:
@@ -68,6 +134,15 @@ EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128
 def ekf_has_position(m: Any) -> bool:
     """EKF_STATUS_REPORT: absolute horizontal position, not in constant-position mode."""
     return bool(m.flags & EKF_POS_HORIZ_ABS) and not m.flags & EKF_CONST_POS_MODE
+
+
+EKF_PRED_POS_HORIZ_ABS = 512
+
+
+def ekf_position_ok_disarmed(m: Any) -> bool:
+    """What ``Rover::ekf_position_ok`` / ``Copter::ekf_has_absolute_position`` accept while
+    disarmed: an absolute or a *predicted* absolute horizontal position."""
+    return bool(m.flags & (EKF_POS_HORIZ_ABS | EKF_PRED_POS_HORIZ_ABS))
 
 
 def wait_fix(conn: Any, timeout: float = 40.0) -> Any:
@@ -99,9 +174,19 @@ def arm_when_ready(conn: Any, timeout: float = 40.0) -> list[str]:
 
 def command(conn: Any, cmd: int, *params: float, timeout: float = 5.0) -> int:
     """Send COMMAND_LONG and return the COMMAND_ACK result."""
+    return command_texts(conn, cmd, *params, timeout=timeout, after=0.0)[0]
+
+
+def command_texts(conn: Any, cmd: int, *params: float, timeout: float = 5.0,
+                  after: float = 0.3) -> tuple[int, list[str]]:
+    """Send COMMAND_LONG; return the COMMAND_ACK result and the STATUSTEXTs around it: those
+    before the ACK (ArduPilot sends them first) and those within ``after`` wall seconds."""
     p = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(conn.target_system, 1, cmd, 0, *p)
-    return wait(conn, "COMMAND_ACK", lambda m: m.command == cmd, timeout).result
+    ack, texts = wait_with_texts(conn, "COMMAND_ACK", lambda m: m.command == cmd, timeout)
+    if after > 0:
+        texts += [m.text for m in collect(conn, "STATUSTEXT", after)]
+    return ack.result, texts
 
 
 def set_mode(conn: Any, custom_mode: int) -> int:
