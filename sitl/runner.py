@@ -93,8 +93,8 @@ class Runner:
         self.links.wait_serial0 = cfg.wait_serial0
         self.ap = Autopilot(cfg.kind, params, cfg.home, seed=cfg.seed,
                             n_channels=len(self.links.channels), on_camera=on_camera,
-                             gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s,
-                             init_s=cfg.init_s)
+                            gps_warmup_s=cfg.gps_warmup_s, ekf_gps_s=cfg.ekf_gps_s,
+                            init_s=cfg.init_s)
         if cfg.kind == "rover" and cfg.world_dir:
             from sitl.rover_world import ObstacleMap
 
