@@ -93,7 +93,9 @@ def test_rover_tracks_the_legs_and_rounds_a_sharp_corner_within_the_bound():
         _streams(conn, GPI, NAV_OUT, VFR)
         _mission(conn, [corner, end])
         assert set_mode(conn, AUTO) == 0 and command(conn, 400, 1) == 0
-        msgs = _record(conn, lambda m: m.get_type() == "STATUSTEXT" and m.text == "Mission Complete", 60)
+        # (the last MISSION_ITEM_REACHED, a deferred message, may follow the "Mission Complete" text,
+        # which ArduPilot sends at once)
+        msgs = _record(conn, lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, 60)
     track = _track(msgs)
     turn = min(range(len(track)), key=lambda i: math.dist(track[i], corner))
     leg1 = [p for p in track[:turn] if 1.0 < p[0] < corner[0] - 8.0]
@@ -130,7 +132,9 @@ def test_skid_steering_rover_pivots_on_an_item_turning_more_than_wp_pivot_angle(
         _streams(conn, GPI, VFR, ATT)
         _mission(conn, [corner, end])
         assert set_mode(conn, AUTO) == 0 and command(conn, 400, 1) == 0
-        msgs = _record(conn, lambda m: m.get_type() == "STATUSTEXT" and m.text == "Mission Complete", 60)
+        # (the last MISSION_ITEM_REACHED, a deferred message, may follow the "Mission Complete" text,
+        # which ArduPilot sends at once)
+        msgs = _record(conn, lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, 60)
     track = _track(msgs)
     assert min(math.hypot(p[0] - corner[0], p[1] - corner[1]) for p in track) < 0.3  # stops on it
     # standing on the item (groundspeed ~0, within 0.5 m) it turns from north to 120 deg
