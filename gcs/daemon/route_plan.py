@@ -8,7 +8,8 @@
 2. **on the raster** (:func:`gcs.routing.frontier.plan_route`: RRT or grid), which also holds the
    new tracks the detector found off the network (accepted only on evidence:
    :mod:`gcs.roads.new_tracks`); it is taken only where the network has no exact route, or where
-   its route is much shorter (``raster_gain``) and on an accepted new track;
+   its exact route is shorter than :data:`RASTER_GAIN` times the network's (which only a new track
+   off the network can make it);
 3. the chosen path becomes **items** (:func:`gcs.routing.guard.route_items`): from the rover's own
    position, every leg inside the passable road less the rover's half-width and the corner margin;
 4. **the guard** (:func:`gcs.routing.guard.check_route`) checks ``rover -> item 1 -> ...`` against
@@ -113,7 +114,7 @@ def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], 
         where = f" near {at[1]:.6f}, {at[0]:.6f}" if at else ""
         by = f" by {verdict.worst_px * gsd:.1f} m" if math.isfinite(verdict.worst_px) else ""
         refusals.append((plan, f"{res.planner} route refused: {verdict.reason}{by}{where}"))
-    plan, why = refusals[0]
+    plan = refusals[0][0]
     return RoutePlan(plan.status, plan.waypoints_lonlat, plan.length_m, plan.reason, planner=plan.planner,
                      refused="; ".join(w for _, w in refusals))
 
