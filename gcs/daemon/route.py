@@ -131,6 +131,8 @@ class RouteTasks:
         await asyncio.to_thread(_log_route, self.settings.out_dir / "route_history.jsonl", plan, items)
         self.store.update_pipeline(route_status="uploaded")
         self.store.note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
+        for caution in plan.cautions:
+            self.store.note(f"rover route: {caution}")
         if self.settings.drive_rover and await self._start_rover(rover, items):
             self.store.update_pipeline(route_status="driving")
 

@@ -14,7 +14,8 @@
    position, every leg inside the passable road less the rover's half-width and the corner margin;
 4. **the guard** (:func:`gcs.routing.guard.check_route`) checks ``rover -> item 1 -> ...`` against
    the same map; a candidate it refuses gives way to the next, and if none passes the plan
-   carries ``refused`` (the daemon does not push it).
+   carries ``refused`` (the daemon does not push it). Items the rover may round off the mapped
+   road (a turn made at one point) are ``cautions``, told with the push.
 """
 
 from __future__ import annotations
@@ -107,7 +108,8 @@ def plan_rover_route(snapshot: RoadSnapshot, start_lonlat: tuple[float, float], 
         status = str(getattr(res.status, "value", res.status))
         reason = None if status == "exact" else str(res.stats.get("target_reason") or "intermediate goal")
         pts = _lonlat(g, np.vstack([np.asarray(px[0]), items]))
-        plan = RoutePlan(status, pts, float(res.length_px) * gsd, reason, planner=res.planner)
+        plan = RoutePlan(status, pts, float(res.length_px) * gsd, reason, planner=res.planner,
+                         cautions=verdict.cautions)
         if verdict.ok:
             return plan
         at = _lonlat(g, np.asarray([verdict.at_xy]))[0] if verdict.at_xy else None

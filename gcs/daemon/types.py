@@ -89,6 +89,8 @@ class RoutePlan:
     #: None when the route stays on passable road from the rover's position on, else why not.
     planner: str | None = None
     refused: str | None = None
+    #: Items the rover may round off the mapped road (the guard's cautions), told when it is pushed.
+    cautions: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:

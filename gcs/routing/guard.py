@@ -15,7 +15,7 @@ checked is not the planner's path but the polyline the rover will drive:
 * :func:`check_route`: the guard before every push. Each leg is sampled densely against the
   allowed area; the first leg may start off it (the rover stands on the road's edge) but never goes
   farther from it than the rover already is. The verdict says where and how far a leg leaves the
-  road.
+  road, and which items the rover may round off it (cautions).
 
 Pure numpy/OpenCV on raster pixels ``(x, y)``.
 """
@@ -147,6 +147,11 @@ class GuardVerdict:
         over the whole route when ok.
     at_xy : (float, float) or None
         Where that is.
+    cautions : tuple of str
+        Items where the rover, rounding the turn as ArduPilot does, may leave the mapped road although
+        every leg stays on it (a sharp junction turn or a turn back on a narrow road: placing more
+        items cannot soften a turn made at one point). Told, not refused: refusing would hold the
+        rover for good where the only way on turns there.
     """
 
     ok: bool
@@ -154,6 +159,7 @@ class GuardVerdict:
     leg: int = -1
     worst_px: float = 0.0
     at_xy: tuple[float, float] | None = None
+    cautions: tuple[str, ...] = ()
 
 
 def _samples(a: FloatArr, b: FloatArr, step_px: float) -> FloatArr:
@@ -172,7 +178,8 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
     extension that the map drew round it after it stopped) if the rover is at most
     ``max_start_off_px`` from it; the leg then never goes farther from it than the rover is.
     With ``turns`` (and the map's metres per pixel), each item is also rounded as the rover rounds it
-    (:func:`corners`): inside the corner on ``allowed``, outside it on ``road`` (default ``allowed``)."""
+    (:func:`corners`): inside the corner on ``allowed``, outside it on ``road`` (default ``allowed``);
+    one that leaves them is a caution (``GuardVerdict.cautions``), not a refusal."""
     q = np.asarray(items, float).reshape(-1, 2)
     if rover_xy is not None:
         q = np.vstack([np.asarray(rover_xy, float), q])
@@ -225,12 +232,11 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
             name = "the leg from the rover to item 1" if leg == 0 and rover_xy is not None else f"the leg to item {item}"
             at = (float(pts[k, 0] + x0), float(pts[k, 1] + y0))
             return GuardVerdict(False, f"{name} leaves passable road", leg, float(d[k]), at)
-    if turns is not None:
+    cautions: tuple[str, ...] = ()
+    if turns is not None:  # what the legs cannot show: how the rover rounds each item
         win_road = None if road is None else road[y0:y1, x0:x1]
-        bad = bad_corners(q, window, win_road, turns, res_m_px)
-        if bad:
-            i = bad[0]
-            item = i + (0 if rover_xy is not None else 1)
-            at = (float(q[i, 0] + x0), float(q[i, 1] + y0))
-            return GuardVerdict(False, f"the rover would round item {item} off the road", i, math.inf, at)
-    return GuardVerdict(True, worst_px=worst, at_xy=None if where is None else (where[0] + x0, where[1] + y0))
+        cautions = tuple(f"item {i + (0 if rover_xy is not None else 1)}: a turn the rover may round off the "
+                         f"mapped road (a car-like rover cannot turn tighter)"
+                         for i in bad_corners(q, window, win_road, turns, res_m_px))
+    return GuardVerdict(True, worst_px=worst, at_xy=None if where is None else (where[0] + x0, where[1] + y0),
+                        cautions=cautions)

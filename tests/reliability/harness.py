@@ -232,8 +232,10 @@ def compare_outputs(a: pathlib.Path, b: pathlib.Path) -> dict[str, Any]:
     """How far run ``a``'s road map and route are from run ``b``'s.
 
     Returns ``stretch_agree`` (share of prior stretches with the same passable/blocked/unknown
-    verdict), ``centreline_ratio`` (detected centreline km, a / b), ``route_hausdorff_m`` and
-    ``route_length_ratio`` (None when either has no route) and both route statuses.
+    verdict) and ``stretches_differ`` (those that do not), ``centreline_ratio`` (detected centreline
+    km, a / b), ``route_hausdorff_m``, ``route_first_half_hausdorff_m`` (over the first half of the
+    shorter route, on both) and ``route_length_ratio`` (None when either has no route) and both
+    route statuses.
     """
     import math
 
@@ -253,5 +255,11 @@ def compare_outputs(a: pathlib.Path, b: pathlib.Path) -> dict[str, Any]:
         pb = shapely.affinity.scale(rb, xfact=kx * m_per_deg, yfact=m_per_deg, origin=(0, 0))
         haus = float(pa.hausdorff_distance(pb))
         length = float(pa.length / max(pb.length, 1e-9))
+        import shapely.ops
+
+        half = min(pa.length, pb.length) / 2  # the way both set out on: the first half of the shorter
+        first = float(shapely.ops.substring(pa, 0, half).hausdorff_distance(shapely.ops.substring(pb, 0, half)))
+    differ = sorted(k for k in keys if sa.get(k) != sb.get(k))
     return {"stretch_agree": agree, "stretches": len(keys), "centreline_ratio": ka / max(kb, 1e-9),
-            "route_hausdorff_m": haus, "route_length_ratio": length, "route_status": (sta, stb)}
+            "route_hausdorff_m": haus, "route_length_ratio": length, "route_status": (sta, stb),
+            "route_first_half_hausdorff_m": first if haus is not None else None, "stretches_differ": differ}

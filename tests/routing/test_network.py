@@ -112,14 +112,15 @@ def test_a_corner_is_pushed_only_where_the_rover_can_round_it_on_the_road():
                           road=road)
     drive = np.vstack([bend[0], rounded])
     assert not bad_corners(drive, allowed, road, turns, res)
-    assert check_route(allowed, tuple(bend[0]), rounded, turns=turns, res_m_px=res, road=road).ok
+    v = check_route(allowed, tuple(bend[0]), rounded, turns=turns, res_m_px=res, road=road)
+    assert v.ok and not v.cautions
     assert corner_cut_m(90.0, turns) == pytest.approx(1.02, abs=0.01)
-    # on a track too narrow for the cut, the guard says so rather than pushing the corner
+    # on a track too narrow for the cut the guard says so: a caution (the turn is made at one point)
     tight = _raster([bend], (240, 360), width_px=5)
     on_tight = route_items(tight, tuple(bend[0]), bend)
     assert check_route(tight, tuple(bend[0]), on_tight).ok
     v = check_route(tight, tuple(bend[0]), on_tight, turns=turns, res_m_px=res, road=tight)
-    assert not v.ok and "round item" in v.reason
+    assert v.ok and v.cautions and "a turn the rover may round off the mapped road" in v.cautions[0]
 
 
 def test_a_corner_at_the_edge_of_the_route_is_judged_on_the_map_round_it():
@@ -130,4 +131,5 @@ def test_a_corner_at_the_edge_of_the_route_is_judged_on_the_map_round_it():
     route = np.array([[20.0, 100.0], [200.0, 100.0], [100.0, 20.0]])  # a hairpin at the box's east end
     road = _raster([route], (240, 300), width_px=61)  # a wide square
     allowed = _raster([route], (240, 300), width_px=51)
-    assert check_route(allowed, tuple(route[0]), route[1:], turns=RoverTurnParams(), res_m_px=res, road=road).ok
+    v = check_route(allowed, tuple(route[0]), route[1:], turns=RoverTurnParams(), res_m_px=res, road=road)
+    assert v.ok and not v.cautions
