@@ -30,6 +30,9 @@ from typing import Any, Callable
 
 from gcs.commands.demo_checks import exit_code, failures, road_fields, road_line, time_line
 from gcs.commands.demo_track import RoverObserver, haversine_m, time_figures
+
+#: How long the track observer waits for the rover's first message (it boots once the daemon connects).
+OBSERVER_WAIT_S = 120.0
 from gcs.commands.run import run_daemon_until
 from gcs.geo.track_truth import MAX_EXCURSION_M, MAX_OFF_ROAD_SHARE, ROAD_TOL_M
 
@@ -316,13 +319,18 @@ async def _demo(args: argparse.Namespace) -> int:
         )
         daemon = Daemon(settings)
         progress = _Progress(daemon, goal, args.timeout_s)
-        async with RoverObserver(f"tcp:127.0.0.1:{5762 + 10 * ri}") as observer:  # the rover's SERIAL1
-            if not observer.ok:
-                _say("rover observer: no GLOBAL_POSITION_INT on SERIAL1; the track comes from the daemon's "
-                     "status (sparse) and no time to goal is measured")
-            observer.mark_start()
+        # the rover's SERIAL1; the rover boots only once the daemon is on its SERIAL0 (as ArduPilot SITL
+        # waits for its first client), so the observer waits for it alongside the daemon
+        observer = RoverObserver(f"tcp:127.0.0.1:{5762 + 10 * ri}", timeout_s=OBSERVER_WAIT_S)
+        observer.mark_start()
+        done = asyncio.Event()
+        watch = asyncio.create_task(_observe(observer, done))
+        try:
             await run_daemon_until(daemon, progress, poll_s=0.2,
                                    announce=lambda url: _say(f"status API: {url}/status (dashboard: {url}/)"))
+        finally:
+            done.set()
+            await watch
     finally:
         for proc in procs:
             if proc.returncode is None:
@@ -338,6 +346,15 @@ async def _demo(args: argparse.Namespace) -> int:
     reasons = failures(progress.reached, crossed, checks.get("left_road"))
     _report(out / "gcs", progress, crossed, track, observer, {**checks, "failures": reasons})
     return exit_code(reasons)
+
+
+async def _observe(observer: RoverObserver, done: asyncio.Event) -> None:
+    """Record the rover's track on its SERIAL1 until ``done`` (see :class:`RoverObserver`)."""
+    async with observer:
+        if not observer.ok:
+            _say("rover observer: no GLOBAL_POSITION_INT on SERIAL1; the track comes from the daemon's "
+                 "status (sparse) and no time to goal is measured")
+        await done.wait()
 
 
 def _check_road(world: pathlib.Path, track: list[tuple[float, float]]) -> dict[str, Any]:

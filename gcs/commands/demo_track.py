@@ -126,8 +126,11 @@ class RoverObserver:
         await self._close()
 
     def mark_start(self) -> None:
-        """The mission starts now (the rover's clock at its latest message)."""
-        self.start_s = self.clock_s
+        """The mission starts now: the rover's clock at its latest message, or 0 (its boot) before any.
+
+        The rover boots when its first client connects to SERIAL0 (ArduPilot SITL's ``tcp:0:wait``,
+        and ``python -m sitl``), which is the daemon at the mission's start."""
+        self.start_s = self.clock_s if self.clock_s is not None else 0.0
 
     @property
     def track_lonlat(self) -> list[tuple[float, float]]:
