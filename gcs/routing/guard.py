@@ -109,11 +109,39 @@ def route_items(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
         x0, y0 = np.maximum(np.floor(p.min(0)).astype(int) - pad, 0)
         x1, y1 = np.ceil(p.max(0)).astype(int) + pad + 1
         mask = _shrunk(allowed[y0:y1, x0:x1], corner_margin_px)
-        keep = greedy_indices(mask, p - [x0, y0])
+        if rover_xy is not None:  # the rover may stand off the shrunk area (the verge): its own first leg
+            j = _first_leg(p, mask, [x0, y0])
+            keep = [0, *(j + k for k in greedy_indices(mask, p[j:] - [x0, y0]))]
+        else:
+            keep = greedy_indices(mask, p - [x0, y0])
         if turns is not None:
             keep = _densify_corners(p, keep, allowed, road, turns, res_m_px)
         out = p[keep]
     return out[1:] if rover_xy is not None and len(out) > 1 else out
+
+
+def _first_leg(p: FloatArr, window: npt.NDArray[np.bool_], offset, max_look: int = 400) -> int:
+    """The farthest vertex of ``p`` (index >= 1) the rover at ``p[0]`` can drive to under the guard's
+    first-leg rule (never farther from ``window``'s allowed pixels than it is, ending on them)."""
+    o = np.asarray(offset, float)
+    dist = cv2.distanceTransform(np.pad(~window, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    h, w = window.shape
+
+    def at(q: FloatArr) -> FloatArr:
+        c, r = np.rint(q[:, 0]).astype(np.int64), np.rint(q[:, 1]).astype(np.int64)
+        ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        out = np.full(len(q), np.inf)
+        out[ok] = dist[r[ok], c[ok]]
+        return out
+
+    start = p[0] - o
+    limit = float(at(start[None])[0]) + 1.0
+    best = 1
+    for j in range(1, min(len(p), max_look + 1)):
+        d = at(_samples(start, p[j] - o, 0.5))
+        if d.max() <= limit and d[-1] <= 1.0:
+            best = j
+    return best
 
 
 def _densify_corners(p: FloatArr, keep: list[int], allowed, road, turns, res_m_px, rounds: int = 3) -> list[int]:

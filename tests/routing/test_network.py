@@ -133,3 +133,14 @@ def test_a_corner_at_the_edge_of_the_route_is_judged_on_the_map_round_it():
     allowed = _raster([route], (240, 300), width_px=51)
     v = check_route(allowed, tuple(route[0]), route[1:], turns=RoverTurnParams(), res_m_px=res, road=road)
     assert v.ok and not v.cautions
+
+
+def test_a_rover_on_the_verge_drives_back_onto_the_road_ahead_not_to_its_side():
+    # the rover stands off the shrunk area (inside the allowed one); its projection is 10 px to its side
+    line = np.array([[0.0, 50.0], [300.0, 50.0]])
+    allowed = _raster([line], (120, 320), width_px=21)
+    rover = (100.0, 60.0)
+    path = np.array([[100.0, 50.0], [150.0, 50.0], [200.0, 50.0], [290.0, 50.0]])
+    items = route_items(allowed, rover, path, corner_margin_px=2.0)
+    assert items[0][0] > 140.0  # not the point beside it, from which a car must turn on the spot
+    assert check_route(allowed, rover, items).ok
