@@ -32,9 +32,12 @@ __all__ = ["plan_rover_route", "resume_item", "rover_turns"]
 
 #: The raster's exact route is taken over the network's only when it is this much shorter.
 RASTER_GAIN = 0.85
-#: A rover farther than this from passable road (m) is not driven back to it in a straight line:
-#: beyond the verge or a blocked stretch's extension drawn round where it stopped, it is off the road.
-MAX_START_OFF_M = 8.0
+#: A rover farther than this from passable road (m) is not driven back to it in a straight line.
+#: A rover only ever stops on passable road, but the map may then draw a blocked or unknown stretch's
+#: extension round where it stands (up to ``doubt_extend_m`` 12 m along the road, plus the road's
+#: half-width): at 8 m a sweep world held its rover for good 14 m inside one. Beyond this, it is off
+#: the road (a yard).
+MAX_START_OFF_M = 20.0
 
 
 def rover_turns(settings: Settings):

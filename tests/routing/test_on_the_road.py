@@ -136,5 +136,5 @@ def test_a_held_rover_starts_at_the_item_it_can_reach_on_the_road_from_where_it_
     assert seq > 1 and why == "" and excursion_m(scene, scene.lines, np.vstack([road[30], ahead])) <= 0.05
     assert np.dot(ahead - road[30], road[31] - road[29]) > 0
     # a rover that stands in a yard far from the road has no leg to take
-    seq, why = resume_item(snap, scene.lonlat((400.0, 400.0)), items, SETTINGS)
+    seq, why = resume_item(snap, scene.lonlat((400.0, 300.0)), items, SETTINGS)
     assert seq is None and "no item the rover can drive to" in why
