@@ -124,15 +124,10 @@ def _first_leg(p: FloatArr, window: npt.NDArray[np.bool_], offset, max_look: int
     """The farthest vertex of ``p`` (index >= 1) the rover at ``p[0]`` can drive to under the guard's
     first-leg rule (never farther from ``window``'s allowed pixels than it is, ending on them)."""
     o = np.asarray(offset, float)
-    dist = cv2.distanceTransform(np.pad(~window, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
-    h, w = window.shape
+    dist = _distance_off(window, math.inf)
 
     def at(q: FloatArr) -> FloatArr:
-        c, r = np.rint(q[:, 0]).astype(np.int64), np.rint(q[:, 1]).astype(np.int64)
-        ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        out = np.full(len(q), np.inf)
-        out[ok] = dist[r[ok], c[ok]]
-        return out
+        return _lookup(dist, q, math.inf)
 
     start = p[0] - o
     limit = float(at(start[None])[0]) + 1.0
@@ -190,6 +185,23 @@ class GuardVerdict:
     cautions: tuple[str, ...] = ()
 
 
+def _distance_off(window: npt.NDArray[np.bool_], far: float) -> npt.NDArray[np.float32]:
+    """Per pixel, the distance (px) to the nearest allowed pixel of ``window`` (0 on one), at most ``far``
+    (none in the window: ``far``); beyond the window's border no allowed pixel is assumed."""
+    dist = cv2.distanceTransform(np.pad(~window, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)
+    return np.minimum(dist[1:-1, 1:-1], far)
+
+
+def _lookup(dist: npt.NDArray[np.float32], pts: FloatArr, far: float) -> FloatArr:
+    """``dist`` at the pixels nearest ``pts`` (``far`` outside it)."""
+    h, w = dist.shape
+    c, r = np.rint(pts[:, 0]).astype(np.int64), np.rint(pts[:, 1]).astype(np.int64)
+    inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+    out = np.full(len(pts), far)
+    out[inside] = dist[r[inside], c[inside]]
+    return out
+
+
 def _samples(a: FloatArr, b: FloatArr, step_px: float) -> FloatArr:
     n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / step_px)) + 1)
     return a + (b - a) * np.linspace(0.0, 1.0, n)[:, None]
@@ -226,22 +238,16 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
     if x1 <= x0 or y1 <= y0:
         return GuardVerdict(False, "the route lies outside the map", 0, far, (float(q[0, 0]), float(q[0, 1])))
     window = allowed[y0:y1, x0:x1]
-    h, w = window.shape
     if not window.any():
         return GuardVerdict(False, "no passable road wide enough for the rover along the route", 0, math.inf,
                             (float(q[0, 0]), float(q[0, 1])))
     # beyond the window's own border the distance is not known: outside the raster it is far, else
     # the border pixels' distance (a route is at least ``pad`` px inside its window unless at the raster edge)
-    dist = cv2.distanceTransform(np.pad(~window, 1, constant_values=True).astype(np.uint8), cv2.DIST_L2, 5)
-    dist = np.minimum(dist[1:-1, 1:-1], far)  # (no allowed pixel in the window: FLT_MAX)
+    dist = _distance_off(window, far)
     q = q - np.array([x0, y0], float)
 
     def at(pts: FloatArr) -> FloatArr:
-        c, r = np.rint(pts[:, 0]).astype(np.int64), np.rint(pts[:, 1]).astype(np.int64)
-        inside = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        out = np.full(len(pts), far)
-        out[inside] = dist[r[inside], c[inside]]
-        return out
+        return _lookup(dist, pts, far)
 
     start_off = float(at(q[:1])[0]) if rover_xy is not None else 0.0
     if start_off > max_start_off_px:
