@@ -13,8 +13,8 @@ checked is not the planner's path but the polyline the rover will drive:
   corner margin* (room for the rover to round an item inside the corner), the path's own
   vertices kept where needed (dense on curves).
 * :func:`check_route`: the guard before every push. Each leg is sampled densely against the
-  allowed area; the first leg may start off it (the rover stands on the road's edge) but never goes
-  farther from it than the rover already is. The verdict says where and how far a leg leaves the
+  allowed area; the first leg may start off it (the rover stands on the road's edge) but only comes
+  back: it never goes farther from it than it has already come (:func:`comes_back`). The verdict says where and how far a leg leaves the
   road, and which items the rover may round off it (cautions).
 
 Pure numpy/OpenCV on raster pixels ``(x, y)``.
@@ -33,7 +33,7 @@ from gcs.routing.frontier import drivable_area
 from gcs.routing.rover_turns import RoverTurnParams, corner_cut_m, corner_out_m
 from gcs.routing.smooth import greedy_indices
 
-__all__ = ["GuardVerdict", "allowed_area", "bad_corners", "check_route", "corners", "route_items"]
+__all__ = ["GuardVerdict", "allowed_area", "bad_corners", "check_route", "comes_back", "corners", "route_items"]
 
 FloatArr = npt.NDArray[np.float64]
 
@@ -120,9 +120,21 @@ def route_items(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
     return out[1:] if rover_xy is not None and len(out) > 1 else out
 
 
+def comes_back(d: npt.ArrayLike, tol_px: float = 1.0) -> bool:
+    """The first-leg rule on the distances off the allowed area along a leg (from the rover on): each
+    sample at most ``tol_px`` farther off than the nearest the leg has come so far. A rover standing
+    beside the allowed area (on the verge, or inside the extension the map drew round a blocked or
+    unknown stretch where it stopped) drives back onto it; a leg that came back and then leaves again
+    is a chord across the land beside the road. (A bound at the rover's own distance let a rover inside
+    such an extension be sent on a 210 m leg that passed 7 m off the road, south of the junction it
+    should have turned at: it drove into a wood and stuck there, sweep world 7309.)"""
+    d = np.asarray(d, float)
+    return bool(len(d) == 0 or np.all(d <= np.minimum.accumulate(d) + tol_px))
+
+
 def _first_leg(p: FloatArr, window: npt.NDArray[np.bool_], offset, max_look: int = 400) -> int:
     """The farthest vertex of ``p`` (index >= 1) the rover at ``p[0]`` can drive to under the guard's
-    first-leg rule (never farther from ``window``'s allowed pixels than it is, ending on them)."""
+    first-leg rule (:func:`comes_back`, ending on ``window``'s allowed pixels)."""
     o = np.asarray(offset, float)
     dist = _distance_off(window, math.inf)
 
@@ -130,11 +142,10 @@ def _first_leg(p: FloatArr, window: npt.NDArray[np.bool_], offset, max_look: int
         return _lookup(dist, q, math.inf)
 
     start = p[0] - o
-    limit = float(at(start[None])[0]) + 1.0
     best = 1
     for j in range(1, min(len(p), max_look + 1)):
         d = at(_samples(start, p[j] - o, 0.5))
-        if d.max() <= limit and d[-1] <= 1.0:
+        if d[-1] <= 1.0 and comes_back(d):
             best = j
     return best
 
@@ -216,7 +227,7 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
 
     The first leg may begin off ``allowed`` (a rover on the verge, or inside a blocked stretch's
     extension that the map drew round it after it stopped) if the rover is at most
-    ``max_start_off_px`` from it; the leg then never goes farther from it than the rover is.
+    ``max_start_off_px`` from it; the leg then only comes back to it (:func:`comes_back`).
     With ``turns`` (and the map's metres per pixel), each item is also rounded as the rover rounds it
     (:func:`corners`): inside the corner on ``allowed``, outside it on ``road`` (default ``allowed``);
     one that leaves them is a caution (``GuardVerdict.cautions``), not a refusal."""
@@ -257,11 +268,13 @@ def check_route(allowed: npt.NDArray[np.bool_], rover_xy: tuple[float, float] | 
     for leg, (a, b) in enumerate(zip(q[:-1], q[1:])):
         pts = _samples(a, b, step_px)
         d = at(pts)
-        limit = tol_px + (start_off if leg == 0 and rover_xy is not None else 0.0)
+        first = leg == 0 and rover_xy is not None
+        over = d - (np.minimum.accumulate(d) + tol_px if first else tol_px)  # > 0: leaves the road
         k = int(np.argmax(d))
         if d[k] > worst:
             worst, where = float(d[k]), (float(pts[k, 0]), float(pts[k, 1]))
-        if d[k] > limit:
+        if over.max() > 0:
+            k = int(np.argmax(over))
             item = leg + (0 if rover_xy is not None else 1) + 1
             name = "the leg from the rover to item 1" if leg == 0 and rover_xy is not None else f"the leg to item {item}"
             at = (float(pts[k, 0] + x0), float(pts[k, 1] + y0))

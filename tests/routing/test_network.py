@@ -98,6 +98,25 @@ def test_the_first_leg_may_come_back_to_the_road_but_not_go_further_from_it():
     assert not away.ok and away.leg == 0 and "from the rover to item 1" in away.reason
 
 
+def test_a_rover_inside_a_stretch_extension_is_not_sent_across_the_corner_it_stands_near():
+    # sweep world 7309: the rover stopped short of a blockage on a diagonal road, the map then drew the
+    # blockage's extension round it, and the exact route back west was pushed as one 210 m leg from
+    # where it stood: that leg passed south of the junction, through the wood beside it
+    a = np.array([[20.0, 100.0], [200.0, 100.0]])
+    b = np.array([[200.0, 100.0], [300.0, 160.0]])
+    allowed = _raster([a, b], (220, 340), width_px=9)
+    rover = (280.0, 148.0)
+    yy, xx = np.mgrid[:220, :340]
+    allowed &= np.hypot(xx - rover[0], yy - rover[1]) > 45  # the extension round the rover
+    chord = check_route(allowed, rover, [(30.0, 100.0)])
+    assert not chord.ok and chord.leg == 0 and "from the rover to item 1" in chord.reason
+    road = _raster([a, b], (220, 340), width_px=9)
+    assert offroad_samples(road, [rover, (30.0, 100.0)])  # the chord leaves the road
+    items = route_items(allowed, rover, [b[0], (30.0, 100.0)])  # back to the junction, then west
+    assert check_route(allowed, rover, items).ok
+    assert not offroad_samples(road, np.vstack([rover, items]))
+
+
 def test_a_corner_is_pushed_only_where_the_rover_can_round_it_on_the_road():
     from gcs.routing.guard import bad_corners
     from gcs.routing.rover_turns import RoverTurnParams, corner_cut_m
