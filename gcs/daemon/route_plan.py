@@ -32,6 +32,9 @@ __all__ = ["plan_rover_route", "resume_item", "rover_turns"]
 
 #: The raster's exact route is taken over the network's only when it is this much shorter.
 RASTER_GAIN = 0.85
+#: An approximate route's frontier is chosen on the prior network with the roads within this
+#: distance of a blocked stretch's centre closed (half a stretch, and some).
+BLOCK_R_M = 6.0
 #: A rover farther than this from passable road (m) is not driven back to it in a straight line.
 #: A rover only ever stops on passable road, but the map may then draw a blocked or unknown stretch's
 #: extension round where it stands (up to ``doubt_extend_m`` 12 m along the road, plus the road's
@@ -68,8 +71,13 @@ def _candidates(snapshot: RoadSnapshot, start: tuple[float, float], goal: tuple[
     raster = plan_route(snapshot.road, start, goal, known=snapshot.known, params=params, rng=settings.seed)
     if snapshot.network is None:
         return [raster]
+    blocked = np.zeros((0, 2))
+    if snapshot.blocked_lonlat:
+        ll = np.asarray(snapshot.blocked_lonlat, float).reshape(-1, 2)
+        col, row = snapshot.georef.lonlat_to_pixel(ll[:, 0], ll[:, 1])
+        blocked = np.column_stack([np.atleast_1d(col), np.atleast_1d(row)])
     net = plan_on_network(snapshot.network, snapshot.road, start, goal, known=snapshot.known, snap_px=snap_px,
-                          goal_snap_px=snap_px)
+                          goal_snap_px=snap_px, blocked_px=blocked, block_r_px=BLOCK_R_M / gsd)
     exact = [p for p in (net, raster) if p.status.value == "exact"]
     if net.status.value == "exact" and raster.status.value == "exact" and raster.length_px < RASTER_GAIN * net.length_px:
         order = [raster, net]

@@ -14,8 +14,13 @@ pixel in a yard, lets their path cut the inside of a curve. Here:
    the blockages of crossing roads and the operator's overrides all act through one raster;
 3. :func:`plan_on_network` joins the start and the goal to the nearest usable edge and runs
    Dijkstra (scipy csgraph). A goal not on the usable network gives an *approximate* route to
-   the frontier node nearest the goal: a usable node where the road goes on into unmapped
-   (unknown) ground, never into a blockage.
+   a frontier node: a usable node where the road goes on into unmapped (unknown) ground, never
+   into a blockage. Of those it takes the one with the shortest *optimistic* way to the goal
+   (:func:`optimistic_to_goal`): the drive to it on usable road plus the rest along the prior
+   network as if the roads not yet mapped were open (at ``unknown_cost`` times their length),
+   less the blocked stretches; the frontier nearest the goal as the crow flies only when no such
+   way is left. The nearest frontier may well lie at the end of a road that only leads on to the
+   goal round a long detour, and the rover drove there and back.
 
 Pure numpy/scipy/shapely, pixel coordinates ``(x, y)`` of the routing raster.
 """
@@ -33,7 +38,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from gcs.routing.result import PlanResult, PlanStatus
 
-__all__ = ["NetworkParams", "RoadGraph", "plan_on_network"]
+__all__ = ["NetworkParams", "RoadGraph", "optimistic_to_goal", "plan_on_network"]
 
 FloatArr = npt.NDArray[np.float64]
 
@@ -272,9 +277,10 @@ def _on(mask: npt.NDArray[np.bool_], pts: FloatArr) -> npt.NDArray[np.bool_]:
     return out
 
 
-def _matrix(graph: RoadGraph, usable: npt.NDArray[np.bool_]):
-    """Symmetric sparse adjacency of the usable edges (the shortest of parallel edges)."""
-    e, length = graph.edges[usable], graph.length[usable]
+def _matrix(graph: RoadGraph, usable: npt.NDArray[np.bool_], weight: FloatArr | None = None):
+    """Symmetric sparse adjacency of the usable edges (the shortest of parallel edges), weighted by
+    their length or ``weight``."""
+    e, length = graph.edges[usable], (graph.length if weight is None else weight)[usable]
     lo, hi = np.minimum(e[:, 0], e[:, 1]), np.maximum(e[:, 0], e[:, 1])
     order = np.lexsort((length, hi, lo))
     lo, hi, length = lo[order], hi[order], length[order]
@@ -282,6 +288,37 @@ def _matrix(graph: RoadGraph, usable: npt.NDArray[np.bool_]):
     lo, hi, length = lo[first], hi[first], np.maximum(length[first], 1e-9)
     n = len(graph.xy)
     return coo_matrix((np.r_[length, length], (np.r_[lo, hi], np.r_[hi, lo])), shape=(n, n)).tocsr()
+
+
+def near_points(graph: RoadGraph, points_px: npt.ArrayLike, radius_px: float) -> npt.NDArray[np.bool_]:
+    """Edges with a centreline sample within ``radius_px`` of any of ``points_px`` ((K, 2))."""
+    pts = np.asarray(points_px, float).reshape(-1, 2)
+    if len(pts) == 0 or radius_px <= 0 or len(graph.edges) == 0:
+        return np.zeros(len(graph.edges), bool)
+    from scipy.spatial import cKDTree
+
+    samples, idx = graph._samples()
+    d, _ = cKDTree(pts).query(samples, distance_upper_bound=radius_px)
+    out = np.zeros(len(graph.edges), bool)
+    np.logical_or.at(out, idx, np.isfinite(d))
+    return out
+
+
+def optimistic_to_goal(graph: RoadGraph, usable: npt.NDArray[np.bool_], goal: tuple[float, float], *,
+                       blocked_px: npt.ArrayLike = (), block_r_px: float = 0.0,
+                       unknown_cost: float = 1.2) -> FloatArr:
+    """Per node, the length of its shortest way to ``goal`` along the prior network where every edge
+    is open but those near a blocked stretch (``blocked_px``, within ``block_r_px``); an edge not
+    ``usable`` (not mapped passable yet) counts ``unknown_cost`` times its length. ``inf`` where no
+    such way is left (then every node's is)."""
+    open_ = ~near_points(graph, blocked_px, block_r_px)
+    eg, dg, pg = graph.nearest_on(goal, open_)
+    if eg < 0:
+        return np.full(len(graph.xy), math.inf)
+    weight = np.where(usable, graph.length, graph.length * unknown_cost)
+    a, b = (int(v) for v in graph.edges[eg])
+    dist = dijkstra(_matrix(graph, open_, weight), indices=[a, b])
+    return np.minimum(dist[0] + math.dist(pg, graph.xy[a]), dist[1] + math.dist(pg, graph.xy[b])) + dg
 
 
 def _walk(pred: npt.NDArray[np.int64], node: int) -> list[int]:
@@ -293,7 +330,8 @@ def _walk(pred: npt.NDArray[np.int64], node: int) -> list[int]:
 
 def plan_on_network(graph: RoadGraph, ok: npt.NDArray[np.bool_], start: tuple[float, float],
                     goal: tuple[float, float], *, known: npt.NDArray[np.bool_] | None = None,
-                    snap_px: float = 30.0, goal_snap_px: float = 10.0) -> PlanResult:
+                    snap_px: float = 30.0, goal_snap_px: float = 10.0, blocked_px: npt.ArrayLike = (),
+                    block_r_px: float = 0.0, unknown_cost: float = 1.2) -> PlanResult:
     """Route from ``start`` to ``goal`` (px) along the usable prior centrelines.
 
     Parameters
@@ -307,11 +345,15 @@ def plan_on_network(graph: RoadGraph, ok: npt.NDArray[np.bool_], start: tuple[fl
         on into ground outside it.
     snap_px, goal_snap_px : float
         The start (goal) joins the nearest usable edge within this distance.
+    blocked_px, block_r_px, unknown_cost
+        How an approximate route picks its frontier node (:func:`optimistic_to_goal`): the centres
+        of the blocked stretches, how near them an edge is closed, and the weight of unmapped road.
 
     Returns
     -------
     PlanResult
-        ``planner="network"``; ``exact``, ``approximate`` (to the frontier node nearest the goal) or
+        ``planner="network"``; ``exact``, ``approximate`` (to the frontier node with the shortest
+        optimistic way on to the goal) or
         ``unreachable`` (``stats['reason']``).
     """
     known_m = np.ones_like(ok, bool) if known is None else np.asarray(known, bool)
@@ -349,7 +391,14 @@ def plan_on_network(graph: RoadGraph, ok: npt.NDArray[np.bool_], start: tuple[fl
         return PlanResult.unreachable(goal=g, planner="network", reason=(
             "goal is not connected to the start on the usable network and no road from the start leaves "
             "the mapped area"))
-    f = int(front[np.argmin(np.hypot(*(graph.xy[front] - np.asarray(g)).T))])
+    rest = optimistic_to_goal(graph, usable, g, blocked_px=blocked_px, block_r_px=block_r_px,
+                              unknown_cost=unknown_cost)[front]
+    if np.isfinite(rest).any():
+        f = int(front[np.argmin(cost[front] + rest)])
+        stats["frontier_choice"] = "optimistic way to the goal"
+    else:  # every way on is blocked as far as the map knows: the crow flies
+        f = int(front[np.argmin(np.hypot(*(graph.xy[front] - np.asarray(g)).T))])
+        stats["frontier_choice"] = "nearest the goal"
     path = [ps, *graph.xy[_walk(pred[src[f]], f)]]
     stats["target_reason"] = "intermediate goal on the map frontier (network)"
     return PlanResult.from_path(PlanStatus.APPROXIMATE, _dedupe(path), goal=tuple(graph.xy[f]), planner="network",

@@ -65,6 +65,33 @@ def test_a_route_never_ends_at_a_blockage_but_at_the_frontier_into_unmapped_grou
     assert plan_on_network(g, ok, (100.0, 100.0), (330.0, 100.0), known=known).status.value == "unreachable"
 
 
+def test_the_frontier_driven_to_is_the_one_with_the_shortest_way_on_to_the_goal_not_the_nearest():
+    # the goal lies at the end of the lower road, whose unmapped rest is blocked further on (the map
+    # knows the blockage); the frontier nearest the goal is on that road, a dead end: the rover is to
+    # drive to the upper road's frontier, from where the way round is open
+    a = np.array([[20.0, 100.0], [300.0, 100.0]])
+    b = np.array([[20.0, 100.0], [20.0, 20.0], [300.0, 20.0], [300.0, 100.0]])
+    shape = (130, 340)
+    road = _raster([a, b], shape)
+    known = np.zeros(shape, bool)
+    known[:, :150] = True  # mapped: everything west of x 150 ...
+    known[60:, 195:215] = True  # ... and the blockage on the lower road at x 200
+    ok = road & known
+    ok[60:, 195:215] = False
+    g = RoadGraph.build([a, b])
+    goal = (300.0, 100.0)
+    blind = plan_on_network(g, ok, (40.0, 100.0), goal, known=known)
+    assert blind.status.value == "approximate" and blind.goal[1] == pytest.approx(100.0, abs=1.0)  # no blockage known
+    r = plan_on_network(g, ok, (40.0, 100.0), goal, known=known, blocked_px=[(205.0, 100.0)], block_r_px=8.0)
+    assert r.status.value == "approximate" and r.stats["frontier_choice"] == "optimistic way to the goal"
+    assert r.goal[1] == pytest.approx(20.0, abs=1.0) and 140 <= r.goal[0] < 150  # the upper road's frontier
+    assert not offroad_samples(ok, r.path)
+    # with both ways on closed, the rover still goes to the frontier nearest the goal
+    both = plan_on_network(g, ok, (40.0, 100.0), goal, known=known, blocked_px=[(205.0, 100.0), (200.0, 20.0)],
+                           block_r_px=8.0)
+    assert both.stats["frontier_choice"] == "nearest the goal" and both.goal[1] == pytest.approx(100.0, abs=1.0)
+
+
 def test_a_start_far_from_the_usable_network_is_not_snapped():
     line = np.array([[0.0, 20.0], [200.0, 20.0]])
     g = RoadGraph.build([line])
