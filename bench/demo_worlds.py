@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=100, help="first world seed (then +1 each)")
     ap.add_argument("--size-m", default="700x500", help="world size WxH in metres")
     ap.add_argument("--speedup", type=float, default=10.0)
-    ap.add_argument("--timeout-s", type=float, default=420.0, help="per world, wall seconds")
+    ap.add_argument("--timeout-s", type=float, default=600.0, help="per world, wall seconds (gcs demo's own default)")
     ap.add_argument("--out", type=pathlib.Path, default=None, help="keep every world's demo folder here")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="also write the rows as JSON")
     args = ap.parse_args(argv)
