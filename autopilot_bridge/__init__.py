@@ -22,7 +22,7 @@ from autopilot_bridge.errors import (
     ProtocolError,
 )
 from autopilot_bridge.faults import FaultParams, FaultyTransport
-from autopilot_bridge.link import MavLink, connect
+from autopilot_bridge.link import MavLink
 from autopilot_bridge.mission_transfer import TransferParams, UploadReport
 from autopilot_bridge.readiness import Readiness, RetryPolicy
 from autopilot_bridge.telemetry import VehicleState
@@ -37,7 +37,7 @@ from autopilot_bridge.types import (
     items_equal,
 )
 from autopilot_bridge.url import Endpoint, parse_url
-from autopilot_bridge.vehicle import Vehicle
+from autopilot_bridge.vehicle import Vehicle, connect
 
 __all__ = [
     "GLOBAL_FRAMES",

@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
+from autopilot_bridge.channel import Channel
 from autopilot_bridge.codec import Message, message
 from autopilot_bridge.errors import CommandError, CommandTimeout
 from autopilot_bridge.types import GLOBAL_FRAMES, MavResult
-
-if TYPE_CHECKING:  # pragma: no cover
-    from autopilot_bridge.link import MavLink
 
 __all__ = ["CommandMachine", "send_command"]
 
@@ -125,7 +122,7 @@ class CommandMachine:
         return self._finish(CommandError(self.command, int(msg.result)))
 
 
-async def send_command(link: MavLink, target_system: int, command: int,
+async def send_command(link: Channel, target_system: int, command: int,
                        params: Sequence[float] = (), *, target_component: int = 1,
                        use_int: bool = False, frame: int = 0, retries: int = 3,
                        timeout_s: float = 1.0) -> Message:

@@ -1,13 +1,19 @@
 """MavLink: one reader task per link, GCS heartbeat, vehicle discovery, link health, routing.
 
+>>> from autopilot_bridge import connect                 # doctest: +SKIP
 >>> async def main():                                     # doctest: +SKIP
 ...     async with await connect("tcp:127.0.0.1:5760") as link:
 ...         v = await link.wait_vehicle(timeout=15)
 ...         print(v.kind, v.state.mode)
 
 Received messages are routed to bounded subscriber queues (a slow consumer loses its oldest
-messages, never blocks the reader) and to per-vehicle telemetry. Nobody "receives until
+messages, never blocks the reader) and to per-vehicle objects. Nobody "receives until
 match": request/reply code subscribes first, sends, then waits on its queue.
+
+The link does not know the :class:`~autopilot_bridge.vehicle.Vehicle` facade, which sits
+above it: it makes one object per autopilot it hears with the ``vehicle_factory`` it is
+given (any callable returning a :class:`Peer`). :func:`autopilot_bridge.connect` passes
+``Vehicle``; :func:`open_link` is the same opener with the factory left to the caller.
 """
 
 from __future__ import annotations
@@ -17,8 +23,8 @@ import collections
 import contextlib
 import itertools
 import logging
-from collections.abc import AsyncIterator, Iterable
-from typing import TYPE_CHECKING, Self
+from collections.abc import AsyncIterator, Callable, Iterable
+from typing import Generic, Protocol, Self, TypeVar
 
 from autopilot_bridge.clock import SYSTEM_CLOCK, Clock
 from autopilot_bridge.codec import (
@@ -32,16 +38,36 @@ from autopilot_bridge.errors import LinkClosed, LinkTimeout
 from autopilot_bridge.faults import FaultParams, FaultyTransport
 from autopilot_bridge.transport import Transport, open_transport
 
-if TYPE_CHECKING:  # pragma: no cover
-    from autopilot_bridge.vehicle import Vehicle
-
-__all__ = ["MavLink", "SourceStats", "Subscription", "connect"]
+__all__ = ["MavLink", "Peer", "SourceStats", "Subscription", "VehicleFactory", "open_link"]
 
 logger = logging.getLogger(__name__)
 
 _CLOSED = object()
 #: Signing link ids handed to links in this process (as mavutil does), so two links never share a stream.
 _LINK_IDS = itertools.count()
+
+
+class Peer(Protocol):
+    """What the link needs of its per-vehicle object (:class:`~autopilot_bridge.vehicle.Vehicle`).
+
+    Attributes
+    ----------
+    compid : int
+        The component the vehicle is talked to through; the link sets it to 1 (the
+        autopilot) when a HEARTBEAT of component 1 follows one of another component.
+    """
+
+    compid: int
+
+    def _on_message(self, msg: Message) -> None:
+        """Take every message of the vehicle's sysid, as the reader receives it."""
+        ...
+
+
+V = TypeVar("V", bound=Peer)
+
+#: ``factory(link, sysid, compid, mav_type)`` -> the object for a newly heard vehicle.
+VehicleFactory = Callable[["MavLink[V]", int, int, int], V]
 
 
 class SourceStats:
@@ -154,13 +180,16 @@ class Subscription:
             self.close()
 
 
-class MavLink:
+class MavLink(Generic[V]):
     """A MAVLink connection to one or more vehicles.
 
     Parameters
     ----------
     transport : Transport
         An open transport.
+    vehicle_factory : callable
+        ``vehicle_factory(link, sysid, compid, mav_type)`` makes the object of each vehicle
+        heard (by its first HEARTBEAT): :class:`autopilot_bridge.vehicle.Vehicle`.
     sysid, compid : int
         Our ids (GCS default 255/190, MAV_COMP_ID_MISSIONPLANNER).
     heartbeat_interval_s : float or None
@@ -176,11 +205,13 @@ class MavLink:
         Signing link id; default: the next one of this process (0, 1, ... 255).
     """
 
-    def __init__(self, transport: Transport, *, sysid: int = 255, compid: int = 190,
+    def __init__(self, transport: Transport, *, vehicle_factory: VehicleFactory[V],
+                 sysid: int = 255, compid: int = 190,
                  heartbeat_interval_s: float | None = 1.0, clock: Clock = SYSTEM_CLOCK,
                  name: str = "link", signing_key: bytes | None = None,
                  signing_link_id: int | None = None):
         self.transport = transport
+        self.vehicle_factory = vehicle_factory
         if signing_key is not None and signing_link_id is None:
             signing_link_id = min(next(_LINK_IDS), 255)
         self.codec = MavCodec(sysid, compid, signing_key=signing_key, link_id=signing_link_id or 0)
@@ -188,7 +219,7 @@ class MavLink:
         self.heartbeat_interval_s = heartbeat_interval_s
         self.clock = clock
         self.name = name
-        self.vehicles: dict[int, Vehicle] = {}
+        self.vehicles: dict[int, V] = {}
         self.sources: dict[tuple[int, int], SourceStats] = {}
         self._subs: list[Subscription] = []
         self._tasks: list[asyncio.Task[None]] = []
@@ -201,7 +232,7 @@ class MavLink:
         self._dropped_noted: tuple[dict[str, int], float] = ({}, -float("inf"))
 
     # -- lifecycle ------------------------------------------------------------------------
-    async def start(self) -> MavLink:
+    async def start(self) -> Self:
         """Start the reader (and heartbeat) tasks."""
         self._tasks.append(asyncio.create_task(self._reader(), name=f"{self.name}.reader"))
         if self.heartbeat_interval_s:
@@ -283,8 +314,8 @@ class MavLink:
         if known is not None and known.compid != 1 and msg.get_srcComponent() == 1:
             known.compid = 1                # prefer the autopilot over e.g. a companion
         if sysid not in self.vehicles:
-            from autopilot_bridge.vehicle import Vehicle
-            self.vehicles[sysid] = Vehicle(self, sysid, msg.get_srcComponent(), msg.type)
+            self.vehicles[sysid] = self.vehicle_factory(self, sysid, msg.get_srcComponent(),
+                                                        msg.type)
             logger.info("%s: vehicle sysid %d (MAV_TYPE %d) found", self.name, sysid, msg.type)
             self._vehicle_event.set()
 
@@ -311,7 +342,7 @@ class MavLink:
         self.sent += 1
 
     # -- vehicles -------------------------------------------------------------------------
-    async def wait_vehicle(self, sysid: int | None = None, *, timeout: float = 15.0) -> Vehicle:
+    async def wait_vehicle(self, sysid: int | None = None, *, timeout: float = 15.0) -> V:
         """Return the first vehicle (or the one with ``sysid``) that sends a HEARTBEAT.
 
         Raises
@@ -319,7 +350,7 @@ class MavLink:
         LinkTimeout
             No such vehicle within ``timeout`` seconds.
         """
-        async def _wait() -> Vehicle:
+        async def _wait() -> V:
             while True:
                 if sysid is None and self.vehicles:
                     return next(iter(self.vehicles.values()))
@@ -370,18 +401,23 @@ class MavLink:
         return 100.0 * lost / total if total else 0.0
 
 
-async def connect(url: str, *, sysid: int = 255, compid: int = 190,
-                  heartbeat_interval_s: float | None = 1.0, connect_timeout_s: float = 5.0,
-                  faults: FaultParams | None = None, fault_rng: int | None = None,
-                  clock: Clock = SYSTEM_CLOCK, signing_key: bytes | None = None,
-                  signing_link_id: int | None = None) -> MavLink:
+async def open_link(url: str, *, vehicle_factory: VehicleFactory[V], sysid: int = 255,
+                    compid: int = 190, heartbeat_interval_s: float | None = 1.0,
+                    connect_timeout_s: float = 5.0, faults: FaultParams | None = None,
+                    fault_rng: int | None = None, clock: Clock = SYSTEM_CLOCK,
+                    signing_key: bytes | None = None,
+                    signing_link_id: int | None = None) -> MavLink[V]:
     """Open a link from a connection string and start its tasks.
+
+    :func:`autopilot_bridge.connect` is this with ``vehicle_factory=Vehicle``.
 
     Parameters
     ----------
     url : str
         ``tcp:HOST:PORT``, ``udpin:HOST:PORT``, ``udp:HOST:PORT``, ``udpout:HOST:PORT`` or
         ``serial:DEVICE:BAUD``.
+    vehicle_factory : callable
+        Makes the object of each vehicle heard (see :class:`MavLink`).
     sysid, compid : int
         Our MAVLink ids.
     heartbeat_interval_s : float or None
@@ -407,7 +443,7 @@ async def connect(url: str, *, sysid: int = 255, compid: int = 190,
     transport: Transport = await open_transport(url, connect_timeout_s=connect_timeout_s)
     if faults is not None:
         transport = FaultyTransport(transport, faults, rng=fault_rng)
-    link = MavLink(transport, sysid=sysid, compid=compid,
+    link = MavLink(transport, vehicle_factory=vehicle_factory, sysid=sysid, compid=compid,
                    heartbeat_interval_s=heartbeat_interval_s, clock=clock, name=url,
                    signing_key=signing_key, signing_link_id=signing_link_id)
     return await link.start()

@@ -7,13 +7,10 @@ a refused PARAM_SET is answered with the old value, which :class:`ParamMachine` 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
+from autopilot_bridge.channel import Channel
 from autopilot_bridge.codec import Message, message
 from autopilot_bridge.errors import ParamError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from autopilot_bridge.link import MavLink
 
 __all__ = ["MAV_PARAM_TYPE_REAL32", "ParamMachine", "read_param", "write_param"]
 
@@ -93,7 +90,7 @@ class ParamMachine:
         return []
 
 
-async def _run(link: MavLink, m: ParamMachine) -> ParamMachine:
+async def _run(link: Channel, m: ParamMachine) -> ParamMachine:
     clock = link.clock
     async with link.subscribe("PARAM_VALUE", sysid=m.ts) as sub:
         for out in m.start(clock.monotonic()):
@@ -107,7 +104,7 @@ async def _run(link: MavLink, m: ParamMachine) -> ParamMachine:
     return m
 
 
-async def read_param(link: MavLink, target_system: int, name: str, *,
+async def read_param(link: Channel, target_system: int, name: str, *,
                      target_component: int = 1, retries: int = 3,
                      timeout_s: float = 1.0) -> tuple[float, int]:
     """Read a parameter; return ``(value, MAV_PARAM_TYPE)``.
@@ -124,7 +121,7 @@ async def read_param(link: MavLink, target_system: int, name: str, *,
     return m.value, m.param_type
 
 
-async def write_param(link: MavLink, target_system: int, name: str, value: float, *,
+async def write_param(link: Channel, target_system: int, name: str, value: float, *,
                       param_type: int = MAV_PARAM_TYPE_REAL32, target_component: int = 1,
                       retries: int = 3, timeout_s: float = 1.0) -> float:
     """Write a parameter and return the value PARAM_VALUE confirmed.

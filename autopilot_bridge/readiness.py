@@ -31,17 +31,20 @@ import asyncio
 import dataclasses
 import inspect
 import logging
-from collections.abc import Awaitable, Callable, Iterator, Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Awaitable, Callable, Iterator, Mapping, Sequence
+from typing import Any, Protocol
 
-from autopilot_bridge.codec import message
+from autopilot_bridge.channel import Channel
+from autopilot_bridge.codec import Message, message
 from autopilot_bridge.errors import CommandError, CommandTimeout, ModeError, NotReadyError
-from autopilot_bridge.telemetry import ARM_TEXT_PREFIXES, MODE_TEXT_PREFIXES, is_booting, statustext
+from autopilot_bridge.telemetry import (
+    ARM_TEXT_PREFIXES,
+    MODE_TEXT_PREFIXES,
+    VehicleState,
+    is_booting,
+    statustext,
+)
 from autopilot_bridge.types import MavCmd, MavResult
-
-if TYPE_CHECKING:  # pragma: no cover
-    from autopilot_bridge.telemetry import VehicleState
-    from autopilot_bridge.vehicle import Vehicle
 
 __all__ = [
     "EKF_ATTITUDE",
@@ -52,6 +55,7 @@ __all__ = [
     "FORCE_ARM_MAGIC",
     "Readiness",
     "RetryPolicy",
+    "VehicleLike",
     "arm_when_ready",
     "change_mode",
     "readiness_of",
@@ -76,6 +80,42 @@ RETRY_RESULTS = frozenset({MavResult.FAILED, MavResult.TEMPORARILY_REJECTED})
 
 #: ``on_wait`` callbacks get the reason the vehicle is still waiting; they may be async.
 OnWait = Callable[[str], object] | Callable[[str], Awaitable[object]]
+
+
+class VehicleLike(Protocol):
+    """What arming and mode changes need of a vehicle (:class:`autopilot_bridge.vehicle.Vehicle`).
+
+    Attributes
+    ----------
+    sysid : int
+        The vehicle's MAVLink system id.
+    kind : str
+        ``"copter"``, ``"rover"``, ``"plane"`` or ``"other"``.
+    """
+
+    sysid: int
+    kind: str
+
+    @property
+    def link(self) -> Channel:
+        """The link it is on (to hear its STATUSTEXT and send SET_MODE)."""
+        ...
+
+    @property
+    def state(self) -> VehicleState:
+        """Snapshot of its latest telemetry."""
+        ...
+
+    async def command_long(self, command: int, p1: float = 0, p2: float = 0, p3: float = 0,
+                           p4: float = 0, p5: float = 0, p6: float = 0, p7: float = 0, *,
+                           retries: int = 3, timeout_s: float = 1.0) -> Message:
+        """Send COMMAND_LONG; return the ACCEPTED COMMAND_ACK (raise CommandError otherwise)."""
+        ...
+
+    async def _wait_heartbeat(self, pred: Callable[[Mapping[str, Any]], bool],
+                              timeout: float) -> bool:
+        """Wait until ``pred`` holds for the HEARTBEAT fields; ``False`` after ``timeout``."""
+        ...
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -201,7 +241,7 @@ async def notify_wait(on_wait: OnWait | None, reason: str) -> None:
         logger.exception("on_wait callback failed")
 
 
-async def _attempt(v: Vehicle, command: int, params: Sequence[float],
+async def _attempt(v: VehicleLike, command: int, params: Sequence[float],
                    prefixes: tuple[str, ...], policy: RetryPolicy) -> tuple[int | None, list[str]]:
     """Send one command; return its MAV_RESULT (None: no ACK) and the vehicle's reason texts."""
     loop = asyncio.get_running_loop()
@@ -242,12 +282,12 @@ async def _backoff(seconds: float, wake: Callable[[], bool] | None, was: bool) -
         was = now
 
 
-def _prearm_passing(v: Vehicle) -> bool:
+def _prearm_passing(v: VehicleLike) -> bool:
     """The SYS_STATUS pre-arm bit reports the checks passing (the vehicle's own 1 Hz verdict)."""
     return v.state.prearm_ok is True
 
 
-async def _retry(v: Vehicle, command: int, params: Sequence[float], *, what: str,
+async def _retry(v: VehicleLike, command: int, params: Sequence[float], *, what: str,
                  prefixes: tuple[str, ...], fallback_text: Callable[[], str | None],
                  timeout_s: float, on_wait: OnWait | None, policy: RetryPolicy,
                  wake: Callable[[], bool] | None = None,
@@ -287,7 +327,7 @@ async def _retry(v: Vehicle, command: int, params: Sequence[float], *, what: str
         await _backoff(min(next(delays), left), wake, was)
 
 
-async def _wait_boot_end(v: Vehicle, what: str, on_wait: OnWait | None, policy: RetryPolicy) -> None:
+async def _wait_boot_end(v: VehicleLike, what: str, on_wait: OnWait | None, policy: RetryPolicy) -> None:
     """Wait (up to ``policy.boot_wait_s``) until the HEARTBEAT no longer shows the start-up."""
     if not v.state.booting:
         return
@@ -298,7 +338,7 @@ async def _wait_boot_end(v: Vehicle, what: str, on_wait: OnWait | None, policy: 
                                                      f.get("custom_mode")), policy.boot_wait_s)
 
 
-def _mode_keeper(v: Vehicle, mode: tuple[str, int], on_wait: OnWait | None,
+def _mode_keeper(v: VehicleLike, mode: tuple[str, int], on_wait: OnWait | None,
                  policy: RetryPolicy) -> Callable[[float], Awaitable[None]]:
     """Before each arming attempt: put ``mode`` back if the vehicle is in another one.
 
@@ -319,7 +359,7 @@ def _mode_keeper(v: Vehicle, mode: tuple[str, int], on_wait: OnWait | None,
     return keep
 
 
-async def arm_when_ready(v: Vehicle, *, timeout_s: float = 120.0, force: bool = False,
+async def arm_when_ready(v: VehicleLike, *, timeout_s: float = 120.0, force: bool = False,
                          on_wait: OnWait | None = None,
                          policy: RetryPolicy = RetryPolicy(),
                          mode: tuple[str, int] | None = None) -> None:
@@ -332,8 +372,8 @@ async def arm_when_ready(v: Vehicle, *, timeout_s: float = 120.0, force: bool = 
 
     Parameters
     ----------
-    v : Vehicle
-        The vehicle.
+    v : VehicleLike
+        The vehicle (:class:`~autopilot_bridge.vehicle.Vehicle`).
     timeout_s : float
         Give up (raise) after this many wall seconds of refusals.
     force : bool
@@ -368,7 +408,7 @@ async def arm_when_ready(v: Vehicle, *, timeout_s: float = 120.0, force: bool = 
                           on_wait=on_wait, policy=policy)
 
 
-async def change_mode(v: Vehicle, name: str, number: int, *, timeout_s: float = 5.0,
+async def change_mode(v: VehicleLike, name: str, number: int, *, timeout_s: float = 5.0,
                       on_wait: OnWait | None = None,
                       policy: RetryPolicy = RetryPolicy()) -> None:
     """Switch to mode ``number`` (named ``name``) with DO_SET_MODE, retrying refusals.
@@ -406,7 +446,7 @@ async def change_mode(v: Vehicle, name: str, number: int, *, timeout_s: float = 
         raise ModeError(name, f"HEARTBEAT did not show custom_mode {number} in {confirm} s")
 
 
-async def wait_ready(v: Vehicle, *, timeout_s: float, on_wait: OnWait | None = None,
+async def wait_ready(v: VehicleLike, *, timeout_s: float, on_wait: OnWait | None = None,
                      poll_s: float = 0.2) -> Readiness:
     """Wait until the telemetry says ready (:attr:`Readiness.ready`) or ``timeout_s`` passes.
 

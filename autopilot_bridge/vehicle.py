@@ -1,5 +1,6 @@
 """Vehicle facade: what the rest of the GCS uses to talk to one autopilot.
 
+>>> link = await connect("tcp:127.0.0.1:5760")          # doctest: +SKIP
 >>> v = await link.wait_vehicle(timeout=15)             # doctest: +SKIP
 >>> await v.set_mode("GUIDED"); await v.arm()          # doctest: +SKIP
 >>> await v.upload_mission(items)                      # doctest: +SKIP  (verified by download)
@@ -10,10 +11,10 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import AsyncIterator, Sequence
-from typing import TYPE_CHECKING
 
 from autopilot_bridge import mission_transfer as mt
 from autopilot_bridge import readiness
+from autopilot_bridge.clock import SYSTEM_CLOCK, Clock
 from autopilot_bridge.codec import Message, message, msg_id
 from autopilot_bridge.command import send_command
 from autopilot_bridge.errors import (
@@ -23,13 +24,12 @@ from autopilot_bridge.errors import (
     MissionTransferTimeout,
     ModeError,
 )
+from autopilot_bridge.faults import FaultParams
+from autopilot_bridge.link import MavLink, open_link
 from autopilot_bridge.modes import mode_number
 from autopilot_bridge.params import read_param, write_param
 from autopilot_bridge.telemetry import TelemetryTracker, VehicleState, kind_of_mav_type
 from autopilot_bridge.types import MavCmd, MavFrame, MavResult, MissionItem, MissionType
-
-if TYPE_CHECKING:  # pragma: no cover
-    from autopilot_bridge.link import MavLink
 
 __all__ = [
     "FORCE_ARM_MAGIC",
@@ -37,6 +37,7 @@ __all__ = [
     "POSITION_ONLY_MASK",
     "STREAM_OF_MESSAGE",
     "Vehicle",
+    "connect",
 ]
 
 logger = logging.getLogger(__name__)
@@ -85,7 +86,7 @@ class Vehicle:
         Timers used for mission transfers.
     """
 
-    def __init__(self, link: MavLink, sysid: int, compid: int, mav_type: int):
+    def __init__(self, link: MavLink[Vehicle], sysid: int, compid: int, mav_type: int):
         self.link, self.sysid, self.compid = link, sysid, compid
         self.mav_type = mav_type
         self.autopilot = 3                  # MAV_AUTOPILOT of the last HEARTBEAT (3 ArduPilot)
@@ -411,3 +412,43 @@ class Vehicle:
                         return
         raise MissionTransferTimeout(None, "set_current", seq,
                                      f"no MISSION_CURRENT with seq {seq} in {timeout} s")
+
+
+async def connect(url: str, *, sysid: int = 255, compid: int = 190,
+                  heartbeat_interval_s: float | None = 1.0, connect_timeout_s: float = 5.0,
+                  faults: FaultParams | None = None, fault_rng: int | None = None,
+                  clock: Clock = SYSTEM_CLOCK, signing_key: bytes | None = None,
+                  signing_link_id: int | None = None) -> MavLink[Vehicle]:
+    """Open a link from a connection string and start its tasks; each autopilot is a :class:`Vehicle`.
+
+    Parameters
+    ----------
+    url : str
+        ``tcp:HOST:PORT``, ``udpin:HOST:PORT``, ``udp:HOST:PORT``, ``udpout:HOST:PORT`` or
+        ``serial:DEVICE:BAUD``.
+    sysid, compid : int
+        Our MAVLink ids.
+    heartbeat_interval_s : float or None
+        GCS HEARTBEAT period (``None``: send none).
+    connect_timeout_s : float
+        TCP: how long to retry a refused connection.
+    faults : FaultParams or None
+        Wrap the transport in a :class:`~autopilot_bridge.faults.FaultyTransport` (tests).
+    fault_rng : int or None
+        Seed for the fault model.
+    signing_key : bytes or None
+        MAVLink2 signing key (32 bytes, e.g. from
+        :func:`autopilot_bridge.signing.load_key_file`): every frame is signed and unsigned
+        frames are dropped (RADIO_STATUS / RADIO excepted). Never logged.
+    signing_link_id : int or None
+        Signing link id (default: the next one of this process).
+
+    Returns
+    -------
+    MavLink
+        Started; use ``async with`` to close it.
+    """
+    return await open_link(url, vehicle_factory=Vehicle, sysid=sysid, compid=compid,
+                           heartbeat_interval_s=heartbeat_interval_s,
+                           connect_timeout_s=connect_timeout_s, faults=faults, fault_rng=fault_rng,
+                           clock=clock, signing_key=signing_key, signing_link_id=signing_link_id)

@@ -11,24 +11,22 @@ import dataclasses
 import logging
 import time
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
+from autopilot_bridge.channel import Channel
 from autopilot_bridge.errors import MissionTransferError, MissionVerifyError
 from autopilot_bridge.mission_transfer.boot_wait import NoSpace, capacity_of, no_space_verdict
 from autopilot_bridge.mission_transfer.download_machine import ClearMachine, DownloadMachine
 from autopilot_bridge.mission_transfer.machine import MISSION_MESSAGES, TransferParams, _Machine
 from autopilot_bridge.mission_transfer.upload_machine import UploadMachine
 from autopilot_bridge.mission_transfer.verify import _first_mismatch
+from autopilot_bridge.readiness import OnWait, notify_wait
+from autopilot_bridge.telemetry import statustext
 from autopilot_bridge.types import MissionItem, MissionResult, MissionType
-
-if TYPE_CHECKING:  # pragma: no cover
-    from autopilot_bridge.link import MavLink
-    from autopilot_bridge.readiness import OnWait
 
 logger = logging.getLogger(__name__)
 
 
-async def run_machine(link: MavLink, machine: _Machine) -> None:
+async def run_machine(link: Channel, machine: _Machine) -> None:
     """Drive a machine with the link's messages from its target and the wall clock.
 
     Raises the machine's error, if any.
@@ -94,8 +92,6 @@ def _count_refused_no_space(exc: MissionTransferError) -> bool:
 
 async def _capacity_said(sub, wait_s: float = 0.3) -> int | None:
     """N of the vehicle's "Only N items are supported" (it follows the NO_SPACE ACK)."""
-    from autopilot_bridge.telemetry import statustext
-
     loop = asyncio.get_running_loop()
     end = loop.time() + wait_s
     while (left := end - loop.time()) > 0:
@@ -108,7 +104,7 @@ async def _capacity_said(sub, wait_s: float = 0.3) -> int | None:
     return None
 
 
-async def _upload_through_boot(link: MavLink, items: Sequence[MissionItem], make: Callable[[], UploadMachine],
+async def _upload_through_boot(link: Channel, items: Sequence[MissionItem], make: Callable[[], UploadMachine],
                                params: TransferParams, booting: Callable[[], bool] | None,
                                on_wait: OnWait | None) -> tuple[UploadMachine, int]:
     """Run upload machines until one gets through, sending the MISSION_COUNT again while a
@@ -116,8 +112,6 @@ async def _upload_through_boot(link: MavLink, items: Sequence[MissionItem], make
 
     Returns the last machine (done, or ended with a maybe-lost final ACK) and the waits.
     """
-    from autopilot_bridge.readiness import notify_wait
-
     loop = asyncio.get_running_loop()
     first: float | None = None
     waits, delay, last_reason = 0, params.boot_retry_s, None
@@ -152,7 +146,7 @@ async def _upload_through_boot(link: MavLink, items: Sequence[MissionItem], make
         delay = min(4.0, delay * 2)
 
 
-async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem], *,
+async def upload(link: Channel, target_system: int, items: Sequence[MissionItem], *,
                  target_component: int = 1, mission_type: int = MissionType.MISSION,
                  params: TransferParams = TransferParams(), verify: bool = True,  # noqa: B008 (frozen)
                  attempts: int = 2, ardupilot: bool = True,
@@ -162,8 +156,8 @@ async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem]
 
     Parameters
     ----------
-    link : MavLink
-        An open link.
+    link : Channel
+        An open link (:class:`~autopilot_bridge.link.MavLink`).
     target_system, target_component : int
         The vehicle.
     items : sequence of MissionItem
@@ -230,7 +224,7 @@ async def upload(link: MavLink, target_system: int, items: Sequence[MissionItem]
     raise last
 
 
-async def download(link: MavLink, target_system: int, *, target_component: int = 1,
+async def download(link: Channel, target_system: int, *, target_component: int = 1,
                    mission_type: int = MissionType.MISSION,
                    params: TransferParams = TransferParams()) -> list[MissionItem]:  # noqa: B008 (frozen)
     """Download the vehicle's mission (or fence/rally) items, seq 0..n-1."""
@@ -240,7 +234,7 @@ async def download(link: MavLink, target_system: int, *, target_component: int =
     return m.items
 
 
-async def clear(link: MavLink, target_system: int, *, target_component: int = 1,
+async def clear(link: Channel, target_system: int, *, target_component: int = 1,
                 mission_type: int = MissionType.MISSION,
                 params: TransferParams = TransferParams(), timeout_s: float = 5.0) -> None:  # noqa: B008 (frozen)
     """Clear the vehicle's items with MISSION_CLEAR_ALL (confirmed by MISSION_ACK)."""

@@ -1,7 +1,7 @@
 """Mission files on disk: :func:`load_mission` (sniffs the format) and :func:`save_mission`.
 
 The format is chosen by content when reading and by extension when writing; writes are
-atomic (:mod:`gcs.atomic`).
+atomic (:mod:`autopilot_bridge.atomic`).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import pathlib
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from autopilot_bridge.atomic import atomic_write_text  # the one atomic writer of every output
 from autopilot_bridge.missionfile.model import MissionFile, MissionFileError
 from autopilot_bridge.missionfile.plan_read import parse_plan
 from autopilot_bridge.missionfile.plan_write import format_plan
@@ -63,7 +64,7 @@ def save_mission(
     ``.waypoints`` / ``.txt`` -> QGC WPL 110 (Mission Planner), ``.plan`` ->
     QGroundControl plan (``survey`` and ``vehicle_type`` as in :func:`format_plan`).
     The file is written to a temporary sibling, fsynced and renamed
-    (:mod:`gcs.atomic`), so a reader never sees half a file; a failed write
+    (:mod:`autopilot_bridge.atomic`), so a reader never sees half a file; a failed write
     keeps the old file.
 
     Returns
@@ -79,8 +80,6 @@ def save_mission(
         text = format_plan(mf_or_items, survey=survey, vehicle_type=vehicle_type)
     else:
         raise MissionFileError(p, None, "extension", f"unknown mission extension {ext!r} (use .waypoints, .txt or .plan)")
-    from gcs.atomic import atomic_write_text  # the one atomic writer of every output
-
     try:
         atomic_write_text(p, text)
     except OSError as exc:

@@ -1,11 +1,16 @@
-"""File outputs of the road map (the I/O edge of :class:`gcs.roads.roadmap.RoadMapper`)."""
+"""File outputs of the road map (the I/O edge of :class:`gcs.roads.roadmap.RoadMapper`).
+
+The road map calls in here (``RoadMapper.write_outputs``), so this module never imports it:
+:class:`MappedRoads` says what it reads of the map.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
 import pathlib
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -14,13 +19,44 @@ import numpy.typing as npt
 from gcs.atomic import atomic_write_bytes, atomic_write_image, atomic_write_text
 from gcs.geo.georef import GeoReference
 from gcs.roads import vectorize
-
-if TYPE_CHECKING:
-    from gcs.roads.roadmap import RoadMapper
+from gcs.roads.canvas import canvas_box
+from gcs.roads.detect import RoadResult
+from gcs.roads.passability import PassabilityMap
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["overlay", "write_geotiff", "write_road_outputs"]
+__all__ = ["MappedRoads", "overlay", "write_geotiff", "write_road_outputs"]
+
+
+class _Frame(Protocol):
+    @property
+    def result(self) -> RoadResult: ...
+
+
+class MappedRoads(Protocol):
+    """What the outputs read of the road map (:class:`gcs.roads.roadmap.RoadMapper`)."""
+
+    @property
+    def frames(self) -> Sequence[_Frame]:
+        """The frames added, in order (``.result.ok``: the detection succeeded)."""
+        ...
+
+    @property
+    def passability(self) -> PassabilityMap | None:
+        """The prior stretches' passability, if a prior network was set."""
+        ...
+
+    def raster(self, canvas: Any) -> npt.NDArray[np.bool_]:
+        """The fused road raster over ``canvas``."""
+        ...
+
+    def seen(self, canvas: Any) -> npt.NDArray[np.uint16]:
+        """How many frames observed each canvas pixel."""
+        ...
+
+    def routable(self, canvas: Any) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """``(road, known)`` the rover is routed on over ``canvas``."""
+        ...
 
 #: Centrelines and polygons are traced on a raster at most this many pixels on its longer side.
 VECTOR_MAX_PX = 2000
@@ -62,11 +98,10 @@ def write_geotiff(path: pathlib.Path, raster: npt.NDArray[np.uint8], georef: Geo
 ROAD_BGR, BLOCKED_BGR, UNKNOWN_BGR = (40, 220, 40), (40, 40, 235), (0, 190, 255)
 
 
-def _state_masks(mapper: RoadMapper, canvas: Any) -> dict[str, npt.NDArray[np.bool_]] | None:
+def _state_masks(mapper: MappedRoads, canvas: Any) -> dict[str, npt.NDArray[np.bool_]] | None:
     pm = mapper.passability
     if pm is None or pm.model is None:
         return None
-    from gcs.roads.roadmap import canvas_box
     from gcs.roads.routable import state_masks
 
     return state_masks(pm, canvas_box(canvas))
@@ -96,14 +131,12 @@ def overlay(mosaic_bgr: npt.ArrayLike | None, road: npt.NDArray[np.bool_], seen:
 
 
 def _global_to_lonlat(canvas: Any, georef: GeoReference):
-    from gcs.roads.roadmap import canvas_box
-
     x0, y0, _, _ = canvas_box(canvas)
     return lambda x, y: georef.pixel_to_lonlat(np.asarray(x) - x0, np.asarray(y) - y0)
 
 
 def write_road_outputs(
-    mapper: RoadMapper,
+    mapper: MappedRoads,
     out_dir: str | pathlib.Path,
     canvas: Any,
     georef: GeoReference,

@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from gcs.geo.georef import GeoReference
+from gcs.roads.canvas import canvas_box
 from gcs.roads.classifier import RoadModel
 from gcs.roads.detect import DetectParams, RoadDetector, RoadResult, RoadStatus, as_bgr
 from gcs.roads.passability import ModelEnsemble, PassabilityMap, PassabilityParams
@@ -112,32 +113,6 @@ class FrameRoads:
     seeds_given: int
     seeds_from_map: int
     road_px: int
-
-
-def canvas_box(canvas: Any) -> tuple[int, int, int, int]:
-    """``(x0, y0, width, height)`` in global pixels from the accepted canvas forms."""
-    if isinstance(canvas, (tuple, list)) and len(canvas) == 2 and hasattr(canvas[0], "shape"):
-        h, w = canvas[0].shape[:2]
-        x0, y0 = canvas[1][:2]
-    elif isinstance(canvas, (tuple, list)) and len(canvas) == 4:
-        x0, y0, w, h = canvas
-    elif isinstance(canvas, dict):
-        x0, y0, w, h = canvas["x0"], canvas["y0"], canvas["width"], canvas["height"]
-    elif all(hasattr(canvas, a) for a in ("x0", "y0", "width", "height")):
-        x0, y0, w, h = canvas.x0, canvas.y0, canvas.width, canvas.height
-    elif hasattr(canvas, "offset"):
-        x0, y0 = canvas.offset[:2]
-        if hasattr(canvas, "shape"):
-            h, w = canvas.shape[:2]
-        elif hasattr(canvas, "size"):
-            w, h = canvas.size[:2]
-        elif hasattr(canvas, "image"):
-            h, w = canvas.image.shape[:2]
-        else:
-            raise ValueError(f"canvas {canvas!r}: has offset but no shape/size/image")
-    else:
-        raise ValueError(f"canvas {canvas!r}: expected (x0, y0, width, height) or an object with them")
-    return int(round(float(x0))), int(round(float(y0))), int(w), int(h)
 
 
 class RoadMapper:

@@ -15,6 +15,7 @@ from autopilot_bridge import (
     LinkTimeout,
     MavLink,
     ModeError,
+    Vehicle,
     connect,
     parse_url,
 )
@@ -139,7 +140,7 @@ async def test_udpout_mission_roundtrip_with_faults_and_two_vehicles_udpin():
         listener = UdpTransport(local=("127.0.0.1", 0))
         await listener.open()
         gcs_addr = listener.local_address
-        link = await MavLink(listener, name="udpin").start()
+        link = await MavLink(listener, name="udpin", vehicle_factory=Vehicle).start()
         async with link:
             await a.send_to(gcs_addr)
             await b.send_to(gcs_addr)

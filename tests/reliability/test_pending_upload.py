@@ -8,7 +8,7 @@ import asyncio
 
 import pytest
 
-from autopilot_bridge.link import connect
+from autopilot_bridge import connect
 from gcs.daemon.types import route_mission_items
 from gcs.journal import Journal
 from tests.reliability.harness import GcsRun, gcs_args, journal_notes, make_world, vehicles
