@@ -31,7 +31,7 @@ landing to its frame being placed and road-mapped, and frames skipped as redunda
 
 A 640x480 sequence with exact truth is flown over engineer C's simulated world
 (``--world sitl``, default: ``sitl.world.generate_world`` 400x300 m +
-``sitl.render.render_sequence``, a 3-line lawnmower, 10 m between frames, 60 m
+``sitl.camera.render_sequence``, a 3-line lawnmower, 10 m between frames, 60 m
 above ground, 2 deg attitude noise, ``gps_noise_m`` GPS noise in the EXIF) or over
 a mosaic of real aerial tiles (``--world tiles``, ``../shared/data/roads_eth_cil``,
 see ``tests/imagery/synth.py``). The same frames then go, in this process, through:
@@ -191,7 +191,7 @@ def _accuracy(run: dict, shots: list[synth.Shot], gsd_m: float, res_m: float, lo
 def sitl_shots(tmp: pathlib.Path, *, lines: int, gps_noise_m: float, seed: int) -> tuple[list[synth.Shot], float]:
     """Fly a lawnmower over a generated sitl world; return the shots with truth and the ortho GSD."""
     from gcs.geo.crs import LocalFrame
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
     from sitl.world import generate_world
 
     meta = generate_world(tmp / "world", seed=seed, size_m=(400.0, 300.0), gsd_m=0.1, blockages=1)

@@ -2,7 +2,8 @@
 """Passability of the known network vs the pixel road map, on generated worlds with ground truth.
 
 For each world seed: generate a world (``sitl.world``), fly a lawnmower over it with the simulated
-camera (``sitl.render``), run every frame through the live :class:`gcs.roads.roadmap.RoadMapper`
+camera (``sitl.camera.render``), run every frame through the live
+:class:`gcs.roads.roadmap.RoadMapper`
 (prior network misregistered by a random offset, as GPS and mosaic drift do), then compare the
 rover's raster two ways in the same process:
 
@@ -59,7 +60,7 @@ def _lawnmower(georef: GeoReference, size_px, gsd: float, line_m: float = 40.0) 
 
 
 def world_figures(seed: int, work: pathlib.Path, size_m: tuple[float, float]) -> dict:
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
     from sitl.world import generate_world, load_world
 
     wdir = work / f"world_{seed}"

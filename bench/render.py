@@ -27,11 +27,11 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from sitl.camera import CaptureEvent, TriggeredCamera
-from sitl.camera_model import CameraModel, ground_homography
-from sitl.render import RenderParams, finish, render_frame, render_view
+from sitl.camera.model import CameraModel, ground_homography
+from sitl.camera.render import RenderParams, finish, render_frame, render_view
 from sitl.world import generate_world, load_world
-from sitl.world_paint import paint_world
-from sitl.world_roads import choose_blockages, make_network
+from sitl.world.paint import paint_world
+from sitl.world.roads import choose_blockages, make_network
 
 
 def _timed(fn, wall: list[float], cpu: list[float]) -> None:

@@ -86,9 +86,9 @@ def _udp_out(spec: str) -> tuple[str, int]:
 
 
 def _config(args: argparse.Namespace):  # noqa: ANN202 - SitlConfig
-    from sitl.faults import FaultParams
+    from sitl.autopilot.faults import FaultParams
+    from sitl.autopilot.runner import CMAC, SitlConfig
     from sitl.ports import instance_of
-    from sitl.runner import CMAC, SitlConfig
 
     home = _floats(args.home, 4, "--home") if args.home else CMAC
     if not (-90 <= home[0] <= 90 and -180 <= home[1] <= 180):
@@ -142,13 +142,13 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in WORLD_COMMANDS:
-        from sitl.world_cli import main as world_main
+        from sitl.tools import main as world_main
 
         return int(world_main(argv))
     args = _parser().parse_args(_join_negative_values(argv))
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
-    from sitl.params import ParamFileError
-    from sitl.runner import run_sitl
+    from sitl.autopilot.params import ParamFileError
+    from sitl.autopilot.runner import run_sitl
 
     try:
         cfg = _config(args)

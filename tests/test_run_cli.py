@@ -22,7 +22,7 @@ from tests.helpers.sitl_proc import start_sitl
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
-pytest.importorskip("sitl.world")
+pytest.importorskip("sitl.world.world")
 
 
 def _world(tmp: pathlib.Path) -> tuple[pathlib.Path, dict]:

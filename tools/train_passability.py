@@ -2,7 +2,7 @@
 """Train a stretch passability classifier (``gcs/roads/passability_v5.npz``) on generated worlds.
 
 For every training seed: generate a world with extra blockages (``python -m sitl world``
-code), fly a lawnmower over it with the simulated camera (``sitl.render``), run each
+code), fly a lawnmower over it with the simulated camera (``sitl.camera.render``), run each
 frame through the live road mapper (the same :class:`gcs.roads.roadmap.RoadMapper` the
 daemon uses, with the prior network misregistered by a random offset as GPS and
 mosaic drift do), and label every stretch a frame saw fully from the world's ground
@@ -96,12 +96,12 @@ def stretch_labels(grid: StretchGrid, truth: np.ndarray, blocks_px: list[np.ndar
 
 
 def _training_blockages(rng, net, n, *, margin_m: float = 40.0):
-    """Like ``sitl.world_roads.choose_blockages`` but without keeping the network connected.
+    """Like ``sitl.world.roads.choose_blockages`` but without keeping the network connected.
 
     Training only: more blockages per world (of every kind, on every kind of road) give the
     classifier more positive views; the world's rover route is not used here.
     """
-    from sitl.world_roads import Blockage, _blockage_polygon, point_at
+    from sitl.world.roads import Blockage, _blockage_polygon, point_at
 
     margin_m = min(margin_m, 0.12 * min(net.size_m))
     cands = [r for r in net.routable_roads(margin_m) if r.length_m >= 25.0]
@@ -116,7 +116,7 @@ def _training_blockages(rng, net, n, *, margin_m: float = 40.0):
 
 
 def _generate_training_world(wdir: pathlib.Path, seed: int, size_m: tuple[float, float], blockages: int) -> None:
-    import sitl.world as sw
+    import sitl.world.world as sw
 
     original = sw.choose_blockages
     sw.choose_blockages = _training_blockages
@@ -133,7 +133,7 @@ def _generate_training_world(wdir: pathlib.Path, seed: int, size_m: tuple[float,
 def collect_world(seed: int, work: pathlib.Path, *, size_m: tuple[float, float], blockages: int,
                   block_min_m: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Features and labels of every full stretch view of one generated world."""
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
     from sitl.world import load_world
 
     wdir = work / f"world_{seed}"

@@ -96,7 +96,7 @@ _BUILTIN = (
     Camera("GoPro Hero 4", 6.17, 4.55, 2.98, 4000, 3000, 0.5),
 )
 
-#: The simulator's triggered camera (``sitl/camera.py``, EXIF Model "SimCam 640").
+#: The simulator's triggered camera (``sitl/camera/camera.py``, EXIF Model "SimCam 640").
 SITL_CAMERA = Camera("SimCam 640", 6.17, 4.6275, 4.5, 640, 480, 0.0)
 
 #: Built-in cameras by name (plus the simulator's as ``"sitl"``).
@@ -117,7 +117,7 @@ _ALIASES = {
 
 
 def sitl_camera() -> Camera:
-    """Return the simulator's camera (``sitl/camera_model.py``'s default, kept as data here).
+    """Return the simulator's camera (``sitl/camera/model.py``'s default, kept as data here).
 
     The GCS does not import the simulator: it knows this camera as it knows any other
     real one. 640x480 px, a 1/2.3" sensor's 4:3 window of 6.17 x 4.6275 mm (square

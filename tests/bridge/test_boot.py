@@ -15,7 +15,7 @@ import pytest
 from autopilot_bridge import MissionTransferError, connect, items_equal
 from autopilot_bridge.mission_transfer.boot_wait import NoSpace, capacity_of, no_space_verdict
 from autopilot_bridge.telemetry import is_booting
-from sitl.mission import MAX_MISSION_ITEMS
+from sitl.autopilot.mission import MAX_MISSION_ITEMS
 from tests.bridge.conftest import make_items
 from tests.helpers.sitl_proc import start_sitl
 

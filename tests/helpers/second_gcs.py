@@ -22,7 +22,7 @@ from typing import Self
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl.commands import FORCE_REBOOT_MAGIC  # ArduPilot's param6 forcing a reboot while armed
+from sitl.autopilot.commands import FORCE_REBOOT_MAGIC  # ArduPilot's param6: reboot while armed
 
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 MISSION_ACCEPTED, MISSION_OPERATION_CANCELLED = 0, 15

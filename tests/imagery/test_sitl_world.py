@@ -1,4 +1,5 @@
-"""The mosaic on engineer C's simulated world and camera (``sitl.world`` + ``sitl.render``) against truth."""
+"""The mosaic on engineer C's simulated world and camera (``sitl.world`` + ``sitl.camera.render``)
+against truth."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from gcs.imagery.nadir import apply_h
 from gcs.imagery.pipeline import MosaicPipeline
 from tests.imagery import metrics
 
-world_mod = pytest.importorskip("sitl.world")
-render_mod = pytest.importorskip("sitl.render")
+world_mod = pytest.importorskip("sitl.world.world")
+render_mod = pytest.importorskip("sitl.camera.render")
 
 
 @pytest.fixture(scope="module")

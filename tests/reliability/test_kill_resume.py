@@ -31,7 +31,7 @@ from tests.reliability.harness import (
     vehicles,
 )
 
-pytest.importorskip("sitl.world")
+pytest.importorskip("sitl.world.world")
 
 #: (what, condition on /status) at which the daemon is killed; a restart happens after each.
 KILL_POINTS = (

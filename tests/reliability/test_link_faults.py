@@ -21,7 +21,7 @@ import pytest
 from tests.helpers.relay import TcpRelay
 from tests.helpers.second_gcs import SecondGcs
 
-pytest.importorskip("sitl.world")
+pytest.importorskip("sitl.world.world")
 
 from tests.reliability.link_scenarios import (
     check_cut,

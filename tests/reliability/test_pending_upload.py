@@ -13,7 +13,7 @@ from gcs.daemon.types import route_mission_items
 from gcs.journal import Journal
 from tests.reliability.harness import GcsRun, gcs_args, journal_notes, make_world, vehicles
 
-pytest.importorskip("sitl.world")
+pytest.importorskip("sitl.world.world")
 
 ROVER_TYPE = 10
 

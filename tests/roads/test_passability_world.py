@@ -89,7 +89,7 @@ def world(tmp_path_factory) -> World:
 
 @pytest.fixture(scope="module")
 def surveyed(world, tmp_path_factory) -> tuple[World, RoadMapper]:
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
 
     flight = tmp_path_factory.mktemp("pass_flight")
     render_sequence(world.path, _lawnmower(world), flight, spacing_m=18.0, altitude_m=60.0, seed=SEED)
@@ -140,7 +140,7 @@ def test_far_from_blockages_almost_nothing_is_blocked(surveyed) -> None:
 
 def _shadowed_world(world: World, dst: pathlib.Path, strength: float = 0.45) -> World:
     """A copy of the world with a tree's shadow over its fallen-trees blockage and 25 m around it."""
-    from sitl.world import _write_rasters
+    from sitl.world.world import _write_rasters
 
     shutil.copytree(world.path, dst)
     ortho = world.w.ortho.copy()
@@ -154,7 +154,7 @@ def _shadowed_world(world: World, dst: pathlib.Path, strength: float = 0.45) -> 
 
 
 def test_blockage_in_tree_shadow_is_not_passable(world, tmp_path) -> None:
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
 
     dark = _shadowed_world(world, tmp_path / "dark")
     _, poly = next(b for b in dark.blocks if b[0] == "trees")
@@ -171,7 +171,7 @@ def test_blockage_in_tree_shadow_is_not_passable(world, tmp_path) -> None:
 
 
 def test_blockage_seen_only_from_the_frame_edge_is_not_passable(world, tmp_path) -> None:
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
 
     _, poly = next(b for b in world.blocks if b[0] == "debris")
     c = poly.centroid

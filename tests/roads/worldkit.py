@@ -1,8 +1,8 @@
 """Synthetic-world helpers for the road tests and bench: render a small survey, frame truth, fuse.
 
-Uses engineer C's ``sitl.world`` / ``sitl.render`` (INTERFACES.md §4). Truth is read from the
-world's ``roads_truth.png`` warped with each frame's ``H_ortho_to_image``; nothing here is
-computed by the code under test.
+Uses engineer C's ``sitl.world`` / ``sitl.camera.render`` (INTERFACES.md §4). Truth is read from
+the world's ``roads_truth.png`` warped with each frame's ``H_ortho_to_image``; nothing here
+is computed by the code under test.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class WorldSurvey:
 def make_survey(out: pathlib.Path, *, seed: int, size_m: tuple[float, float], passes: int = 2,
                 altitude_m: float = 60.0, spacing_m: float = 20.0, blockages: int = 2) -> WorldSurvey:
     """Generate a world and render a lawnmower survey over it (``passes`` east-west lines)."""
-    from sitl.render import render_sequence
+    from sitl.camera import render_sequence
     from sitl.world import generate_world, load_world
 
     wdir = out / "world"

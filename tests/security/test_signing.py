@@ -27,8 +27,8 @@ from autopilot_bridge.signing import (
     key_from_text,
     load_key_file,
 )
-from sitl.signing import SigningKeyError as SitlKeyError
-from sitl.signing import load_key_file as sitl_load_key_file
+from sitl.autopilot.signing import SigningKeyError as SitlKeyError
+from sitl.autopilot.signing import load_key_file as sitl_load_key_file
 from tests.helpers.sitl_proc import _wait_port, start_sitl
 
 KEY = bytes(range(1, 33))

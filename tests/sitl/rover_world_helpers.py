@@ -10,7 +10,7 @@ import pathlib
 import cv2
 import numpy as np
 
-from sitl.world_geo import Georef
+from sitl.world.geo import Georef
 
 
 @dataclasses.dataclass(frozen=True)

@@ -68,7 +68,7 @@ def test_guided_mission_item_current2_and_duplicate_injection():
 
 
 def test_camera_feedback_renders_images_with_the_world(tmp_path):
-    pytest.importorskip("sitl.camera", reason="engineer C's sitl.camera not present")
+    pytest.importorskip("sitl.camera.camera", reason="engineer C's sitl.camera not present")
     import subprocess
     import sys
 

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from sitl.prearm import ArmingChecks, BootTimeline, Estimator
+from sitl.autopilot.prearm import ArmingChecks, BootTimeline, Estimator
 from tests.sitl.ardupilot import BACKENDS, start_vehicle
 from tests.sitl.mavclient import (
     booting,

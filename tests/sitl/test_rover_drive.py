@@ -16,8 +16,8 @@ from typing import Any
 
 import pytest
 
-from sitl.rover_nav import max_corner_cut_m, max_corner_overshoot_m
-from sitl.rover_world import FOOTPRINT_RADIUS_M
+from sitl.autopilot.rover.nav import max_corner_cut_m, max_corner_overshoot_m
+from sitl.autopilot.rover.world import FOOTPRINT_RADIUS_M
 from sitl.world import generate_world
 from tests.helpers.sitl_proc import start_sitl
 from tests.sitl.mavclient import (CMAC, collect, command, connect, distance_m, item_int, offset,

@@ -9,12 +9,17 @@ import cv2
 import numpy as np
 import pytest
 
-from sitl.geo import ne_m
-from sitl.rover_nav import CUT_MARGIN_M, NavParams, max_corner_cut_m, max_corner_overshoot_m
-from sitl.rover_path import Leg, Limits, advance_target, half_brake_distance_m, plan
-from sitl.rover_world import ObstacleMap
+from sitl.autopilot.geo import ne_m
+from sitl.autopilot.rover.nav import (
+    CUT_MARGIN_M,
+    NavParams,
+    max_corner_cut_m,
+    max_corner_overshoot_m,
+)
+from sitl.autopilot.rover.path import Leg, Limits, advance_target, half_brake_distance_m, plan
+from sitl.autopilot.rover.world import ObstacleMap
 from sitl.world import generate_world
-from sitl.world_geo import Georef, transformer, utm_epsg
+from sitl.world.geo import Georef, transformer, utm_epsg
 
 LIM = Limits(speed=2.0, accel=1.0, jerk=1.0)  # WP_SPEED 2, ATC_ACCEL_MAX 1, WP_JERK 0 (= accel)
 

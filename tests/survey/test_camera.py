@@ -76,7 +76,7 @@ def test_database_and_lookup():
 def test_sitl_camera_is_the_simulators():
     cam = camera_by_name("sitl")
     try:
-        from sitl.camera_model import CameraModel
+        from sitl.camera import CameraModel
     except ImportError:
         ref = (SITL_CAMERA.sensor_w_mm, SITL_CAMERA.sensor_h_mm, SITL_CAMERA.focal_mm, 640, 480)
     else:

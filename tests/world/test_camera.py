@@ -11,7 +11,7 @@ import pytest
 from pyproj import Geod, Transformer
 
 from sitl.camera import CaptureEvent, TriggeredCamera
-from sitl.camera_model import CameraModel, ground_homography
+from sitl.camera.model import CameraModel, ground_homography
 
 GEOD = Geod(ellps="WGS84")
 

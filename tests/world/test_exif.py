@@ -13,9 +13,8 @@ import pytest
 from PIL import Image
 from pyproj import Geod
 
-from sitl.camera import CaptureEvent, TriggeredCamera
-from sitl.render import load_route, render_sequence
-from sitl.world_cli import main
+from sitl.camera import CaptureEvent, TriggeredCamera, load_route, render_sequence
+from sitl.tools import main
 from tests.conftest import shared_path
 
 DJI = "{http://www.dji.com/drone-dji/1.0/}"

@@ -20,7 +20,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl.camera_follow import follow
+from sitl.camera.follow import follow
 from tests.helpers.sitl_proc import REPO, start_sitl
 from tests.sitl.mavclient import booting
 
@@ -247,7 +247,7 @@ def test_triggered_survey_on_sitl_copter_gives_an_image_per_feedback(small_world
 def test_feedback_without_position_or_attitude_uses_the_latest_telemetry():
     from types import SimpleNamespace as NS
 
-    from sitl.camera_follow import event_from_feedback
+    from sitl.camera.follow import event_from_feedback
 
     fb = NS(img_idx=4, time_usec=5, lat=0, lng=0, alt_msl=0.0, alt_rel=0.0, roll=0.0, pitch=0.0, yaw=0.0)
     pos = NS(lat=-353632610, lon=1491652300, alt=634_000, relative_alt=50_000)

@@ -11,8 +11,8 @@ import pytest
 import rasterio
 from pyproj import Transformer
 
+from sitl.tools import main
 from sitl.world import WorldError, generate_world, load_world
-from sitl.world_cli import main
 
 pytestmark = pytest.mark.timeout(120)
 
