@@ -2,7 +2,7 @@
 """Passability of the known network vs the pixel road map, on generated worlds with ground truth.
 
 For each world seed: generate a world (``sitl.world``), fly a lawnmower over it with the simulated
-camera (``sitl.camera.render``), run every frame through the live
+camera (``sitl.camera.sequence``), run every frame through the live
 :class:`gcs.roads.roadmap.RoadMapper`
 (prior network misregistered by a random offset, as GPS and mosaic drift do), then compare the
 rover's raster two ways in the same process:

@@ -123,7 +123,7 @@ def _run_world(args: argparse.Namespace) -> int:
 
 
 def _run_render(args: argparse.Namespace) -> int:
-    from sitl.camera.render import load_route, render_sequence
+    from sitl.camera.sequence import load_route, render_sequence
 
     route = load_route(args.route)
     paths = render_sequence(args.world, route, args.out, spacing_m=args.spacing_m,

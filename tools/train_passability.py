@@ -2,7 +2,7 @@
 """Train a stretch passability classifier (``gcs/roads/passability_v5.npz``) on generated worlds.
 
 For every training seed: generate a world with extra blockages (``python -m sitl world``
-code), fly a lawnmower over it with the simulated camera (``sitl.camera.render``), run each
+code), fly a lawnmower over it with the simulated camera (``sitl.camera.sequence``), run each
 frame through the live road mapper (the same :class:`gcs.roads.roadmap.RoadMapper` the
 daemon uses, with the prior network misregistered by a random offset as GPS and
 mosaic drift do), and label every stretch a frame saw fully from the world's ground

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -19,13 +19,43 @@ from sitl.autopilot import modes
 from sitl.autopilot.vehicle import FORCE_ARM_MAGIC, FORCE_DISARM_MAGIC
 
 if TYPE_CHECKING:
-    from sitl.autopilot.autopilot import Autopilot
+    from sitl.autopilot.telemetry import Telemetry
+    from sitl.autopilot.trigger import TriggerCamera
+    from sitl.autopilot.vehicle import VehicleSim
 
 logger = logging.getLogger(__name__)
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 FORCE_REBOOT_MAGIC = 20190226.0
+
+
+class CommandTarget(Protocol):
+    """What the handlers use of the autopilot (:class:`sitl.autopilot.Autopilot` has it)."""
+
+    kind: str
+    sim: VehicleSim
+    telemetry: Telemetry
+    camera: TriggerCamera
+    reboot_requested: bool
+
+    def send(self, chan: int | None, msg: Any) -> None:
+        """Queue a message for one channel (None: every channel)."""
+
+    def request_message(self, chan: int, msgid: int, param2: float = 0.0) -> bool:
+        """Send one message on request (MAV_CMD_REQUEST_MESSAGE)."""
+
+    def set_message_interval(self, chan: int, msgid: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL."""
+
+    def message_interval_us(self, chan: int, msgid: int) -> int:
+        """Current interval (µs) of a message on a channel (-1 if off)."""
+
+    def _camera_trigg_dist(self, distance: float, trigger_now: float) -> None:
+        """MAV_CMD_DO_SET_CAM_TRIGG_DIST."""
+
+    def _picture(self) -> None:
+        """Take one picture now."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,25 +74,25 @@ class Cmd:
     src: tuple[int, int]
 
 
-def _ack(ap: Autopilot, chan: int, cmd: Cmd, result: int) -> None:
+def _ack(ap: CommandTarget, chan: int, cmd: Cmd, result: int) -> None:
     ap.send(chan, mavlink.MAVLink_command_ack_message(cmd.command, result, 0, 0, cmd.src[0], cmd.src[1]))
 
 
-def handle_command_long(ap: Autopilot, msg: Any, chan: int) -> None:
+def handle_command_long(ap: CommandTarget, msg: Any, chan: int) -> None:
     """COMMAND_LONG -> COMMAND_ACK."""
     cmd = Cmd(int(msg.command), msg.param1, msg.param2, msg.param3, msg.param4, msg.param5,
               msg.param6, msg.param7, None, (msg.get_srcSystem(), msg.get_srcComponent()))
     _dispatch(ap, chan, cmd)
 
 
-def handle_command_int(ap: Autopilot, msg: Any, chan: int) -> None:
+def handle_command_int(ap: CommandTarget, msg: Any, chan: int) -> None:
     """COMMAND_INT -> COMMAND_ACK (x/y are degE7)."""
     cmd = Cmd(int(msg.command), msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7,
               msg.y * 1e-7, msg.z, int(msg.frame), (msg.get_srcSystem(), msg.get_srcComponent()))
     _dispatch(ap, chan, cmd)
 
 
-def _dispatch(ap: Autopilot, chan: int, cmd: Cmd) -> None:
+def _dispatch(ap: CommandTarget, chan: int, cmd: Cmd) -> None:
     fn = _TABLE.get(cmd.command)
     result = fn(ap, chan, cmd) if fn is not None else UNSUPPORTED
     if result is not None:
@@ -73,24 +103,24 @@ def _dispatch(ap: Autopilot, chan: int, cmd: Cmd) -> None:
         post()
 
 
-def handle_set_mode(ap: Autopilot, msg: Any, chan: int) -> None:
+def handle_set_mode(ap: CommandTarget, msg: Any, chan: int) -> None:
     """SET_MODE -> mode change, acked with command = 11 (``GCS_MAVLINK::handle_set_mode``)."""
     result = _set_mode_common(ap, int(msg.base_mode), int(msg.custom_mode))
     src = (msg.get_srcSystem(), msg.get_srcComponent())
     ap.send(chan, mavlink.MAVLink_command_ack_message(11, result, 0, 0, src[0], src[1]))
 
 
-def _set_mode_common(ap: Autopilot, base_mode: int, custom_mode: int) -> int:
+def _set_mode_common(ap: CommandTarget, base_mode: int, custom_mode: int) -> int:
     if not base_mode & 1:  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         return FAILED
     return ACCEPTED if ap.sim.set_mode(custom_mode) else FAILED
 
 
-def _do_set_mode(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _do_set_mode(ap: CommandTarget, chan: int, c: Cmd) -> int:
     return _set_mode_common(ap, int(c.p1), int(c.p2))
 
 
-def _arm_disarm(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _arm_disarm(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if c.p1 == 1.0:
         return ACCEPTED if ap.sim.arm(force=c.p2 == FORCE_ARM_MAGIC) else FAILED
     if c.p1 == 0.0:
@@ -98,7 +128,7 @@ def _arm_disarm(ap: Autopilot, chan: int, c: Cmd) -> int:
     return UNSUPPORTED
 
 
-def _takeoff(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _takeoff(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if ap.kind != modes.COPTER:
         return UNSUPPORTED
     if c.frame is not None and c.frame != MAV_FRAME_GLOBAL_RELATIVE_ALT:
@@ -107,17 +137,17 @@ def _takeoff(ap: Autopilot, chan: int, c: Cmd) -> int:
 
 
 def _mode_cmd(number_copter: int, number_rover: int):  # noqa: ANN202
-    def fn(ap: Autopilot, chan: int, c: Cmd) -> int:
+    def fn(ap: CommandTarget, chan: int, c: Cmd) -> int:
         number = number_copter if ap.kind == modes.COPTER else number_rover
         return ACCEPTED if ap.sim.set_mode(number) else FAILED
     return fn
 
 
-def _change_speed(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _change_speed(ap: CommandTarget, chan: int, c: Cmd) -> int:
     return ACCEPTED if ap.sim.change_speed(c.p2) else FAILED
 
 
-def _mission_start(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _mission_start(ap: CommandTarget, chan: int, c: Cmd) -> int:
     """MAV_CMD_MISSION_START (``handle_MAV_CMD_MISSION_START``): AUTO, and copter auto-arms."""
     s = ap.sim
     if c.p1 != 0 or c.p2 != 0:  # first/last item: not supported by ArduPilot
@@ -134,18 +164,18 @@ def _mission_start(ap: Autopilot, chan: int, c: Cmd) -> int:
     return ACCEPTED
 
 
-def _set_mission_current(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _set_mission_current(ap: CommandTarget, chan: int, c: Cmd) -> int:
     seq = int(c.p1)
     if c.p2 > 0.5:
         ap.sim.jump_counts.clear()
     return ACCEPTED if ap.sim.set_current(seq) else DENIED
 
 
-def _set_message_interval(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _set_message_interval(ap: CommandTarget, chan: int, c: Cmd) -> int:
     return ACCEPTED if ap.set_message_interval(chan, int(c.p1), c.p2) else DENIED
 
 
-def _get_message_interval(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _get_message_interval(ap: CommandTarget, chan: int, c: Cmd) -> int:
     mid = int(c.p1)
     if mid not in ap.telemetry.builders:
         return FAILED
@@ -153,7 +183,7 @@ def _get_message_interval(ap: Autopilot, chan: int, c: Cmd) -> int:
     return ACCEPTED
 
 
-def _request_message(ap: Autopilot, chan: int, c: Cmd) -> int | None:
+def _request_message(ap: CommandTarget, chan: int, c: Cmd) -> int | None:
     mid = int(c.p1)
     if mid not in ap.telemetry.builders and mid != 22:
         return FAILED
@@ -161,21 +191,21 @@ def _request_message(ap: Autopilot, chan: int, c: Cmd) -> int | None:
     return ACCEPTED
 
 
-def _request_capabilities(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _request_capabilities(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if int(c.p1) != 1:
         return ACCEPTED
     ap._post_ack = lambda: ap.request_message(chan, 148)  # type: ignore[attr-defined]
     return ACCEPTED
 
 
-def _get_home(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _get_home(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if not ap.sim.home_set:
         return FAILED
     ap._post_ack = lambda: ap.request_message(chan, 242)  # type: ignore[attr-defined]
     return ACCEPTED
 
 
-def _set_home(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _set_home(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if c.p1 == 1.0:
         if not ap.sim.position_ok():
             return FAILED
@@ -187,7 +217,7 @@ def _set_home(ap: Autopilot, chan: int, c: Cmd) -> int:
     return ACCEPTED
 
 
-def _reboot(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _reboot(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if int(c.p1) not in (1, 3):
         return UNSUPPORTED if int(c.p1) != 0 else ACCEPTED
     if ap.sim.armed and c.p6 != FORCE_REBOOT_MAGIC:
@@ -196,18 +226,18 @@ def _reboot(ap: Autopilot, chan: int, c: Cmd) -> int:
     return ACCEPTED
 
 
-def _trigg_dist(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _trigg_dist(ap: CommandTarget, chan: int, c: Cmd) -> int:
     ap._camera_trigg_dist(c.p1, c.p3)
     return ACCEPTED
 
 
-def _digicam(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _digicam(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if int(c.p5) == 1:
         ap._picture()
     return ACCEPTED
 
 
-def _image_start(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _image_start(ap: CommandTarget, chan: int, c: Cmd) -> int:
     if not ap.camera.present:
         return UNSUPPORTED
     if int(c.p3) == 1:
@@ -216,7 +246,7 @@ def _image_start(ap: Autopilot, chan: int, c: Cmd) -> int:
     return UNSUPPORTED
 
 
-def _reposition(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _reposition(ap: CommandTarget, chan: int, c: Cmd) -> int:
     """MAV_CMD_DO_REPOSITION (COMMAND_INT): GUIDED goto, switching to GUIDED if param2 bit 0."""
     if c.frame is None:
         return UNSUPPORTED
@@ -229,7 +259,7 @@ def _reposition(ap: Autopilot, chan: int, c: Cmd) -> int:
     return ACCEPTED if ap.sim.guided_goto(c.p5, c.p6, c.p7, frame) else FAILED
 
 
-def _accept(ap: Autopilot, chan: int, c: Cmd) -> int:
+def _accept(ap: CommandTarget, chan: int, c: Cmd) -> int:
     return ACCEPTED
 
 
@@ -245,7 +275,7 @@ _TABLE = {
 _TABLE = {k: v for k, v in _TABLE.items() if v is not None}
 
 
-def handle_position_target(ap: Autopilot, msg: Any) -> None:
+def handle_position_target(ap: CommandTarget, msg: Any) -> None:
     """SET_POSITION_TARGET_GLOBAL_INT: position targets in GUIDED only; silently ignored otherwise."""
     s = ap.sim
     guided = 4 if ap.kind == modes.COPTER else 15

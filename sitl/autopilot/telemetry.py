@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -19,7 +19,8 @@ from sitl.autopilot import modes
 from sitl.autopilot.nav_state import MissionState, Stage
 
 if TYPE_CHECKING:
-    from sitl.autopilot.autopilot import Autopilot
+    from sitl.autopilot.mission import WaypointStore
+    from sitl.autopilot.vehicle import VehicleSim
 
 # MAV_DATA_STREAM id -> (SRn_ suffix, MAVLink message ids)
 STREAMS: dict[int, tuple[str, tuple[int, ...]]] = {
@@ -52,10 +53,21 @@ def _e7(deg: float) -> int:
     return int(round(deg * 1e7))
 
 
+class AutopilotState(Protocol):
+    """What the builders read of the autopilot (:class:`~sitl.autopilot.Autopilot` has it)."""
+
+    sim: VehicleSim
+    store: WaypointStore
+    now: float
+    epoch_unix_s: float
+    fault_drop_pct: float
+    sysid: int
+
+
 class Telemetry:
     """Builds telemetry messages from an :class:`~sitl.autopilot.Autopilot`'s state."""
 
-    def __init__(self, ap: Autopilot) -> None:
+    def __init__(self, ap: AutopilotState) -> None:
         self.ap = ap
         self.builders: dict[int, Callable[[], Any]] = {
             0: self.heartbeat, 1: self.sys_status, 2: self.system_time, 24: self.gps_raw_int,

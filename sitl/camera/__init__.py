@@ -1,8 +1,8 @@
 """The simulated camera over a world.
 
 ``model`` is the pinhole camera and its ground homography, ``render`` what it sees of a
-world (and offline sequences along a route), ``exif`` the geotags, ``camera`` the triggered
-camera (a geotagged JPEG plus truth per capture event), ``follow`` a picture per
+world, ``exif`` the geotags, ``camera`` the triggered camera (a geotagged JPEG plus truth
+per capture event), ``sequence`` offline sequences along a route, ``follow`` a picture per
 CAMERA_FEEDBACK of a MAVLink vehicle (``fly`` flies a mission file for it) and ``capture``
 the autopilot's worker process that takes them.
 """
@@ -18,7 +18,7 @@ def __getattr__(name: str):  # lazy: ``import sitl.camera.model`` does not load 
     elif name == "CameraModel":
         from sitl.camera import model as module
     elif name in ("load_route", "render_sequence"):
-        from sitl.camera import render as module
+        from sitl.camera import sequence as module
     else:
         raise AttributeError(name)
     return getattr(module, name)

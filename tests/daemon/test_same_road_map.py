@@ -20,7 +20,7 @@ from gcs.cli import main
 from gcs.daemon import DefaultStages
 from gcs.settings import Settings
 
-pytest.importorskip("sitl.camera.render")
+pytest.importorskip("sitl.camera.sequence")
 
 
 @pytest.fixture(scope="module")

@@ -135,7 +135,7 @@ def test_dji_frames_without_xmp_register_and_their_height_is_found(brighton_bare
 @pytest.fixture(scope="module")
 def sitl_seq(tmp_path_factory) -> tuple[pathlib.Path, dict]:
     world = pytest.importorskip("sitl.world.world")
-    render = pytest.importorskip("sitl.camera.render")
+    render = pytest.importorskip("sitl.camera.sequence")
     wd = tmp_path_factory.mktemp("world")
     meta = world.generate_world(wd, seed=4, size_m=(300.0, 220.0), gsd_m=0.1, blockages=1)
     frame, h = LocalFrame(meta["epsg"]), np.asarray(meta["ortho_px_to_crs"], float)

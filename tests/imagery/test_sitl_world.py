@@ -1,4 +1,4 @@
-"""The mosaic on engineer C's simulated world and camera (``sitl.world`` + ``sitl.camera.render``)
+"""The mosaic on engineer C's simulated world and camera (``sitl.world`` + ``sitl.camera.sequence``)
 against truth."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from gcs.imagery.pipeline import MosaicPipeline
 from tests.imagery import metrics
 
 world_mod = pytest.importorskip("sitl.world.world")
-render_mod = pytest.importorskip("sitl.camera.render")
+render_mod = pytest.importorskip("sitl.camera.sequence")
 
 
 @pytest.fixture(scope="module")

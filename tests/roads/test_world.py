@@ -1,4 +1,4 @@
-"""Accuracy against the synthetic world's truth (engineer C's sitl.world / sitl.camera.render).
+"""Accuracy against the synthetic world's truth (engineer C's sitl.world / sitl.camera.sequence).
 
 The default model was trained on worlds with seeds 11-16 (tools/train_roads.py); these
 tests use seed 3, never trained on.
@@ -14,7 +14,7 @@ from gcs.roads.metrics import Scores, score_masks
 from gcs.roads.roadmap import RoadMapParams, RoadMapper
 from tests.roads.worldkit import frame_seed, fuse_survey, make_survey
 
-pytest.importorskip("sitl.camera.render")
+pytest.importorskip("sitl.camera.sequence")
 
 
 @pytest.fixture(scope="module")

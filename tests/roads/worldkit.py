@@ -1,6 +1,6 @@
 """Synthetic-world helpers for the road tests and bench: render a small survey, frame truth, fuse.
 
-Uses engineer C's ``sitl.world`` / ``sitl.camera.render`` (INTERFACES.md §4). Truth is read from
+Uses engineer C's ``sitl.world`` / ``sitl.camera.sequence`` (INTERFACES.md §4). Truth is read from
 the world's ``roads_truth.png`` warped with each frame's ``H_ortho_to_image``; nothing here
 is computed by the code under test.
 """
