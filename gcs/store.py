@@ -91,7 +91,8 @@ class VehicleStatus:
     last_heartbeat_age_s, link_loss_pct : float or None
         Link health (loss estimated from MAVLink sequence gaps).
     mission_seq, mission_total : int or None
-        MISSION_CURRENT progress.
+        MISSION_CURRENT progress: the current item and the number of items after home (seq 0
+        is home and counted in neither; the last item has ``mission_seq == mission_total``).
     """
 
     name: str
@@ -147,11 +148,15 @@ class VehicleStatus:
 
     @property
     def mission_progress_pct(self) -> float | None:
-        """Progress through the mission items after home, 0-100, if known."""
-        if self.mission_seq is None or not self.mission_total or self.mission_total <= 1:
+        """Progress through the mission items after home, 0-100, if known.
+
+        MISSION_CURRENT's ``total`` excludes home (seq 0), so its ``seq`` runs 1..``total`` and
+        equals ``total`` on the last item: the fraction is ``seq / total`` ("item 36 of 36").
+        """
+        if self.mission_seq is None or not self.mission_total or self.mission_total < 1:
             return None
-        done = min(max(self.mission_seq, 0), self.mission_total - 1)
-        return 100.0 * done / (self.mission_total - 1)
+        done = min(max(self.mission_seq, 0), self.mission_total)
+        return 100.0 * done / self.mission_total
 
 
 @dataclasses.dataclass(frozen=True)

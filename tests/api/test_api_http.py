@@ -45,7 +45,7 @@ def test_status_and_vehicles_reflect_the_store(api):
     assert r.json()["version"] == 0 and r.json()["vehicles"] == {}
     api.store.set_vehicle(VehicleStatus(name="copter", kind="copter", sysid=1, connected=True, mode="AUTO",
                                         armed=True, lat_deg=-35.36, lon_deg=149.16, alt_rel_m=60.0,
-                                        mission_seq=4, mission_total=11, last_heartbeat_age_s=0.4,
+                                        mission_seq=4, mission_total=10, last_heartbeat_age_s=0.4,
                                         link_loss_pct=12.5))
     api.store.set_vehicle(VehicleStatus(name="rover", kind="rover", sysid=2))
     api.store.update_pipeline(images_ingested=7, frames_registered=5, frames_geotag=1, road_km=1.25,
@@ -58,7 +58,7 @@ def test_status_and_vehicles_reflect_the_store(api):
     assert copter["mode"] == "AUTO" and copter["armed"] is True
     assert copter["link"] == {"connected": True, "last_heartbeat_age_s": 0.4, "link_loss_pct": 12.5, "url": None}
     assert copter["position"]["lat_deg"] == -35.36 and copter["position"]["alt_rel_m"] == 60.0
-    assert copter["mission"] == {"seq": 4, "total": 11, "progress_pct": 40.0}
+    assert copter["mission"] == {"seq": 4, "total": 10, "progress_pct": 40.0}
     assert body["vehicles"]["rover"]["position"] is None and body["vehicles"]["rover"]["link"]["connected"] is False
     p = body["pipeline"]
     assert (p["images_ingested"], p["images_rejected"], p["frames_registered"], p["frames_geotag"]) == (7, 3, 5, 1)

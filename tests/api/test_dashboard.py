@@ -229,7 +229,7 @@ def test_browser_renders_the_store_and_follows_events(filled, tmp_path):
         assert f'data-version="{api.store.snapshot.version}"' in dom
         rover, copter = _section(dom, 'data-vehicle="rover"'), _section(dom, 'data-vehicle="copter"')
         assert 'data-field="mode">HOLD<' in rover and "disarmed" in rover and "link OK" in rover
-        assert 'data-field="mode">AUTO<' in copter and "ARMED" in copter and "item 9 of 20 (45 %)" in copter
+        assert 'data-field="mode">AUTO<' in copter and "ARMED" in copter and "item 9 of 21 (43 %)" in copter
         assert re.search(r'id="route-status"[^>]*>approximate<', dom) and 'id="road-km">1.87<' in dom
         assert "the road map ends 95 m before the goal" in dom and "too few ORB matches" in dom
         assert "1 × blurred" in dom and "1 × no GPS EXIF" in dom
@@ -244,6 +244,8 @@ def test_browser_renders_the_store_and_follows_events(filled, tmp_path):
         # live: the page follows /events and reloads the mosaic when it is replaced
         stamp = browser.evaluate("document.body.dataset.mosaicStamp")
         api.store.set_vehicle(dataclasses.replace(api.store.snapshot.vehicles["rover"], mode="AUTO", armed=True))
+        # the copter on the last of its 21 items after home (MISSION_CURRENT seq == total)
+        api.store.set_vehicle(dataclasses.replace(api.store.snapshot.vehicles["copter"], mission_seq=21))
         api.store.update_pipeline(route_status="uploaded", route_reason=None)
         _write_outputs(out, seed=1)
         os.utime(out / "mosaic.png", ns=(1, 2 * 10**18))
@@ -255,6 +257,7 @@ def test_browser_renders_the_store_and_follows_events(filled, tmp_path):
         dom = browser.dom()
         assert 'data-field="mode">AUTO<' in _section(dom, 'data-vehicle="rover"')
         assert "ARMED" in _section(dom, 'data-vehicle="rover"')
+        assert "item 21 of 21 (100 %)" in _section(dom, 'data-vehicle="copter"')
         assert re.search(r'id="route-status"[^>]*>uploaded<', dom) and "rover route uploaded: 5 items" in dom
         assert browser.evaluate("document.getElementById('live-text').textContent") == "live"
 

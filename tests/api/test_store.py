@@ -54,8 +54,11 @@ def test_vehicle_from_bridge_state_and_progress():
     v = VehicleStatus.from_state("rover", FakeState(), kind="rover", sysid=2)
     assert (v.mode, v.armed, v.lat_deg, v.satellites) == ("AUTO", True, -35.0, 10)
     assert v.connected is False  # heartbeat 7.5 s old
-    assert v.mission_progress_pct == 100.0  # seq clamped to the last item
-    assert VehicleStatus(name="x", mission_seq=1, mission_total=5).mission_progress_pct == 25.0
+    assert v.mission_progress_pct == 100.0  # on the last item: MISSION_CURRENT.total excludes home
+    assert VehicleStatus(name="x", mission_seq=1, mission_total=5).mission_progress_pct == 20.0
+    assert VehicleStatus(name="x", mission_seq=0, mission_total=5).mission_progress_pct == 0.0
+    assert VehicleStatus(name="x", mission_seq=9, mission_total=5).mission_progress_pct == 100.0  # clamped
+    assert VehicleStatus(name="x", mission_seq=1, mission_total=1).mission_progress_pct == 100.0
     assert VehicleStatus(name="x").mission_progress_pct is None
 
 
