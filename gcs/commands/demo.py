@@ -28,7 +28,7 @@ import sys
 import time
 from typing import Any, Callable
 
-from gcs.commands.demo_checks import exit_code, failures, road_fields, road_line, time_line
+from gcs.commands.demo_checks import exit_code, failures, road_fields, road_line, summary_text, time_line
 from gcs.commands.demo_track import RoverObserver, haversine_m, time_figures
 
 #: How long the track observer waits for the rover's first message (it boots once the daemon connects).
@@ -405,11 +405,12 @@ def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]
                "pipeline": {k: v for k, v in vars(s.pipeline).items() if not k.startswith("_")}}
     for key in ("images_rejected", "stretches", "stretch_km"):
         summary["pipeline"][key] = dict(summary["pipeline"].get(key) or {})
-    print(json.dumps(summary, default=str))  # the summary line: the figures without the track
     summary["track_lonlat"] = [[round(a, 8), round(b, 8)] for a, b in track]
     if observer.samples:
         summary["track_t_s"] = [round(t, 2) for t, _, _ in observer.samples]
-    (out / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    record = out / "demo_summary.json"
+    record.write_text(json.dumps(summary, indent=2, default=str))
+    print(summary_text(summary, record, found), flush=True)  # a few lines; the record holds the rest
 
 
 def run(args: argparse.Namespace) -> int:
