@@ -77,6 +77,10 @@ class _SigningMAVLink(_mav.MAVLink):
         return True
 
 
+#: How many of the last non-MAVLink bytes :attr:`MavCodec.non_mavlink_text` shows.
+NON_MAVLINK_TAIL = 48
+
+
 class MavCodec:
     """Encode and decode MAVLink2 frames without doing any I/O.
 
@@ -96,7 +100,12 @@ class MavCodec:
     Attributes
     ----------
     bad_frames : int
-        Frames dropped for a bad CRC, bad length or garbage between frames.
+        Frames (from a MAVLink start byte 0xFE / 0xFD on) dropped for a bad CRC (or a bad length
+        or header flags).
+    non_mavlink_bytes : int
+        Bytes skipped before a MAVLink start byte: not MAVLink at all, e.g. the plain text real
+        ArduPilot SITL writes on SERIAL0 at boot (``Init Gyro***``); :attr:`non_mavlink_text`
+        shows their end.
     unknown_frames : int
         CRC-unverifiable frames of message ids this dialect does not know (dropped).
     rejected_frames : int
@@ -110,6 +119,8 @@ class MavCodec:
         self.sysid = sysid
         self.compid = compid
         self.bad_frames = 0
+        self.non_mavlink_bytes = 0
+        self._non_mavlink_tail = bytearray()
         self.unknown_frames = 0
         self.rejected_frames = 0
         if signing_key is not None:
@@ -149,8 +160,11 @@ class MavCodec:
         for m in out:
             kind = m.get_type()
             if kind == "BAD_DATA":
-                if getattr(m, "reason", "") == "Invalid signature":
+                reason = getattr(m, "reason", "")
+                if reason == "Invalid signature":
                     self.rejected_frames += 1
+                elif reason == "Bad prefix":  # pymavlink skipped bytes up to the next start byte
+                    self._skipped(bytes(m.data))
                 else:
                     self.bad_frames += 1
                 continue
@@ -159,6 +173,25 @@ class MavCodec:
                 continue
             good.append(m)
         return good
+
+    def _skipped(self, data: bytes) -> None:
+        self.non_mavlink_bytes += len(data)
+        self._non_mavlink_tail = (self._non_mavlink_tail + data)[-NON_MAVLINK_TAIL:]
+
+    @property
+    def non_mavlink_text(self) -> str | None:
+        """The last non-MAVLink bytes as text (runs of spaces and control characters as one space),
+        or ``None`` when there were none or they are not mostly printable ASCII.
+
+        >>> c = MavCodec(); _ = c.feed(b"Init Gyro***\\r\\n\\r\\nReady to FLY ")
+        >>> c.non_mavlink_bytes, c.non_mavlink_text
+        (29, 'Init Gyro*** Ready to FLY')
+        """
+        tail = bytes(self._non_mavlink_tail)
+        if not tail or sum(32 <= b < 127 or b in b"\t\r\n" for b in tail) < 0.9 * len(tail):
+            return None
+        text = " ".join("".join(chr(b) if 32 <= b < 127 else " " for b in tail).split())
+        return text or None
 
     def encode(self, msg: Message) -> bytes:
         """Pack a message into a MAVLink2 frame with our ids and the next sequence number."""

@@ -338,20 +338,23 @@ class MavLink:
 
     @property
     def frame_stats(self) -> dict[str, int]:
-        """Frames received and dropped: ``received``, ``bad_crc`` (bad CRC / length / garbage),
-        ``unknown_id`` and ``rejected_unsigned`` (signing rules)."""
+        """Frames received and dropped: ``received``, ``bad_crc`` (bad CRC / length), ``unknown_id``
+        and ``rejected_unsigned`` (signing rules); ``non_mavlink_bytes``: bytes that were no MAVLink
+        frame at all (text or noise between frames, see :attr:`MavCodec.non_mavlink_text`)."""
         c = self.codec
         return {"received": self.received, "bad_crc": c.bad_frames, "unknown_id": c.unknown_frames,
-                "rejected_unsigned": c.rejected_frames}
+                "rejected_unsigned": c.rejected_frames, "non_mavlink_bytes": c.non_mavlink_bytes}
 
     def dropped_frames_note(self, every_s: float = 10.0) -> str | None:
         """A line for the operator when frames were dropped since the last one (at most every ``every_s``).
 
-        Returns e.g. ``"dropped frames so far: 4 with a bad CRC, 1 of unknown message ids"``,
-        or ``None`` when nothing new was dropped or the last line is more recent than ``every_s``.
+        Returns e.g. ``"dropped frames so far: 4 with a bad CRC, 1 of unknown message ids"``, or
+        ``"118 bytes of non-MAVLink data so far (text: 'Init Gyro*** Ready to FLY')"`` for
+        bytes that were no frame at all, or ``None`` when nothing new was dropped or the last line
+        is more recent than ``every_s``.
         """
         stats = self.frame_stats
-        dropped = {k: stats[k] for k in ("bad_crc", "unknown_id", "rejected_unsigned")}
+        dropped = {k: stats[k] for k in ("bad_crc", "unknown_id", "rejected_unsigned", "non_mavlink_bytes")}
         last, at = self._dropped_noted
         now = self.clock.monotonic()
         if not any(dropped.values()) or dropped == last or now - at < every_s:
@@ -359,8 +362,12 @@ class MavLink:
         self._dropped_noted = (dropped, now)
         what = {"bad_crc": "with a bad CRC", "unknown_id": "of unknown message ids",
                 "rejected_unsigned": "unsigned or badly signed (signing key mismatch?)"}
-        parts = [f"{n} {what[k]}" for k, n in dropped.items() if n]
-        return "dropped frames so far: " + ", ".join(parts)
+        parts = [f"{n} {w}" for k, w in what.items() if (n := dropped[k])]
+        lines = ["dropped frames so far: " + ", ".join(parts)] if parts else []
+        if n := dropped["non_mavlink_bytes"]:
+            text = self.codec.non_mavlink_text
+            lines.append(f"{n} bytes of non-MAVLink data so far" + (f" (text: {text!r})" if text else ""))
+        return "; ".join(lines)
 
     def loss_pct(self, sysid: int | None = None) -> float:
         """Estimated inbound loss (%) over all sources, or those of ``sysid``."""
