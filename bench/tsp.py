@@ -14,6 +14,10 @@ Table 2 (wave planner, thesis §4.1.2): ``n`` road points drawn from the densifi
 road network of ``osm/pyrosm_test.osm.pbf``, 8 bands from the south-west corner; length
 and ms (best of 5) of the planner (elkai 1 run per band), ratios to elkai with 10 runs per band,
 to the numpy solver and to the GA per band; and the one-tour length (band cost).
+
+Table 3 (one band): 600, 800 and 1000 of those road points (3 draws each), one open tour from
+the corner: the planner's length and ms (best of 3) ÷ the best known (LKH's best: 10 runs of
+n trials after its full ascent, or the numpy solver's if shorter).
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ from gcs.survey.wave import path_length, plan_wave
 DATA = REPO.parent / "shared" / "data"
 OPTIMA = {"eil51": 426, "berlin52": 7542, "st70": 675, "eil76": 538, "pr76": 108159, "kroA100": 21282,
           "lin105": 14379, "ch150": 6528, "a280": 2579}
-REF = TspParams(runs=10, max_trials=None)  # elkai's default effort: 10 runs of n trials
+#: LKH's best here: elkai's default effort (10 runs of n trials) after LKH's own full ascent.
+REF = TspParams(runs=10, max_trials=None, trial_work=None, ascent_period=None)
 
 
 def _timed(fn, *args, repeat=1, **kwargs):
@@ -126,6 +131,26 @@ def wave_table(ga: GaParams, sizes: list[int], bands: int = 8) -> None:
               f"| {full_ms:.0f} |")
 
 
+def one_band_table(sizes: list[int], seeds: tuple[int, ...] = (0, 1, 2)) -> None:
+    """One band (one open tour from the start over every point), as a survey over few roads
+    or ``--bands 1`` flies it: the planner's tour ÷ the best known (LKH's best, :data:`REF`,
+    or any solver's here if shorter)."""
+    net = load_road_network(DATA / "osm" / "pyrosm_test.osm.pbf")
+    xy, _, _ = densify(net, 10.0)
+    start = xy.min(axis=0)
+    print("\n| n | seed | one-band tour m | ms | ÷ best | best m | LKH best ms | numpy ÷ best | numpy ms |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        for seed in seeds:
+            pts = xy[np.random.default_rng(seed).choice(len(xy), n, replace=False)]
+            fast, ms = _timed(plan_wave, pts, start, bands=1, global_tour=False, repeat=3)
+            ref, ref_ms = _timed(plan_wave, pts, start, bands=1, tsp=REF, global_tour=False)
+            nump, n_ms = _timed(plan_wave, pts, start, bands=1, solver="numpy", global_tour=False)
+            best = min(fast.length_m, ref.length_m, nump.length_m)
+            print(f"| {n} | {seed} | {fast.length_m:.0f} | {ms:.0f} | {fast.length_m / best:.4f} | {best:.0f} "
+                  f"| {ref_ms:.0f} | {nump.length_m / best:.4f} | {n_ms:.0f} |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -139,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"GA: population {ga.population}, {ga.iterations} generations\n")
     tsplib_table(ga, names)
     wave_table(ga, [100, 200] if args.quick else [100, 200, 400])
+    one_band_table([600] if args.quick else [600, 800, 1000], (0,) if args.quick else (0, 1, 2))
     return 0
 
 

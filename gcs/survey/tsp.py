@@ -69,17 +69,36 @@ class TspParams:
     max_trials : int or None
         LKH trials per run (None: LKH's default, the dimension). Capped at ``n``. 50 keeps
         every TSPLIB tour here optimal and halves the time on 100-node problems.
-    subgradient_max_n : int
-        Above this size LKH skips the subgradient ascent (candidate sets from
-        plain alpha-nearness): much faster, a little worse.
+    trial_work : int or None
+        Caps the trials further at ``trial_work / n`` (at least 10): a trial costs about ``n``,
+        and with the ascent's candidates 10 trials are as good as 50 at 600-1000 nodes
+        (None: no cap).
+    ascent_period : int or None
+        LKH's ``INITIAL_PERIOD``, the length of the subgradient ascent whose Held-Karp
+        penalties give the alpha-nearness candidate edges. 100 is LKH's own value up to 200
+        nodes; LKH's default ``n / 2`` makes the ascent slow above a few hundred, and no
+        ascent (0: ``SUBGRADIENT = NO``) leaves open tours of 600-1000 road points 1-3 %
+        longer. None: LKH's default.
     seed : int
         LKH's random seed (deterministic tours).
     """
 
     runs: int = 1
     max_trials: int | None = 50
-    subgradient_max_n: int = 150
+    trial_work: int | None = 10_000
+    ascent_period: int | None = 100
     seed: int = 1
+
+    def trials(self, n: int) -> int | None:
+        """``MAX_TRIALS`` for ``n`` nodes (None: LKH's default).
+
+        >>> [TspParams().trials(n) for n in (30, 200, 600, 1000, 5000)]
+        [30, 50, 16, 10, 10]
+        """
+        t = self.max_trials
+        if self.trial_work is not None:
+            t = min(t or n, max(10, self.trial_work // max(n, 1)))
+        return None if t is None else max(1, min(t, n))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,10 +224,12 @@ def _lkh(M: npt.NDArray[np.float64], params: TspParams) -> npt.NDArray[np.int64]
         scale = 1.0  # integer instances (TSPLIB) are passed exactly
     W = np.rint(M * scale).astype(np.int64)
     lines = [f"RUNS = {params.runs}", "PROBLEM_FILE = :stdin:", f"SEED = {params.seed}"]
-    if params.max_trials is not None:
-        lines.append(f"MAX_TRIALS = {max(1, min(params.max_trials, n))}")
-    if n > params.subgradient_max_n:
+    if (trials := params.trials(n)) is not None:
+        lines.append(f"MAX_TRIALS = {trials}")
+    if params.ascent_period == 0:
         lines.append("SUBGRADIENT = NO")
+    elif params.ascent_period is not None:
+        lines.append(f"INITIAL_PERIOD = {params.ascent_period}")
     problem = (
         f"TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EXPLICIT\n"
         f"EDGE_WEIGHT_FORMAT : FULL_MATRIX\nEDGE_WEIGHT_SECTION\n{_full_rows(W)}\nEOF\n"
@@ -222,8 +243,9 @@ def _lkh(M: npt.NDArray[np.float64], params: TspParams) -> npt.NDArray[np.int64]
 
 
 def _full_rows(W: npt.NDArray[np.int64]) -> str:
-    # elkai's LKH build reads FULL_MATRIX only
-    return "\n".join(" ".join(row) for row in W.astype(str).tolist())
+    # elkai's LKH build reads FULL_MATRIX only; %-formatting a row is ~4x faster than astype(str)
+    row = " ".join(["%d"] * W.shape[1])
+    return "\n".join(row % tuple(r) for r in W.tolist())
 
 
 def _elkai_open(

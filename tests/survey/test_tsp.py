@@ -9,6 +9,7 @@ import pytest
 
 from gcs.survey.tsp import (
     GaParams,
+    TspParams,
     closed_tour,
     distance_matrix,
     ga_open_tour,
@@ -94,6 +95,49 @@ def test_fixed_end_paths_match_brute_force():
             tour = open_tour(D, start=1, end=6, solver=solver)
             assert tour[0] == 1 and tour[-1] == 6 and sorted(tour.tolist()) == list(range(8))
             assert tour_length(D, tour) <= best * slack + 1e-6
+
+
+def _road_points(seed: int = 0, n: int = 640) -> np.ndarray:
+    """The start (0, 0), then ``n`` points on 14 wavy crossing roads of a 1000 x 900 m area (one every ~10 m)."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    for k in range(7):
+        y0 = 100 + 110 * k + rng.uniform(-20, 20)
+        x = np.arange(0, 1000, 10.0)
+        pts.append(np.c_[x, y0 + 25 * np.sin(x / rng.uniform(80, 200) + rng.uniform(0, 6))])
+        x0 = 80 + 140 * k + rng.uniform(-20, 20)
+        y = np.arange(0, 900, 10.0)
+        pts.append(np.c_[x0 + 25 * np.sin(y / rng.uniform(80, 200) + rng.uniform(0, 6)), y])
+    P = np.vstack(pts)
+    P = P[rng.choice(len(P), n, replace=False)] + rng.normal(0, 2.0, (n, 2))
+    return np.vstack(([0.0, 0.0], P))
+
+
+#: LKH's best open tour from the start over :func:`_road_points` (10 runs of n trials after its full
+#: ascent: ``TspParams(runs=10, max_trials=None, trial_work=None, ascent_period=None)``, 36 s).
+ROAD_640_BEST_M = 13860.77
+
+
+def test_one_open_tour_over_640_road_points_is_within_1_percent_of_lkh_best():
+    """One band of a large survey: the planner's default effort (one LKH run, a short ascent, 10
+    trials; about 0.3 s) is within 1 % of LKH's best (without the ascent it was 1.6 % longer)."""
+    D = distance_matrix(_road_points())
+    tour = open_tour(D, start=0)
+    assert tour[0] == 0 and sorted(tour.tolist()) == list(range(len(D)))
+    assert np.array_equal(tour, open_tour(D, start=0))  # deterministic
+    assert ROAD_640_BEST_M * 0.999 <= tour_length(D, tour) <= ROAD_640_BEST_M * 1.01
+    fallback = open_tour(D, start=0, solver="numpy")
+    assert fallback[0] == 0 and sorted(fallback.tolist()) == list(range(len(D)))
+    assert tour_length(D, fallback) <= ROAD_640_BEST_M * 1.08
+
+
+def test_lkh_trials_and_ascent_settings():
+    assert [TspParams().trials(n) for n in (30, 200, 600, 1000)] == [30, 50, 16, 10]
+    assert TspParams(max_trials=None, trial_work=None).trials(700) is None  # LKH's default: n
+    D = distance_matrix(_road_points(n=300))
+    no_ascent = open_tour(D, start=0, params=TspParams(ascent_period=0))
+    assert sorted(no_ascent.tolist()) == list(range(len(D)))
+    assert tour_length(D, open_tour(D, start=0)) <= tour_length(D, no_ascent) + 1e-6
 
 
 def test_tiny_and_bad_inputs():
