@@ -1,5 +1,6 @@
-"""The GCS daemon (see :mod:`gcs.daemon.core`): one asyncio TaskGroup of vehicle links, survey,
-imagery, outputs and route tasks, each task family in its own module."""
+"""The GCS daemon (see :mod:`gcs.daemon.core`): one asyncio TaskGroup running the tasks of its parts,
+a vehicle agent per vehicle, the survey coordinator, the imagery pipeline, the rover router and the
+run journal, each part in its own module and wired in :class:`~gcs.daemon.core.Daemon`."""
 
 from gcs.daemon.core import Daemon, run_daemon
 from gcs.daemon.stages import DefaultStages

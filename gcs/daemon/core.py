@@ -1,20 +1,27 @@
 """The GCS daemon: the asyncio composition root of survey -> mosaic -> roads -> rover route.
 
-One :class:`asyncio.TaskGroup` runs:
+:class:`Daemon` builds the parts, wires them to each other and runs their tasks in one
+:class:`asyncio.TaskGroup`:
 
 * the status API (:mod:`gcs.api`, uvicorn in this loop);
-* one task per vehicle role ("copter", "rover"): connect through
-  :mod:`autopilot_bridge`, publish telemetry and link health, reconnect on loss;
-* the survey task: plan the survey (:mod:`gcs.survey`), publish and export it,
-  upload it to the copter (verified) and start it; run again on a flight replan;
-* the imagery task: watch the images folder (:class:`gcs.imagery.ingest.FolderWatcher`),
-  place frames in the mosaic and the road map, count rejections by reason, and
-  every ``outputs_every_frames`` frames write ``mosaic.png`` / ``roads.*`` and
-  take a snapshot of the road raster for routing;
-* the route task: plan the rover route on the latest road snapshot
-  (:mod:`gcs.routing`), publish ``route.geojson`` and the ``rover_route``
-  mission, upload it to the rover and start it; when the goal is unreachable,
-  ask for a new survey from the rover's position.
+* a :class:`~gcs.daemon.vehicles.VehicleAgent` per vehicle ("copter", "rover"): its link through
+  :mod:`autopilot_bridge`, telemetry and link health, reconnection, its mission's upload and
+  verification, and its resume state;
+* the :class:`~gcs.daemon.survey.SurveyCoordinator`: plan the survey (:mod:`gcs.survey`), publish
+  and export it, upload it through the copter's agent and start it; again on a flight replan;
+* the :class:`~gcs.daemon.imagery.ImageryPipeline`: watch the images folder
+  (:class:`gcs.imagery.ingest.FolderWatcher`), place frames in the mosaic and the road map, count
+  rejections by reason, and every ``outputs_every_frames`` frames write ``mosaic.png`` /
+  ``roads.*`` and take a snapshot of the road raster for routing;
+* the :class:`~gcs.daemon.route.RoverRouter`: plan the rover route on the latest road snapshot
+  (:mod:`gcs.routing`), publish ``route.geojson`` and the ``rover_route`` mission, push it through
+  the rover's agent and start it; when the goal is unreachable, ask the survey for a new flight
+  from the rover's position;
+* the :class:`~gcs.daemon.resume.RunJournal`: ``OUT/state.sqlite``, written as things happen and
+  read back (and handed out to the parts) on a restart.
+
+The parts share a :class:`~gcs.daemon.context.Context` (settings, store, stop) and know each other
+only through the callables and small protocols this module hands them.
 
 CPU work (planning, image placement, outputs) goes through
 :func:`asyncio.to_thread`. Every step's failure is logged and published in the
@@ -29,17 +36,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
-from typing import Any
 
-from autopilot_bridge.types import MissionItem
-from gcs.daemon.imagery import ImageryTasks
-from gcs.daemon.resume import ResumeTasks
-from gcs.daemon.route import RouteTasks
+from gcs.daemon.context import Context
+from gcs.daemon.imagery import ImageryPipeline
+from gcs.daemon.resume import SURVEY_UNDER_WAY, RunJournal, publish_mission
+from gcs.daemon.route import RoverRouter
 from gcs.daemon.stages import DefaultStages
-from gcs.daemon.survey import SurveyTasks
+from gcs.daemon.survey import SurveyCoordinator
 from gcs.daemon.types import RoadSnapshot, Stages
-from gcs.daemon.vehicles import VehicleTasks
+from gcs.daemon.vehicles import AgentHooks, VehicleAgent
 from gcs.settings import Settings
 from gcs.store import StateStore
 
@@ -47,12 +52,16 @@ __all__ = ["Daemon", "run_daemon"]
 
 logger = logging.getLogger(__name__)
 
+#: The mission each vehicle role flies, and the pipeline fields its upload waits are told in.
+MISSION_OF = {"copter": "survey", "rover": "rover_route"}
+WAIT_FIELDS = {"copter": ("survey_status", "last_error"), "rover": ("route_status", "route_reason")}
+
 
 class _Stop(Exception):
     """Raised inside the TaskGroup to end it."""
 
 
-class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
+class Daemon:
     """The composition root. ``await Daemon(settings).run()`` until :meth:`stop`.
 
     Parameters
@@ -69,38 +78,58 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
     ----------
     api_url : str or None
         Set once the API listens.
+    agents : dict of str to VehicleAgent
+        One per vehicle, by name ("copter", "rover"; those without a url are not connected).
+    survey : SurveyCoordinator
+    imagery : ImageryPipeline
+    router : RoverRouter
+    run_journal : RunJournal
     """
 
     def __init__(self, settings: Settings, *, store: StateStore | None = None, stages: Stages | None = None,
                  serve_api: bool = True):
         self.settings = settings
-        self.store = store or StateStore()
+        self.ctx = Context(settings, store)
+        self.store = self.ctx.store
         self.stages: Stages = stages if stages is not None else DefaultStages(settings)
         self.serve_api = serve_api
         self.api_url: str | None = None
-        self._stop = asyncio.Event()
         self._started = asyncio.Event()
-        self._vehicles: dict[str, Any] = {}
-        self._vehicle_ready = {"copter": asyncio.Event(), "rover": asyncio.Event()}
-        self._survey_request: asyncio.Queue[tuple[tuple[float, float], tuple[tuple[float, float], ...]]] = asyncio.Queue()
-        self._route_request = asyncio.Event()
-        self._snapshot: RoadSnapshot | None = None
-        self._uploaded_route: tuple[MissionItem, ...] | None = None
-        self._last_route_at = -math.inf
-        self._replanned_for_frames = -1
-        self._last_feedback_at = -math.inf
-        self._revisits: dict[tuple[float, float], int] = {}  # unknown stretch centre -> flights sent to it
-        self._replan_log: list[dict] = []  # every flight replan, as written to OUT/replans.json
         self._server = None
         self._server_task: asyncio.Task | None = None
-        self._last_route_status: str | None = None
-        self._unwritten = 0
-        self._outputs_due = asyncio.Event()
+        ctx = self.ctx
+
+        self.run_journal = RunJournal(ctx, extra_phase=lambda: {"last_route_status": self.router.last_status})
+        self.agents: dict[str, VehicleAgent] = {
+            name: VehicleAgent(ctx, name, url, mission=MISSION_OF[name], mission_log=self.run_journal,
+                               wait_fields=WAIT_FIELDS[name])
+            for name, url in (("copter", settings.copter_url), ("rover", settings.rover_url))}
+        copter, rover = self.agents["copter"], self.agents["rover"]
+        self.run_journal.on_state.extend(a.check_mission_count for a in self.agents.values())
+
+        self.imagery = ImageryPipeline(ctx, self.stages, journal=self.run_journal,
+                                       on_snapshot=lambda snap: self.router.set_snapshot(snap))
+        self.survey = SurveyCoordinator(ctx, self.stages, copter,
+                                        rover_lonlat=lambda: self.router.rover_lonlat(),
+                                        on_flight_done=lambda: self.router.survey_flight_done())
+        self.router = RoverRouter(ctx, self.stages, rover, replanner=self.survey,
+                                  images_pending=self.imagery.images_pending, mission=MISSION_OF["rover"])
+
+        copter.hooks = AgentHooks(status=self.survey.copter_status,
+                                  camera_feedback=(self.imagery.camera_feedback
+                                                   if hasattr(self.stages, "add_camera_feedback") else None))
+        rover.hooks = AgentHooks(mission_restored=self.router.mission_restored,
+                                 mission_adopted=self.router.mission_adopted, rebooted=self.router.rebooted)
+
+    @property
+    def fault_counts(self) -> dict:
+        """Counters for the bench: missions restored on a vehicle, missions verified, reboots, frames restored."""
+        return self.ctx.fault_counts
 
     # -- life cycle ------------------------------------------------------------------------------
     def stop(self) -> None:
         """Ask every task to finish (safe from the daemon's loop; use ``loop.call_soon_threadsafe`` elsewhere)."""
-        self._stop.set()
+        self.ctx.stop.set()
 
     async def wait_started(self, timeout: float = 10.0) -> None:
         """Wait until the API (if served) listens and the tasks run."""
@@ -110,27 +139,27 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
         """Run every task until :meth:`stop`; the store is closed at the end."""
         s = self.settings
         s.out_dir.mkdir(parents=True, exist_ok=True)
-        self._open_journal()  # JournalError (e.g. a read-only out_dir) before anything starts
-        resumed = await self._resume()
+        self.run_journal.open()  # JournalError (e.g. a read-only out_dir) before anything starts
+        survey_resumes = await self._resume()
         self.store.note(f"daemon starting (out_dir {s.out_dir})")
         try:
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self._guard("journal", self._journal_task))
+                tg.create_task(self._guard("journal", self.run_journal.run))
                 if self.serve_api:
                     await self._start_api(tg)
-                for role, url in (("copter", s.copter_url), ("rover", s.rover_url)):
-                    if url:
-                        tg.create_task(self._guard(f"{role} link", self._vehicle_task, role, url))
+                for name, agent in self.agents.items():
+                    if agent.url:
+                        tg.create_task(self._guard(f"{name} link", agent.run))
                 if s.rover_goal_lonlat is not None and s.copter_url:
-                    tg.create_task(self._guard("survey", self._survey_task))
-                    if not (resumed and self._survey_resumes()):  # else: re-verified on the copter
-                        self._survey_request.put_nowait((s.rover_start_lonlat, ()))
+                    tg.create_task(self._guard("survey", self.survey.run))
+                    if not survey_resumes:  # else: re-verified on the copter
+                        self.survey.request_first_flight()
                 if s.images_dir is not None:
-                    tg.create_task(self._guard("imagery", self._imagery_task))
-                    tg.create_task(self._guard("outputs", self._outputs_task))
-                    tg.create_task(self._guard("pending", self._pending_task))
+                    tg.create_task(self._guard("imagery", self.imagery.run_watch))
+                    tg.create_task(self._guard("outputs", self.imagery.run_outputs))
+                    tg.create_task(self._guard("pending", self.imagery.run_pending))
                 if s.rover_goal_lonlat is not None:
-                    tg.create_task(self._guard("route", self._route_task))
+                    tg.create_task(self._guard("route", self.router.run))
                 tg.create_task(self._stopper())
                 self._started.set()
         except* _Stop:
@@ -138,8 +167,35 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
         finally:
             with contextlib.suppress(Exception):
                 self.store.note("daemon stopped")
-            self._close_journal()
+            self.run_journal.close()
             self.store.close()
+
+    async def _resume(self) -> bool:
+        """Read the journal back and hand each part its share; True if a resumed survey is under way
+        (no new plan and upload: it is re-verified on the copter)."""
+        res = await self.run_journal.read()
+        for name, agent in self.agents.items():
+            agent.restore(res.missions.get(agent.mission), res.pending.get(agent.mission),
+                          res.phase.get(f"{name}_mission_seq"))
+        if not res.any:
+            return False
+        restored, lost = await self.imagery.restore_frames(res.frames)
+        self.run_journal.restore_counts(res.frames, res.phase, set(restored))
+        for row in res.missions.values():
+            publish_mission(self.ctx, row)
+        route = res.missions.get(self.router.mission)
+        self.router.restore(route.items if route is not None and route.uploaded else None,
+                            res.phase.get("last_route_status"))
+        await self.imagery.restored(len(restored))
+        self.ctx.fault_counts["frames_restored"] = len(restored)
+        j = self.run_journal.journal
+        self.store.note(f"resumed from {j.path}: {len(restored)} frames re-placed without registration, "
+                        f"{len(res.frames) - len(restored) - len(lost)} rejected/skipped kept, survey "
+                        f"{res.phase.get('survey_status', 'idle')}, route {res.phase.get('route_status', 'idle')}, "
+                        f"missions {', '.join(sorted(res.missions)) or 'none'}")
+        for what in lost:
+            self.ctx.error(f"resume: frame not restored: {what}")
+        return res.phase.get("survey_status") in SURVEY_UNDER_WAY and self.agents["copter"].mission in res.missions
 
     async def _start_api(self, tg: asyncio.TaskGroup) -> None:
         from gcs.api import ApiServer, create_app
@@ -156,7 +212,7 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
         self.store.note(f"status API on {self.api_url}")
 
     async def _stopper(self) -> None:
-        await self._stop.wait()
+        await self.ctx.stop.wait()
         if self._server is not None:
             self._server.stop()
             with contextlib.suppress(TimeoutError, asyncio.CancelledError):
@@ -165,7 +221,7 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
 
     async def _guard(self, what: str, fn, *args) -> None:
         """Run a task body; a crash is published and retried, never fatal to the daemon."""
-        while not self._stop.is_set():
+        while not self.ctx.stopping:
             try:
                 await fn(*args)
                 return
@@ -173,25 +229,12 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
                 raise
             except Exception as exc:
                 logger.exception("%s task failed", what)
-                self._error(f"{what}: {type(exc).__name__}: {exc}")
-                await self._sleep(max(self.settings.retry_delay_s, 0.1))
-
-    def _error(self, message: str) -> None:
-        with contextlib.suppress(Exception):
-            self.store.update_pipeline(last_error=message)
-            self.store.note(message)
-
-    async def _sleep(self, seconds: float) -> bool:
-        """Sleep unless stopping; True if stop was requested."""
-        with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(self._stop.wait(), seconds)
-        return self._stop.is_set()
+                self.ctx.error(f"{what}: {type(exc).__name__}: {exc}")
+                await self.ctx.sleep(max(self.settings.retry_delay_s, 0.1))
 
     def set_road_snapshot(self, snapshot: RoadSnapshot) -> None:
-        """Route on this road map now (e.g. a map known beforehand); the imagery task does this itself."""
-        self._snapshot = snapshot
-        self.store.update_pipeline(map_frames=snapshot.frames)
-        self._route_request.set()
+        """Route on this road map now (e.g. a map known beforehand); the imagery does this itself."""
+        self.router.set_snapshot(snapshot)
 
     # -- services for the API --------------------------------------------------------------------
     async def set_stretch_state(self, stretch_id: int, state: str | None) -> None:
@@ -202,15 +245,13 @@ class Daemon(ResumeTasks, VehicleTasks, SurveyTasks, ImageryTasks, RouteTasks):
             raise LookupError("this daemon's stages keep no road stretches")
         await asyncio.to_thread(fn, stretch_id, state)
         self.store.note(f"operator marked road stretch {stretch_id} {state or 'back to the evidence'}")
-        await self._take_snapshot()
-        self._last_route_at = -math.inf
-        self._route_request.set()
+        await self.imagery.take_snapshot()
+        self.router.replan_now()
 
     async def request_replan(self, reason: str) -> None:
         """Replan the rover route now (``POST /route/replan``)."""
         self.store.note(f"route replan requested: {reason}")
-        self._last_route_at = -math.inf
-        self._route_request.set()
+        self.router.replan_now()
 
 
 async def run_daemon(settings: Settings, *, store: StateStore | None = None) -> None:

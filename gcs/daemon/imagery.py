@@ -1,4 +1,10 @@
-"""The imagery and outputs tasks: place frames, count them, write outputs, snapshot roads."""
+"""The imagery pipeline: watch the images folder, place and count frames, write outputs, snapshot roads.
+
+:class:`ImageryPipeline` runs three tasks (:meth:`~ImageryPipeline.run_watch`,
+:meth:`~ImageryPipeline.run_outputs`, :meth:`~ImageryPipeline.run_pending`) over the daemon's
+:class:`~gcs.daemon.types.Stages`. It journals every frame through a :class:`FrameJournal` and hands
+every road snapshot it takes to ``on_snapshot`` (the router's).
+"""
 
 from __future__ import annotations
 
@@ -8,9 +14,14 @@ import logging
 import math
 import os
 import time
+from collections.abc import Callable
+from typing import Any, Protocol
 
-from gcs.daemon.types import FrameOutcome
+from gcs.daemon.context import Context
+from gcs.daemon.types import FrameOutcome, RoadSnapshot, Stages
 from gcs.imagery.ingest import WATCHED_EXTS
+
+__all__ = ["FEEDBACK_GRACE_S", "IMAGE_SUFFIXES", "FrameJournal", "ImageryPipeline"]
 
 logger = logging.getLogger(__name__)
 
@@ -23,36 +34,89 @@ IMAGE_SUFFIXES = WATCHED_EXTS
 FEEDBACK_GRACE_S = 20.0
 
 
-class ImageryTasks:
-    """Mixin of :class:`gcs.daemon.core.Daemon`: the imagery and outputs tasks: place frames, count them, write outputs, snapshot roads."""
+class FrameJournal(Protocol):
+    """Where the pipeline journals its frames (:class:`gcs.daemon.resume.RunJournal`)."""
 
-    async def _imagery_task(self) -> None:
-        s = self.settings
+    async def record_frame(self, outcome: FrameOutcome) -> None: ...
+
+    async def record_placements(self, placements: Callable[[], Any]) -> None: ...
+
+
+class ImageryPipeline:
+    """The imagery part of the daemon.
+
+    Parameters
+    ----------
+    ctx : Context
+    stages : Stages
+    journal : FrameJournal, optional
+    on_snapshot : callable, optional
+        ``on_snapshot(snapshot)`` for every road snapshot taken (routing).
+    """
+
+    def __init__(self, ctx: Context, stages: Stages, *, journal: FrameJournal | None = None,
+                 on_snapshot: Callable[[RoadSnapshot], None] | None = None):
+        self.ctx = ctx
+        self.stages = stages
+        self.journal = journal
+        self.on_snapshot = on_snapshot
+        self._unwritten = 0  # frames placed since the last snapshot
+        self._outputs_due = asyncio.Event()
+        self._last_feedback_at = -math.inf
+
+    # -- inputs from elsewhere -------------------------------------------------------------------
+    def camera_feedback(self, msg: Any) -> None:
+        """A CAMERA_FEEDBACK of the survey copter, for geotagging (images are matched by img_idx)."""
+        self.stages.add_camera_feedback(msg)
+        self._last_feedback_at = time.monotonic()
+        p = self.ctx.store.snapshot.pipeline
+        self.ctx.store.update_pipeline(camera_feedback=p.camera_feedback + 1)
+
+    async def restore_frames(self, rows: list[Any]) -> tuple[list[str], list[str]]:
+        """Put the journal's frames back into the stages (on resume): ``(restored, lost)`` names."""
+        folder = self.ctx.settings.images_dir
+        if rows and folder is not None and hasattr(self.stages, "restore_frames"):
+            return await asyncio.to_thread(self.stages.restore_frames, rows, folder)
+        return [], []
+
+    async def restored(self, n: int) -> None:
+        """``n`` frames were restored: they wait for the outputs (they are not settled yet)."""
+        if n:
+            self._unwritten += n
+            self._outputs_due.set()
+        await asyncio.to_thread(self.images_pending)
+
+    # -- the tasks -------------------------------------------------------------------------------
+    async def run_watch(self) -> None:
+        """The imagery task: every new image of the folder through the stages, counted and journaled."""
+        s = self.ctx.settings
         s.images_dir.mkdir(parents=True, exist_ok=True)
         road_error_seen = None
-        async for outcome in self.stages.watch_images(s.images_dir, self._stop):
+        async for outcome in self.stages.watch_images(s.images_dir, self.ctx.stop):
             road_error = getattr(self.stages, "road_error", None)
             if road_error and road_error != road_error_seen:
                 road_error_seen = road_error
-                self._error(road_error)
+                self.ctx.error(road_error)
             if outcome.status == "duplicate":  # a second file under a placed name: told, not placed
-                self.store.note(f"image {outcome.name}: {outcome.reason}")
+                self.ctx.store.note(f"image {outcome.name}: {outcome.reason}")
                 continue
-            self._count_frame(outcome)
-            await self._journal_frame(outcome)
+            self.count_frame(outcome)
+            if self.journal is not None:
+                await self.journal.record_frame(outcome)
             if outcome.status != "rejected":
                 self._unwritten += 1
                 if self._unwritten >= s.outputs_every_frames:
                     self._outputs_due.set()
 
-    def _images_pending(self) -> int:
+    def images_pending(self) -> int:
         """Images not in the road map yet: written (or, for ``FEEDBACK_GRACE_S`` after the last
         CAMERA_FEEDBACK, announced) but not processed, plus processed frames the last road snapshot
-        does not hold yet."""
-        p = self.store.snapshot.pipeline
+        does not hold yet. Published as ``images_pending``; reads the folder (a worker thread)."""
+        store = self.ctx.store
+        p = store.snapshot.pipeline
         processed = p.images_ingested + p.images_rejected_total + int(getattr(p, "skipped_redundant", 0) or 0)
         files = 0
-        folder = self.settings.images_dir
+        folder = self.ctx.settings.images_dir
         if folder is not None:
             with contextlib.suppress(OSError):
                 files = sum(1 for e in os.scandir(folder) if os.path.splitext(e.name)[1].lower() in IMAGE_SUFFIXES)
@@ -61,95 +125,104 @@ class ImageryTasks:
             announced = max(files, p.camera_feedback)  # pictures taken whose files are still on their way
         pending = max(0, announced - processed) + max(0, self._unwritten)
         if pending != p.images_pending:
-            self.store.update_pipeline(images_pending=pending)
+            store.update_pipeline(images_pending=pending)
         return pending
 
-    async def _pending_task(self) -> None:
+    async def run_pending(self) -> None:
         """Publish ``images_pending`` every second (the status API and the demo read it)."""
-        while not await self._sleep(1.0):
-            await asyncio.to_thread(self._images_pending)
+        while not await self.ctx.sleep(1.0):
+            await asyncio.to_thread(self.images_pending)
 
-    async def _outputs_task(self) -> None:
+    async def run_outputs(self) -> None:
         """Every ``outputs_every_frames`` new frames (at most every ``outputs_min_interval_s``) take
         a road snapshot for routing; write the files (mosaic/roads PNG, GeoTIFF, GeoJSON: a full
         re-render that grows with the map) at most every ``outputs_files_interval_s``, and once
         frames stop arriving; a clean stop writes them once more if frames came in since."""
-        s = self.settings
+        s, stopping = self.ctx.settings, self.ctx.stop
         loop = asyncio.get_running_loop()
         last = last_files = -math.inf
         files_stale = False
         cheap = hasattr(self.stages, "road_snapshot")
-        while not self._stop.is_set():
+        while not stopping.is_set():
             due = asyncio.ensure_future(self._outputs_due.wait())
-            stop = asyncio.ensure_future(self._stop.wait())
+            stop = asyncio.ensure_future(stopping.wait())
             done, _ = await asyncio.wait({due, stop}, timeout=s.outputs_min_interval_s,
                                          return_when=asyncio.FIRST_COMPLETED)
             due.cancel()
             stop.cancel()
-            if self._stop.is_set():
+            if stopping.is_set():
                 if self._unwritten or files_stale:  # a clean stop leaves the files as the journal is
-                    await self._write_outputs()
+                    await self.write_outputs()
                 return
             idle = not done  # no new frames for outputs_min_interval_s
             if self._unwritten == 0 and not (files_stale and idle):
                 self._outputs_due.clear()
                 continue
             wait = last + s.outputs_min_interval_s - loop.time()
-            if wait > 0 and await self._sleep(wait):
-                await self._write_outputs()
+            if wait > 0 and await self.ctx.sleep(wait):
+                await self.write_outputs()
                 return
             self._outputs_due.clear()
             n = self._unwritten
             if not cheap or idle or loop.time() - last_files >= s.outputs_files_interval_s:
-                await self._write_outputs()
+                await self.write_outputs()
                 last_files, files_stale = loop.time(), False
             else:
-                await self._take_snapshot()
+                await self.take_snapshot()
                 files_stale = True
             self._unwritten -= n
             last = loop.time()
 
-    async def _take_snapshot(self) -> None:
+    # -- steps -----------------------------------------------------------------------------------
+    async def take_snapshot(self) -> None:
+        """A road snapshot now, without writing files (handed to ``on_snapshot``)."""
         try:
             snapshot = await asyncio.to_thread(self.stages.road_snapshot)
         except Exception as exc:
             logger.exception("road snapshot failed")
-            self._error(f"road snapshot: {type(exc).__name__}: {exc}")
+            self.ctx.error(f"road snapshot: {type(exc).__name__}: {exc}")
             return
         if snapshot is not None:
-            if snapshot.stretches:
-                self.store.update_pipeline(stretches=snapshot.stretches, stretch_km=snapshot.stretch_km)
-            self.set_road_snapshot(snapshot)
+            self._publish_snapshot(snapshot)
 
-    def _count_frame(self, outcome: FrameOutcome) -> None:
+    def _publish_snapshot(self, snapshot: RoadSnapshot) -> None:
+        if snapshot.stretches:
+            self.ctx.store.update_pipeline(stretches=snapshot.stretches, stretch_km=snapshot.stretch_km)
+        if self.on_snapshot is not None:
+            self.on_snapshot(snapshot)
+
+    def count_frame(self, outcome: FrameOutcome) -> None:
+        """Count one processed image in the pipeline's counters (rejections by reason)."""
+        store = self.ctx.store
         if outcome.status == "rejected":
             reason = (outcome.reason or "rejected")[:80]  # "field: why", e.g. "jpeg: truncated JPEG ..."
-            self.store.count_rejected(reason)
-            self.store.note(f"image {outcome.name} rejected: {outcome.reason}")
+            store.count_rejected(reason)
+            store.note(f"image {outcome.name} rejected: {outcome.reason}")
             return
-        p = self.store.snapshot.pipeline
+        p = store.snapshot.pipeline
         if outcome.status == "skipped_redundant":  # shed under load: counted, never a silent backlog
-            self.store.update_pipeline(skipped_redundant=p.skipped_redundant + 1)
+            store.update_pipeline(skipped_redundant=p.skipped_redundant + 1)
             return
         changes = {"images_ingested": p.images_ingested + 1}
         if outcome.status == "registered":
             changes["frames_registered"] = p.frames_registered + 1
         else:
             changes["frames_geotag"] = p.frames_geotag + 1
-        self.store.update_pipeline(**changes)
+        store.update_pipeline(**changes)
 
-    async def _write_outputs(self) -> None:
+    async def write_outputs(self) -> None:
+        """Write ``mosaic.png`` / ``roads.*`` (published as artifacts), journal the placements,
+        and hand on the road snapshot."""
         try:
-            files, road_km, snapshot = await asyncio.to_thread(self.stages.write_outputs, self.settings.out_dir)
+            files, road_km, snapshot = await asyncio.to_thread(self.stages.write_outputs, self.ctx.settings.out_dir)
         except Exception as exc:
             logger.exception("outputs failed")
-            self._error(f"outputs: {type(exc).__name__}: {exc}")
+            self.ctx.error(f"outputs: {type(exc).__name__}: {exc}")
             return
         for name, path in files.items():
-            self.store.set_artifact(name, path)
-        self.store.update_pipeline(road_km=road_km)
-        await self._journal_placements()
+            self.ctx.store.set_artifact(name, path)
+        self.ctx.store.update_pipeline(road_km=road_km)
+        if self.journal is not None and hasattr(self.stages, "placements"):
+            await self.journal.record_placements(self.stages.placements)
         if snapshot is not None:
-            if snapshot.stretches:
-                self.store.update_pipeline(stretches=snapshot.stretches, stretch_km=snapshot.stretch_km)
-            self.set_road_snapshot(snapshot)
+            self._publish_snapshot(snapshot)

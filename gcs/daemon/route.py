@@ -1,4 +1,11 @@
-"""The route task: plan the rover route on the latest road snapshot, push and drive it."""
+"""The router: plan the rover route on the latest road snapshot, guard it, push and drive it.
+
+:class:`RoverRouter` routes one rover (a :class:`Rover`: a :class:`gcs.daemon.vehicles.VehicleAgent`)
+on the road snapshots it is given (:meth:`~RoverRouter.set_snapshot`), through the rover's agent;
+when the map does not reach the goal it asks a :class:`Replanner` (the survey coordinator) for a
+flight replan. The rover's agent tells it, through callbacks, of a route restored, adopted after a
+crash or to drive again after a reboot.
+"""
 
 from __future__ import annotations
 
@@ -7,19 +14,27 @@ import json
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 from autopilot_bridge.missionfile import MissionFile
 from autopilot_bridge.types import MissionItem
+from gcs.daemon.context import Context
 from gcs.daemon.types import (
     MIN_ROUTE_M,
     VEHICLE_TYPE_ROVER,
+    RoadSnapshot,
     RoutePlan,
+    Stages,
+    export_mission,
+    finite_lonlat,
     route_geojson,
     route_mission_items,
     wait_reporter,
     write_atomic,
 )
+
+__all__ = ["HOLD_SETTLE_S", "STOPPED_M_S", "Replanner", "Rover", "RoverRouter"]
 
 logger = logging.getLogger(__name__)
 
@@ -28,113 +43,228 @@ HOLD_SETTLE_S = 5.0
 STOPPED_M_S = 0.3
 
 
-class RouteTasks:
-    """Mixin of :class:`gcs.daemon.core.Daemon`: the route task: plan the rover route on the latest road snapshot, push and drive it."""
+class Rover(Protocol):
+    """The rover as the router uses it (:class:`gcs.daemon.vehicles.VehicleAgent`)."""
 
-    async def _route_task(self) -> None:
-        s = self.settings
-        while not self._stop.is_set():
-            ev = asyncio.ensure_future(self._route_request.wait())
-            stop = asyncio.ensure_future(self._stop.wait())
+    @property
+    def vehicle(self) -> Any:
+        """The connected vehicle, or None."""
+
+    def status(self) -> Any:  # gcs.store.VehicleStatus or None
+        ...
+
+    async def upload_mission(self, vehicle: Any, items: Sequence[Any], *, vehicle_type: int,
+                             survey: dict | None = None) -> None: ...
+
+
+class Replanner(Protocol):
+    """Who maps further when the map does not reach the goal (the survey coordinator)."""
+
+    def finished(self) -> bool:
+        """Whether the last survey flight is over."""
+
+    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None: ...
+
+
+class RoverRouter:
+    """Routes one rover to the goal on the road snapshots it is given.
+
+    Parameters
+    ----------
+    ctx : Context
+    stages : Stages
+        ``plan_route``.
+    rover : Rover
+    replanner : Replanner
+    images_pending : callable
+        ``images_pending() -> int`` (run in a worker thread): images not in the road map yet.
+    mission : str
+        The name of the rover's mission (store, exports).
+
+    Attributes
+    ----------
+    snapshot : RoadSnapshot or None
+        The road map routes are planned on.
+    last_status : str or None
+        The last route's status ("exact", "approximate", "unreachable", "refused"; journaled).
+    uploaded_route : tuple of MissionItem, or None
+        The route the rover holds and drives (None: the next route is uploaded and started).
+    """
+
+    def __init__(self, ctx: Context, stages: Stages, rover: Rover, *, replanner: Replanner,
+                 images_pending: Callable[[], int], mission: str = "rover_route"):
+        self.ctx = ctx
+        self.stages = stages
+        self.rover = rover
+        self.replanner = replanner
+        self.images_pending = images_pending
+        self.mission = mission
+        self.snapshot: RoadSnapshot | None = None
+        self.last_status: str | None = None
+        self.uploaded_route: tuple[MissionItem, ...] | None = None
+        self._request = asyncio.Event()
+        self._last_route_at = -math.inf
+
+    # -- asked from elsewhere --------------------------------------------------------------------
+    def set_snapshot(self, snapshot: RoadSnapshot) -> None:
+        """Route on this road map now."""
+        self.snapshot = snapshot
+        self.ctx.store.update_pipeline(map_frames=snapshot.frames)
+        self._request.set()
+
+    def replan_now(self) -> None:
+        """Plan the route again at once (not after ``replan_min_interval_s``)."""
+        self._last_route_at = -math.inf
+        self._request.set()
+
+    def restore(self, uploaded_route: tuple[MissionItem, ...] | None, last_status: str | None) -> None:
+        """The route the rover held and the last status, as the journal kept them (on resume)."""
+        self.uploaded_route = uploaded_route
+        self.last_status = last_status
+
+    def rover_lonlat(self) -> tuple[float, float] | None:
+        """Where the rover is (its last position, else ``rover_start_lonlat``)."""
+        return finite_lonlat(self.rover.status()) or self.ctx.settings.rover_start_lonlat
+
+    def survey_flight_done(self) -> None:
+        """A survey flight ended: map further if the route does not reach the goal."""
+        p = self.ctx.store.snapshot.pipeline
+        if p.route_status in ("approximate", "unreachable") or (p.route_status in ("uploaded", "driving")
+                                                                 and self.last_status == "approximate"):
+            start, snap = self.rover_lonlat(), self.snapshot
+            if start is not None and snap is not None:
+                self.replanner.request_flight_replan(start, snap)
+
+    # -- the rover agent's hooks -----------------------------------------------------------------
+    def mission_restored(self, why: str) -> None:
+        """The rover's route was uploaded again: it may have finished the other mission (AUTO stays
+        stopped on a new one)."""
+        self._drive_again("its route was restored")
+
+    def mission_adopted(self, items: tuple[MissionItem, ...]) -> None:
+        """The upload under way at a crash had completed: the rover holds ``items``."""
+        self.uploaded_route = items
+
+    async def rebooted(self, vehicle: Any) -> None:
+        """The rover rebooted (its mission re-verified): drive the route again if it was driving one."""
+        p = self.ctx.store.snapshot.pipeline
+        # sent a route and not there yet (route_status may be "planning" this very moment)
+        driving = self.uploaded_route is not None and p.route_status != "arrived"
+        if driving and self.ctx.settings.drive_rover:
+            self.ctx.store.note("rover: driving the route again after its reboot")
+            if await self._start_rover(vehicle, self.uploaded_route):
+                self.ctx.store.update_pipeline(route_status="driving")
+
+    # -- the task --------------------------------------------------------------------------------
+    async def run(self) -> None:
+        """The route task: plan and push on every request, at most every ``replan_min_interval_s``."""
+        s, stopping = self.ctx.settings, self.ctx.stop
+        while not stopping.is_set():
+            ev = asyncio.ensure_future(self._request.wait())
+            stop = asyncio.ensure_future(stopping.wait())
             await asyncio.wait({ev, stop}, return_when=asyncio.FIRST_COMPLETED)
             ev.cancel()
             stop.cancel()
-            if self._stop.is_set():
+            if stopping.is_set():
                 return
             wait = self._last_route_at + s.replan_min_interval_s - time.monotonic()
-            if wait > 0 and await self._sleep(wait):
+            if wait > 0 and await self.ctx.sleep(wait):
                 return
-            self._route_request.clear()
+            self._request.clear()
             self._last_route_at = time.monotonic()
-            await self._plan_and_push_route()
+            await self.plan_and_push()
 
-    async def _plan_and_push_route(self) -> None:
-        s = self.settings
-        snapshot = self._snapshot
-        start = self._rover_lonlat()
+    async def plan_and_push(self) -> None:
+        """Plan the route from the rover's position on the snapshot, publish it, push it if it passes."""
+        s, store = self.ctx.settings, self.ctx.store
+        snapshot = self.snapshot
+        start = self.rover_lonlat()
         if snapshot is None or start is None:
             why = "no road map yet" if snapshot is None else "no rover position yet"
-            self.store.update_pipeline(route_status="waiting", route_reason=why)
+            store.update_pipeline(route_status="waiting", route_reason=why)
             return
-        self.store.update_pipeline(route_status="planning", route_reason=None)
+        store.update_pipeline(route_status="planning", route_reason=None)
         plan = await asyncio.to_thread(self.stages.plan_route, snapshot, start, s.rover_goal_lonlat)
-        self.store.update_pipeline(route_frames=snapshot.frames)
+        store.update_pipeline(route_frames=snapshot.frames)
         geo = route_geojson(plan, goal_lonlat=s.rover_goal_lonlat)
         path = await asyncio.to_thread(write_atomic, s.out_dir / "route.geojson", json.dumps(geo).encode())
-        self.store.set_artifact("route.geojson", path)
-        pending = await asyncio.to_thread(self._images_pending)
+        store.set_artifact("route.geojson", path)
+        pending = await asyncio.to_thread(self.images_pending)
         if not plan.ok:
-            self._last_route_status = "unreachable"
+            self.last_status = "unreachable"
             reason = plan.reason if not pending else f"{plan.reason} (not final: {pending} images still to process)"
-            self.store.update_pipeline(route_status="unreachable", route_reason=reason, route_length_m=None)
-            self.store.note(f"route unreachable: {reason}")
+            store.update_pipeline(route_status="unreachable", route_reason=reason, route_length_m=None)
+            store.note(f"route unreachable: {reason}")
             # while the survey flies, or pictures wait to be processed, the map is still growing
-            if self._survey_finished() and not pending:
-                self._request_flight_replan(start, snapshot)
+            if self.replanner.finished() and not pending:
+                self.replanner.request_flight_replan(start, snapshot)
             return
         if plan.refused:
             await self._refuse_route(plan)
             return
-        self._last_route_status = plan.status
-        self.store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
-        if plan.status == "approximate" and self._survey_finished() and not pending:
-            self._request_flight_replan(start, snapshot)  # the map ends before the goal: map further
+        self.last_status = plan.status
+        store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
+        if plan.status == "approximate" and self.replanner.finished() and not pending:
+            self.replanner.request_flight_replan(start, snapshot)  # the map ends before the goal: map further
         if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal or intermediate goal)
-            self.store.update_pipeline(route_status="arrived" if plan.status == "exact" else plan.status)
+            store.update_pipeline(route_status="arrived" if plan.status == "exact" else plan.status)
             return
-        rs = self._vehicle_status("rover")
+        rs = self.rover.status()
         home_alt = rs.alt_msl_m if rs is not None and rs.alt_msl_m is not None else 0.0
         items = route_mission_items(plan.waypoints_lonlat, home_lonlat=start, home_alt_msl_m=home_alt)
         mf = MissionFile.from_items(items, vehicle_type=VEHICLE_TYPE_ROVER)
-        self.store.set_mission("rover_route", mf, vehicle_type=VEHICLE_TYPE_ROVER)
-        await asyncio.to_thread(self._export_mission, "rover_route", mf, None, VEHICLE_TYPE_ROVER)
-        await self._push_route(mf.items, plan)
+        store.set_mission(self.mission, mf, vehicle_type=VEHICLE_TYPE_ROVER)
+        await asyncio.to_thread(export_mission, s.out_dir, self.mission, mf, None, VEHICLE_TYPE_ROVER)
+        await self.push_route(mf.items, plan)
 
     async def _refuse_route(self, plan: RoutePlan) -> None:
         """The guard refused every candidate: nothing is pushed, and a rover driving an older route
         holds where it is (that route was planned on an older map) until a route passes."""
-        self._last_route_status = "refused"
-        self.store.update_pipeline(route_status="refused", route_reason=plan.refused, route_length_m=None)
-        self.store.note(f"rover route not pushed: {plan.refused}")
-        rover = self._vehicles.get("rover")
-        if rover is None or self._uploaded_route is None or rover.state.mode != "AUTO":
+        self.last_status = "refused"
+        self.ctx.store.update_pipeline(route_status="refused", route_reason=plan.refused, route_length_m=None)
+        self.ctx.store.note(f"rover route not pushed: {plan.refused}")
+        rover = self.rover.vehicle
+        if rover is None or self.uploaded_route is None or rover.state.mode != "AUTO":
             return
         from autopilot_bridge import BridgeError
 
         try:
-            await rover.set_mode("HOLD", timeout=self.settings.arm_timeout_s)
+            await rover.set_mode("HOLD", timeout=self.ctx.settings.arm_timeout_s)
         except (BridgeError, TimeoutError) as exc:
-            self._error(f"rover not held after a refused route ({type(exc).__name__}: {exc})")
+            self.ctx.error(f"rover not held after a refused route ({type(exc).__name__}: {exc})")
             return
-        self._uploaded_route = None  # the next route that passes is uploaded and started
-        self.store.note("rover: held until a route passes the guard")
+        self.uploaded_route = None  # the next route that passes is uploaded and started
+        self.ctx.store.note("rover: held until a route passes the guard")
 
-    async def _push_route(self, items: tuple[MissionItem, ...], plan: RoutePlan) -> None:
+    async def push_route(self, items: tuple[MissionItem, ...], plan: RoutePlan) -> None:
+        """Upload ``items`` (the route ``plan``) to the rover through its agent and start it; a
+        driving rover holds first. Skipped when the rover holds this route already."""
         from autopilot_bridge import BridgeError
 
-        rover = self._vehicles.get("rover")
+        rover = self.rover.vehicle
         if rover is None:
-            self.store.note("route planned; rover not connected, not uploaded")
+            self.ctx.store.note("route planned; rover not connected, not uploaded")
             return
-        if self._uploaded_route is not None and _same_route(self._uploaded_route, items):
+        if self.uploaded_route is not None and _same_route(self.uploaded_route, items):
             return
         try:
-            if self.settings.drive_rover:
+            if self.ctx.settings.drive_rover:
                 await self._hold_rover(rover)
-            await self._upload_mission("rover", rover, items, vehicle_type=VEHICLE_TYPE_ROVER)
+            await self.rover.upload_mission(rover, items, vehicle_type=VEHICLE_TYPE_ROVER)
         except (BridgeError, TimeoutError) as exc:  # e.g. DENIED: another GCS holds the rover's mission
             # no new road map may come to ask again: ask now (planned again after replan_min_interval_s)
-            self._error(f"rover route not uploaded ({type(exc).__name__}: {exc}); trying again")
-            self._route_request.set()
+            self.ctx.error(f"rover route not uploaded ({type(exc).__name__}: {exc}); trying again")
+            self._request.set()
             return
-        self._uploaded_route = items
-        await asyncio.to_thread(_log_route, self.settings.out_dir / "route_history.jsonl", plan, items)
-        self.store.update_pipeline(route_status="uploaded")
-        self.store.note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
+        self.uploaded_route = items
+        await asyncio.to_thread(_log_route, self.ctx.settings.out_dir / "route_history.jsonl", plan, items)
+        self.ctx.store.update_pipeline(route_status="uploaded")
+        note = self.ctx.store.note
+        note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
         for caution in plan.cautions:
-            self.store.note(f"rover route: {caution}")
-        if self.settings.drive_rover and await self._start_rover(rover, items):
-            self.store.update_pipeline(route_status="driving")
+            note(f"rover route: {caution}")
+        if self.ctx.settings.drive_rover and await self._start_rover(rover, items):
+            self.ctx.store.update_pipeline(route_status="driving")
 
     async def _hold_rover(self, rover) -> None:
         """Stop a driving rover before its mission is replaced.
@@ -147,8 +277,8 @@ class RouteTasks:
         """
         if rover.state.mode != "AUTO" or not rover.state.armed:
             return
-        waiting = wait_reporter(self.store, "rover", "route_status", "route_reason")
-        await rover.set_mode("HOLD", timeout=self.settings.arm_timeout_s, on_wait=waiting("HOLD"))
+        waiting = wait_reporter(self.ctx.store, "rover", "route_status", "route_reason")
+        await rover.set_mode("HOLD", timeout=self.ctx.settings.arm_timeout_s, on_wait=waiting("HOLD"))
         loop = asyncio.get_running_loop()
         t0 = loop.time()
         while loop.time() - t0 < HOLD_SETTLE_S:
@@ -175,9 +305,9 @@ class RouteTasks:
         """
         from autopilot_bridge import NotReadyError
 
-        timeout = self.settings.arm_timeout_s
+        timeout = self.ctx.settings.arm_timeout_s
 
-        waiting = wait_reporter(self.store, "rover", "route_status", "route_reason")
+        waiting = wait_reporter(self.ctx.store, "rover", "route_status", "route_reason")
 
         seq = await self._first_item(rover, items)
         if seq is None:
@@ -190,11 +320,11 @@ class RouteTasks:
             if not rover.state.armed:  # in AUTO: set again if the vehicle left it (its start-up's end)
                 await rover.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"), mode="AUTO")
         except NotReadyError as exc:
-            self._uploaded_route = None  # not driving it: the next request uploads and starts it again
-            self.store.update_pipeline(route_status="failed", route_reason=f"rover: {exc}")
+            self.uploaded_route = None  # not driving it: the next request uploads and starts it again
+            self.ctx.store.update_pipeline(route_status="failed", route_reason=f"rover: {exc}")
             raise
-        if (self.store.snapshot.pipeline.route_reason or "").startswith("rover: waiting for"):
-            self.store.update_pipeline(route_reason=None)
+        if (self.ctx.store.snapshot.pipeline.route_reason or "").startswith("rover: waiting for"):
+            self.ctx.store.update_pipeline(route_reason=None)
         return True
 
     async def _first_item(self, rover, items: Sequence[MissionItem]) -> int | None:
@@ -203,19 +333,19 @@ class RouteTasks:
 
         nav = [it for it in items[1:] if it.command == 16]
         here = (rover.state.lon_deg, rover.state.lat_deg)
-        snapshot = self._snapshot
+        snapshot = self.snapshot
         if snapshot is None or not all(math.isfinite(v) for v in here) or not nav:
             return nav[0].seq if nav else None
         k, why = await asyncio.to_thread(resume_item, snapshot, here, tuple((it.y, it.x) for it in nav),
-                                         self.settings)
+                                         self.ctx.settings)
         if k is None:
-            self._uploaded_route = None
-            self.store.update_pipeline(route_status="refused", route_reason=f"rover not started: {why}")
-            self.store.note(f"rover not started on its new route: {why}; planning again from where it is")
-            self._route_request.set()
+            self.uploaded_route = None
+            self.ctx.store.update_pipeline(route_status="refused", route_reason=f"rover not started: {why}")
+            self.ctx.store.note(f"rover not started on its new route: {why}; planning again from where it is")
+            self._request.set()
             return None
         if k > 1:
-            self.store.note(f"rover starts its new route at item {k} (it stands past the first ones)")
+            self.ctx.store.note(f"rover starts its new route at item {k} (it stands past the first ones)")
         return nav[k - 1].seq
 
     def _drive_again(self, why: str) -> None:
@@ -224,13 +354,13 @@ class RouteTasks:
         For a rover whose mission was replaced under it: a finished AUTO mission is not started
         again by MISSION_SET_CURRENT alone, and the rover may have been taken off its route.
         """
-        p = self.store.snapshot.pipeline
-        if self._uploaded_route is None or p.route_status == "arrived" or not self.settings.drive_rover:
+        p = self.ctx.store.snapshot.pipeline
+        if self.uploaded_route is None or p.route_status == "arrived" or not self.ctx.settings.drive_rover:
             return
-        self.store.note(f"rover: {why}; replanning its route from where it is and driving it")
-        self._uploaded_route = None  # pushed and started even if the plan is the same
+        self.ctx.store.note(f"rover: {why}; replanning its route from where it is and driving it")
+        self.uploaded_route = None  # pushed and started even if the plan is the same
         self._last_route_at = -math.inf
-        self._route_request.set()
+        self._request.set()
 
 
 def _same_route(a: Sequence[MissionItem], b: Sequence[MissionItem]) -> bool:

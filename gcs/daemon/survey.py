@@ -1,4 +1,12 @@
-"""The survey task: plan, export, upload and fly the camera survey; flight replans."""
+"""The survey coordinator: plan, export, upload and fly the camera survey; flight replans and revisits.
+
+:class:`SurveyCoordinator` flies the surveys its queue asks for (the first one from the rover's
+start, then the flight replans the router asks for with :meth:`~SurveyCoordinator.request_flight_replan`)
+with one copter (a :class:`Copter`: a :class:`gcs.daemon.vehicles.VehicleAgent`), follows each flight
+from the copter's telemetry (:meth:`~SurveyCoordinator.copter_status`) and tells ``on_flight_done``
+when it has ended. It keeps the count of looks at each unknown road stretch (``revisits``) and
+``OUT/replans.json``.
+"""
 
 from __future__ import annotations
 
@@ -6,20 +14,27 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
-from autopilot_bridge.missionfile import MissionFile, save_mission
+from autopilot_bridge.missionfile import MissionFile
+from gcs.daemon.context import Context
 from gcs.daemon.types import (
     VEHICLE_TYPE_QUAD,
     RoadSnapshot,
+    Stages,
     SurveyJob,
+    export_mission,
     finite_lonlat,
     wait_reporter,
 )
 from gcs.store import VehicleStatus
+
+__all__ = ["DEFAULT_LOOK_RADIUS_M", "TAKEOFF_SEEN_M", "Copter", "SurveyCoordinator", "look_radius_m"]
+
+LonLat = tuple[float, float]
 
 logger = logging.getLogger(__name__)
 
@@ -65,41 +80,93 @@ def _distance_to_path_m(points_lonlat: np.ndarray, path_lonlat: np.ndarray) -> n
     return np.asarray(shapely.distance(line, shapely.points(pts)), float)
 
 
-class SurveyTasks:
-    """Mixin of :class:`gcs.daemon.core.Daemon`: the survey task: plan, export, upload and fly the camera survey; flight replans."""
+class Copter(Protocol):
+    """The survey copter as the coordinator uses it (:class:`gcs.daemon.vehicles.VehicleAgent`)."""
 
-    #: False from a survey start until the copter is seen in the air (True after a resume: unknown).
-    _survey_airborne = True
-    _survey_started_at = 0.0
-    _copter_restart: asyncio.Task | None = None
+    @property
+    def vehicle(self) -> Any:
+        """The connected vehicle, or None."""
 
-    def _check_survey_done(self, copter: VehicleStatus) -> None:
-        """"flying" -> "done" once the copter reaches the end of the survey (or lands and disarms);
-        a copter that disarmed on the ground before taking off is started again."""
-        p = self.store.snapshot.pipeline
+    async def wait_vehicle(self) -> Any: ...
+
+    async def wait_position(self, timeout_s: float = 10.0) -> VehicleStatus | None: ...
+
+    async def upload_mission(self, vehicle: Any, items: Sequence[Any], *, vehicle_type: int,
+                             survey: dict | None = None) -> None: ...
+
+
+class SurveyCoordinator:
+    """Plans, uploads and starts the survey flights of one copter.
+
+    Parameters
+    ----------
+    ctx : Context
+    stages : Stages
+        ``plan_survey`` (and ``ground_msl_m``, set from the copter on the ground at home).
+    copter : Copter
+    rover_lonlat : callable
+        ``rover_lonlat()``: where the rover is (or starts), None if unknown.
+    on_flight_done : callable, optional
+        Called once a survey flight has ended (the router decides whether to map further).
+
+    Attributes
+    ----------
+    requests : asyncio.Queue
+        Surveys to fly: ``(start, mapped[, revisit, blocked, again])`` (see :meth:`fly`).
+    revisits : dict
+        Unknown stretch centre (lon, lat rounded to 1e-5 deg) -> flights sent to look at it.
+    """
+
+    def __init__(self, ctx: Context, stages: Stages, copter: Copter, *,
+                 rover_lonlat: Callable[[], LonLat | None], on_flight_done: Callable[[], None] | None = None):
+        self.ctx = ctx
+        self.stages = stages
+        self.copter = copter
+        self.rover_lonlat = rover_lonlat
+        self.on_flight_done = on_flight_done
+        self.requests: asyncio.Queue[tuple] = asyncio.Queue()
+        self.revisits: dict[tuple[float, float], int] = {}
+        self.replan_log: list[dict] = []  # every flight replan, as written to OUT/replans.json
+        self._replanned_for_frames = -1
+        #: False from a survey start until the copter is seen in the air (True after a resume: unknown).
+        self._airborne = True
+        self._started_at = 0.0
+        self._restart: asyncio.Task | None = None
+
+    def request_first_flight(self) -> None:
+        """Queue the first survey, from the rover's start."""
+        self.requests.put_nowait((self.ctx.settings.rover_start_lonlat, ()))
+
+    def finished(self) -> bool:
+        """Whether the last survey flight is over (flown, or failed)."""
+        return self.ctx.store.snapshot.pipeline.survey_status in ("done", "failed")
+
+    def copter_status(self, copter: VehicleStatus) -> None:
+        """The copter's telemetry: "flying" -> "done" once it reaches the end of the survey (or lands
+        and disarms); a copter that disarmed on the ground before taking off is started again."""
+        store = self.ctx.store
+        p = store.snapshot.pipeline
         if p.survey_status != "flying":
             return
         seq, total = copter.mission_seq, copter.mission_total
         if (copter.alt_rel_m or 0.0) > TAKEOFF_SEEN_M or (seq or 0) > 1:
-            self._survey_airborne = True
+            self._airborne = True
         at_end = seq is not None and total is not None and total > 1 and seq >= total - 1
         if not (at_end or not copter.armed):
             return
-        if not (at_end or self._survey_airborne):
+        if not (at_end or self._airborne):
             self._restart_copter()
             return
-        self.store.update_pipeline(survey_status="done")
-        self.store.note("survey flight finished")
-        if p.route_status in ("approximate", "unreachable") or (p.route_status in ("uploaded", "driving")
-                                                                 and self._last_route_status == "approximate"):
-            start, snap = self._rover_lonlat(), self._snapshot
-            if start is not None and snap is not None:
-                self._request_flight_replan(start, snap)
+        store.update_pipeline(survey_status="done")
+        store.note("survey flight finished")
+        if self.on_flight_done is not None:
+            self.on_flight_done()
 
-    async def _survey_task(self) -> None:
-        while not self._stop.is_set():
-            get = asyncio.ensure_future(self._survey_request.get())
-            stop = asyncio.ensure_future(self._stop.wait())
+    async def run(self) -> None:
+        """The survey task: fly each requested survey in turn, until the daemon stops."""
+        while not self.ctx.stopping:
+            get = asyncio.ensure_future(self.requests.get())
+            stop = asyncio.ensure_future(self.ctx.stop.wait())
             done, _ = await asyncio.wait({get, stop}, return_when=asyncio.FIRST_COMPLETED)
             stop.cancel()
             if get not in done:
@@ -107,75 +174,77 @@ class SurveyTasks:
                 return
             start, mapped, *more = get.result()
             try:
-                await self._fly_survey(start, mapped, *more)
+                await self.fly(start, mapped, *more)
             except asyncio.CancelledError:
                 raise
             except Exception as exc:
                 logger.exception("survey failed")
-                self.store.update_pipeline(survey_status="failed", last_error=f"survey: {type(exc).__name__}: {exc}")
-                self.store.note(f"survey failed: {exc}")
+                self.ctx.store.update_pipeline(survey_status="failed",
+                                               last_error=f"survey: {type(exc).__name__}: {exc}")
+                self.ctx.store.note(f"survey failed: {exc}")
 
-    async def _fly_survey(self, start: tuple[float, float] | None,
-                          mapped: tuple[tuple[float, float], ...],
-                          revisit: tuple[tuple[float, float], ...] = (),
-                          blocked: tuple[tuple[float, float], ...] = (),
-                          again: tuple[tuple[float, float], ...] = ()) -> None:
-        s = self.settings
-        self.store.update_pipeline(survey_status="waiting for copter")
-        copter = await self._wait_vehicle("copter")
+    async def fly(self, start: LonLat | None, mapped: tuple[LonLat, ...], revisit: tuple[LonLat, ...] = (),
+                  blocked: tuple[LonLat, ...] = (), again: tuple[LonLat, ...] = ()) -> None:
+        """Plan the survey from ``start`` (leaving out the ``mapped`` outline, looking again at
+        ``revisit``, going round ``blocked``; see :meth:`plan` for ``again``), export, upload and start it."""
+        s, store = self.ctx.settings, self.ctx.store
+        store.update_pipeline(survey_status="waiting for copter")
+        copter = await self.copter.wait_vehicle()
         if copter is None:
             return
         fallback = start or s.rover_start_lonlat
-        cs = await self._wait_position("copter", timeout_s=2.0 if fallback else s.connect_timeout_s)
+        cs = await self.copter.wait_position(timeout_s=2.0 if fallback else s.connect_timeout_s)
         home = finite_lonlat(cs) or start or s.rover_start_lonlat
-        start = start or self._rover_lonlat() or home
+        start = start or self.rover_lonlat() or home
         if home is None or start is None:
             raise ValueError("no start position: the copter has no GPS fix and 'rover_start_lonlat' is not set")
-        self.store.update_pipeline(survey_status="planning")
+        store.update_pipeline(survey_status="planning")
         home_alt = cs.alt_msl_m if cs is not None and cs.alt_msl_m is not None else 0.0
         if cs is not None and cs.alt_msl_m is not None and getattr(self.stages, "ground_msl_m", 0.0) is None:
             self.stages.ground_msl_m = float(cs.alt_msl_m)  # the copter on the ground at home
-        job, revisit, blocked, told = await asyncio.to_thread(self._plan_survey, start, home, home_alt, mapped,
+        job, revisit, blocked, told = await asyncio.to_thread(self.plan, start, home, home_alt, mapped,
                                                               revisit, blocked, again)
         if told:
-            self.store.note(told)
+            store.note(told)
         if revisit or blocked:
-            await asyncio.to_thread(self._log_replan, start, revisit, blocked, job)
+            await asyncio.to_thread(self.log_replan, start, revisit, blocked, job)
         if not job.items:
-            self.store.update_pipeline(survey_status="complete")
-            self.store.note("nothing left to survey between the rover and the goal" + _why_nothing_left(job, blocked))
+            store.update_pipeline(survey_status="complete")
+            store.note("nothing left to survey between the rover and the goal" + _why_nothing_left(job, blocked))
             return
         if revisit:
             from gcs.survey.mission import survey_waypoints
 
-            looked = self._count_looks(revisit, survey_waypoints(job.items), look_radius_m(job))
-            self.store.note(f"the survey flies over {looked} of the {len(revisit)} unknown stretches to look at")
+            looked = self.count_looks(revisit, survey_waypoints(job.items), look_radius_m(job))
+            store.note(f"the survey flies over {looked} of the {len(revisit)} unknown stretches to look at")
         mf = MissionFile.from_items(job.items, vehicle_type=VEHICLE_TYPE_QUAD, cruise_speed_m_s=s.survey_speed_m_s)
-        self.store.set_mission("survey", mf, survey=job.survey, vehicle_type=VEHICLE_TYPE_QUAD)
-        await asyncio.to_thread(self._export_mission, "survey", mf, job.survey, VEHICLE_TYPE_QUAD)
-        self.store.update_pipeline(survey_status="uploading")
-        await self._upload_mission("copter", copter, mf.items, vehicle_type=VEHICLE_TYPE_QUAD, survey=job.survey)
-        self.store.note(f"survey uploaded: {len(mf.items) - 1} items")
+        store.set_mission("survey", mf, survey=job.survey, vehicle_type=VEHICLE_TYPE_QUAD)
+        await asyncio.to_thread(export_mission, s.out_dir, "survey", mf, job.survey, VEHICLE_TYPE_QUAD)
+        store.update_pipeline(survey_status="uploading")
+        await self.copter.upload_mission(copter, mf.items, vehicle_type=VEHICLE_TYPE_QUAD, survey=job.survey)
+        store.note(f"survey uploaded: {len(mf.items) - 1} items")
         if not s.fly_survey:
-            self.store.update_pipeline(survey_status="uploaded")
+            store.update_pipeline(survey_status="uploaded")
             return
-        self._survey_airborne = False  # until the copter is seen climbing (see _check_survey_done)
-        self._survey_started_at = asyncio.get_running_loop().time()
+        self._airborne = False  # until the copter is seen climbing (see copter_status)
+        self._started_at = asyncio.get_running_loop().time()
         await self._start_copter(copter)
-        self.store.update_pipeline(survey_status="flying")
+        store.update_pipeline(survey_status="flying")
+
+    def _fail(self, why: str) -> None:
+        self.ctx.store.update_pipeline(survey_status="failed", last_error=f"survey: {why}")
+        self.ctx.store.note(f"survey failed: {why}")
 
     def _restart_copter(self) -> None:
         """The copter disarmed before taking off: ArduPilot's DISARM_DELAY ran out before AUTO and
         MISSION_START got through (a lossy link). Start it again, for up to ``arm_timeout_s``."""
-        copter = self._vehicles.get("copter")
-        if copter is None or (self._copter_restart is not None and not self._copter_restart.done()):
+        copter = self.copter.vehicle
+        if copter is None or (self._restart is not None and not self._restart.done()):
             return
-        if asyncio.get_running_loop().time() - self._survey_started_at > self.settings.arm_timeout_s:
-            why = f"the copter disarmed before taking off, again for {self.settings.arm_timeout_s:.0f} s"
-            self.store.update_pipeline(survey_status="failed", last_error=f"survey: {why}")
-            self.store.note(f"survey failed: {why}")
+        if asyncio.get_running_loop().time() - self._started_at > self.ctx.settings.arm_timeout_s:
+            self._fail(f"the copter disarmed before taking off, again for {self.ctx.settings.arm_timeout_s:.0f} s")
             return
-        self._error("copter disarmed on the ground before taking off: starting the survey flight again")
+        self.ctx.error("copter disarmed on the ground before taking off: starting the survey flight again")
 
         async def restart() -> None:
             from autopilot_bridge import NotReadyError
@@ -183,17 +252,15 @@ class SurveyTasks:
             try:
                 await self._start_copter(copter)
             except NotReadyError as exc:  # refused for arm_timeout_s: the survey is over
-                why = f"copter start: {exc}"
-                self.store.update_pipeline(survey_status="failed", last_error=f"survey: {why}")
-                self.store.note(f"survey failed: {why}")
+                self._fail(f"copter start: {exc}")
                 return
             except Exception as exc:  # noqa: BLE001 - published; the next telemetry decides again
-                self._error(f"copter start: {type(exc).__name__}: {exc}")
+                self.ctx.error(f"copter start: {type(exc).__name__}: {exc}")
             # a wait reported on the way ("waiting for pre-arm") is over: back to "flying", where
-            # _check_survey_done follows the flight to its end (or starts it again, within arm_timeout_s)
-            self.store.update_pipeline(survey_status="flying")
+            # copter_status follows the flight to its end (or starts it again, within arm_timeout_s)
+            self.ctx.store.update_pipeline(survey_status="flying")
 
-        self._copter_restart = asyncio.create_task(restart())
+        self._restart = asyncio.create_task(restart())
 
     async def _start_copter(self, copter) -> None:
         """GUIDED, arm, AUTO and MAV_CMD_MISSION_START: the survey's TAKEOFF item lifts off.
@@ -210,9 +277,9 @@ class SurveyTasks:
         if copter.state.armed and copter.state.mode == "AUTO":
             await copter.set_current(1)
             return
-        timeout = self.settings.arm_timeout_s
+        timeout = self.ctx.settings.arm_timeout_s
 
-        waiting = wait_reporter(self.store, "copter", "survey_status", "last_error")
+        waiting = wait_reporter(self.ctx.store, "copter", "survey_status", "last_error")
 
         # disarmed: at once, once the start-up is over (a mode set during it is replaced by
         # INITIAL_MODE); armed in GUIDED: the bridge sets it again if the vehicle left it
@@ -220,20 +287,20 @@ class SurveyTasks:
         if not copter.state.armed:
             await copter.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"), mode="GUIDED")
         await copter.set_mode("AUTO", timeout=timeout, on_wait=waiting("AUTO"))
-        if (self.store.snapshot.pipeline.last_error or "").startswith("copter: waiting for"):
-            self.store.update_pipeline(last_error=None)
+        if (self.ctx.store.snapshot.pipeline.last_error or "").startswith("copter: waiting for"):
+            self.ctx.store.update_pipeline(last_error=None)
         with contextlib.suppress(CommandError, TimeoutError):
             await copter.command_long(300, 0, 0)  # MAV_CMD_MISSION_START
 
-    def _plan_survey(self, start, home, home_alt, mapped, revisit, blocked,
-                     again) -> tuple[SurveyJob, tuple, tuple, str | None]:
+    def plan(self, start, home, home_alt, mapped, revisit, blocked,
+             again) -> tuple[SurveyJob, tuple, tuple, str | None]:
         """Plan the survey (a worker thread); return it with the stretches it looks at and goes round,
         and a note for the operator (or None).
 
         ``again``: stretches in ``blocked`` still unknown after their looks that may be looked at once
         more should going round them cut the rover off from the goal (a stretch seen once, at a
         frame's edge, may well be passable)."""
-        s = self.settings
+        s = self.ctx.settings
         extra = {k: v for k, v in (("revisit_lonlat", revisit), ("blocked_lonlat", blocked)) if v}
         job = self.stages.plan_survey(start, s.rover_goal_lonlat, home_lonlat=home, home_alt_msl_m=home_alt,
                                       mapped_lonlat=mapped, **extra)
@@ -249,7 +316,7 @@ class SurveyTasks:
         return job2, revisit2, blocked2, (f"going round them leaves the rover no road to the goal: looking again "
                                           f"at {len(again)} of them (up to {s.revisit_max_cut_off} looks each)")
 
-    def _log_replan(self, start, revisit, avoided, job: SurveyJob) -> None:
+    def log_replan(self, start, revisit, avoided, job: SurveyJob) -> None:
         """Append this flight replan to ``OUT/replans.json`` (what it was asked to look at and go
         round, and what it planned), for the operator and for after-action review."""
         import json
@@ -257,51 +324,44 @@ class SurveyTasks:
         from gcs.atomic import atomic_write_text
 
         rnd = lambda pts: [[round(float(a), 7), round(float(b), 7)] for a, b in pts]
-        self._replan_log.append({"t": round(time.time(), 1), "start_lonlat": rnd([start])[0],
+        self.replan_log.append({"t": round(time.time(), 1), "start_lonlat": rnd([start])[0],
                                  "look_at_lonlat": rnd(revisit), "go_round_lonlat": rnd(avoided),
                                  "items": len(job.items), "plan": job.summary or {}})
         try:
-            atomic_write_text(self.settings.out_dir / "replans.json",
-                              json.dumps({"replans": self._replan_log}, default=str))
+            atomic_write_text(self.ctx.settings.out_dir / "replans.json",
+                              json.dumps({"replans": self.replan_log}, default=str))
         except OSError as exc:
             logger.warning("replans.json not written: %s", exc)
 
-    def _export_mission(self, name: str, mf: MissionFile, survey: dict | None, vehicle_type: int) -> None:
-        out = self.settings.out_dir
-        save_mission(out / f"{name}.waypoints", mf)
-        save_mission(out / f"{name}.plan", mf, survey=survey, vehicle_type=vehicle_type)
-
-    def _survey_finished(self) -> bool:
-        return self.store.snapshot.pipeline.survey_status in ("done", "failed")
-
-    def _request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None:
+    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None:
         """Goal unreachable on the map: survey again from the rover, skipping the mapped area (once per map)."""
-        if not self.settings.copter_url or self._replanned_for_frames == snapshot.frames:
+        s, store = self.ctx.settings, self.ctx.store
+        if not s.copter_url or self._replanned_for_frames == snapshot.frames:
             return
-        if self.store.snapshot.pipeline.survey_status in ("planning", "uploading", "waiting for copter"):
+        if store.snapshot.pipeline.survey_status in ("planning", "uploading", "waiting for copter"):
             return  # a survey is being set up already
         self._replanned_for_frames = snapshot.frames
-        p = self.store.snapshot.pipeline
-        limit = self.settings.flight_replans_max
+        p = store.snapshot.pipeline
+        limit = s.flight_replans_max
         if limit is not None and p.replans >= limit:
-            self.store.note(f"goal not reached on the map; no flight replan: flight_replans_max ({limit}) used up")
+            store.note(f"goal not reached on the map; no flight replan: flight_replans_max ({limit}) used up")
             return
-        self.store.update_pipeline(replans=p.replans + 1)
-        settled_doubt = self._doubt_looked_at(snapshot)  # before this replan's revisits are counted
-        revisit = self._revisit_targets(snapshot)
-        self.store.note(f"replanning the survey from the rover at ({start[0]:.6f}, {start[1]:.6f})"
-                        + (f", looking again at {len(revisit)} unknown road stretches" if revisit else "")
-                        + (f", going round {len(settled_doubt)} still unknown after {self.settings.revisit_max} "
-                           "looks" if settled_doubt else ""))
+        store.update_pipeline(replans=p.replans + 1)
+        settled_doubt = self.doubt_looked_at(snapshot)  # before this replan's revisits are counted
+        revisit = self.revisit_targets(snapshot)
+        store.note(f"replanning the survey from the rover at ({start[0]:.6f}, {start[1]:.6f})"
+                   + (f", looking again at {len(revisit)} unknown road stretches" if revisit else "")
+                   + (f", going round {len(settled_doubt)} still unknown after {s.revisit_max} "
+                      "looks" if settled_doubt else ""))
         # blocked stretches, and unknown ones looked at again revisit_max times, go out of the prior
         # network: the new corridor runs round them, over the next candidate route
         avoid = tuple(snapshot.blocked_lonlat) + settled_doubt
         # ... and looked at again, up to revisit_max_cut_off times, should that cut the rover off
         again = tuple(ll for ll in settled_doubt
-                      if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < self.settings.revisit_max_cut_off)
-        self._survey_request.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid, again))
+                      if self.revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < s.revisit_max_cut_off)
+        self.requests.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid, again))
 
-    def _doubt_looked_at(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
+    def doubt_looked_at(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
         """Stretches still unknown after ``revisit_max`` looks: a canopy lane or a faint track that
         frames did see, or one that no frame showed although flights passed over it (no imagery
         there: beyond the camera's world, a blank or blown-out patch). A route over them can never be
@@ -309,15 +369,15 @@ class SurveyTasks:
         their ground lies in the mapped area), so they go out of the network: the next survey maps
         another way instead of finding nothing left to fly."""
         return tuple(ll for ll in snapshot.unknown_lonlat
-                     if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) >= self.settings.revisit_max)
+                     if self.revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) >= self.ctx.settings.revisit_max)
 
-    def _revisit_targets(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
+    def revisit_targets(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
         """Unknown stretches to photograph again: each until a flight has passed over it
-        ``revisit_max`` times (it may stay unknown); see :meth:`_count_looks`."""
+        ``revisit_max`` times (it may stay unknown); see :meth:`count_looks`."""
         return tuple(ll for ll in snapshot.unknown_lonlat
-                     if self._revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < self.settings.revisit_max)
+                     if self.revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < self.ctx.settings.revisit_max)
 
-    def _count_looks(self, targets, waypoints_lonlat, radius_m: float) -> int:
+    def count_looks(self, targets, waypoints_lonlat, radius_m: float) -> int:
         """Count a look for each target the planned flight line (``waypoints_lonlat``, in flight order)
         passes within ``radius_m`` of (an image surely covers it); return how many.
 
@@ -332,6 +392,6 @@ class SurveyTasks:
         for ll, dist in zip(targets, d):
             if dist <= radius_m:
                 key = (round(ll[0], 5), round(ll[1], 5))
-                self._revisits[key] = self._revisits.get(key, 0) + 1
+                self.revisits[key] = self.revisits.get(key, 0) + 1
                 looked += 1
         return looked

@@ -24,6 +24,7 @@ __all__ = [
     "RoutePlan",
     "Stages",
     "SurveyJob",
+    "export_mission",
     "finite_lonlat",
     "wait_reporter",
     "route_geojson",
@@ -181,6 +182,15 @@ def write_atomic(path: pathlib.Path, data: bytes) -> pathlib.Path:
     from gcs.atomic import atomic_write_bytes
 
     return atomic_write_bytes(path, data)
+
+
+def export_mission(out_dir: pathlib.Path, name: str, mf: Any, survey: dict | None, vehicle_type: int) -> None:
+    """Write mission ``name`` (a :class:`~autopilot_bridge.missionfile.MissionFile`) as
+    ``OUT/<name>.waypoints`` and ``OUT/<name>.plan``."""
+    from autopilot_bridge.missionfile import save_mission
+
+    save_mission(out_dir / f"{name}.waypoints", mf)
+    save_mission(out_dir / f"{name}.plan", mf, survey=survey, vehicle_type=vehicle_type)
 
 
 def wait_reporter(store: Any, role: str, status_field: str, reason_field: str):

@@ -194,10 +194,10 @@ def test_exports_written_by_the_daemon_load_in_pymavlink(tmp_path):
     plan = stages.plan_route(snap, _lonlat(snap.georef, 20, 20), _lonlat(snap.georef, 180, 180))
     assert plan.ok
     items = route_mission_items(plan.waypoints_lonlat, home_alt_msl_m=10.0)
-    daemon = Daemon(Settings(out_dir=tmp_path, copter_url=None, rover_url=None), serve_api=False)
     from autopilot_bridge.missionfile import MissionFile
+    from gcs.daemon.types import export_mission
 
-    daemon._export_mission("rover_route", MissionFile.from_items(items), None, 10)
+    export_mission(tmp_path, "rover_route", MissionFile.from_items(items), None, 10)
     loader = mavwp.MAVWPLoader()
     assert loader.load(str(tmp_path / "rover_route.waypoints")) == len(items)
     for it in items[1:]:

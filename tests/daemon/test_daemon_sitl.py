@@ -58,7 +58,7 @@ async def test_daemon_flies_survey_and_drives_route_on_sitl(tmp_path):
             state = await daemon.store.wait_for(lambda s: s.pipeline.survey_status in ("flying", "failed"),
                                                 timeout=60)
             assert state.pipeline.survey_status == "flying", (state.pipeline.last_error, state.notes[-5:])
-            copter = daemon._vehicles["copter"]
+            copter = daemon.agents["copter"].vehicle
             on_vehicle = await copter.download_mission()
             planned = state.missions["survey"].items
             assert len(on_vehicle) == len(planned)
@@ -73,7 +73,7 @@ async def test_daemon_flies_survey_and_drives_route_on_sitl(tmp_path):
             state = await daemon.store.wait_for(lambda s: s.pipeline.route_status in ("driving", "unreachable", "failed"),
                                                 timeout=30)
             assert state.pipeline.route_status == "driving", (state.pipeline.route_reason, state.notes[-5:])
-            rover = daemon._vehicles["rover"]
+            rover = daemon.agents["rover"].vehicle
             route = state.missions["rover_route"].items
             got = await rover.download_mission()
             assert len(got) == len(route) >= 3

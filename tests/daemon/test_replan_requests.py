@@ -21,9 +21,9 @@ def test_an_unknown_stretch_is_looked_at_revisit_max_times_then_gone_round(tmp_p
     start = (149.16, -35.36)
     requests = []
     for frames in (10, 20, 30):  # three maps, each ending before the goal
-        d._request_flight_replan(start, _snapshot(frames))
-        requests.append(d._survey_request.get_nowait())
-        d._count_looks(requests[-1][2], [A, B], 15.0)  # each flight passes over A and B
+        d.survey.request_flight_replan(start, _snapshot(frames))
+        requests.append(d.survey.requests.get_nowait())
+        d.survey.count_looks(requests[-1][2], [A, B], 15.0)  # each flight passes over A and B
     (_, _, revisit1, avoid1, again1), (_, _, revisit2, avoid2, _), (_, _, revisit3, avoid3, again3) = requests
     assert set(revisit1) == set(revisit2) == {A, B} and avoid1 == avoid2 == (C,)
     # looked at twice and still unknown, seen or not: the next corridor runs round them (and the
@@ -33,8 +33,8 @@ def test_an_unknown_stretch_is_looked_at_revisit_max_times_then_gone_round(tmp_p
     # ... to be looked at again (revisit_max_cut_off, default 4) should going round them cut the rover off
     assert again1 == () and set(again3) == {A, B}
     assert any("going round 2 still unknown after 2 looks" in n for n in d.store.snapshot.notes)
-    d._request_flight_replan(start, _snapshot(30))  # the same map again: no second replan for it
-    assert d._survey_request.empty()
+    d.survey.request_flight_replan(start, _snapshot(30))  # the same map again: no second replan for it
+    assert d.survey.requests.empty()
 
 
 def test_a_stretch_no_flight_went_over_is_not_counted_as_looked_at(tmp_path) -> None:
@@ -44,13 +44,13 @@ def test_a_stretch_no_flight_went_over_is_not_counted_as_looked_at(tmp_path) -> 
     start = (149.16, -35.36)
     far = [(149.1700, -35.3700), (149.1710, -35.3700)]  # a flight line 1 km from A and B
     for frames in (10, 20, 30):
-        d._request_flight_replan(start, _snapshot(frames))
-        _, _, revisit, avoid, _ = d._survey_request.get_nowait()
+        d.survey.request_flight_replan(start, _snapshot(frames))
+        _, _, revisit, avoid, _ = d.survey.requests.get_nowait()
         assert set(revisit) == {A, B} and avoid == (C,)
-        assert d._count_looks(revisit, far, 15.0) == 0
+        assert d.survey.count_looks(revisit, far, 15.0) == 0
     # then a flight line through A, 9 m beside B: with a 5 m cover radius it looks at A only
-    assert d._count_looks((A, B), [(149.1601, -35.3601), (149.1601, -35.3605)], 5.0) == 1
-    assert d._revisits == {(round(A[0], 5), round(A[1], 5)): 1}
+    assert d.survey.count_looks((A, B), [(149.1601, -35.3601), (149.1601, -35.3605)], 5.0) == 1
+    assert d.survey.revisits == {(round(A[0], 5), round(A[1], 5)): 1}
 
 
 def test_a_replan_planned_for_a_stretch_counts_its_look(tmp_path) -> None:
@@ -73,9 +73,9 @@ def test_a_replan_planned_for_a_stretch_counts_its_look(tmp_path) -> None:
                              mapped_lonlat=mapped, revisit_lonlat=targets)
     assert job.items
     d = Daemon(settings)
-    looked = d._count_looks(targets, survey_waypoints(job.items), look_radius_m(job))
+    looked = d.survey.count_looks(targets, survey_waypoints(job.items), look_radius_m(job))
     assert looked == 2, (survey_waypoints(job.items), targets)
-    assert set(d._revisits) == {(round(ll[0], 5), round(ll[1], 5)) for ll in targets[:2]}
+    assert set(d.survey.revisits) == {(round(ll[0], 5), round(ll[1], 5)) for ll in targets[:2]}
 
 
 def test_each_flight_replan_is_written_to_replans_json(tmp_path) -> None:
@@ -85,8 +85,8 @@ def test_each_flight_replan_is_written_to_replans_json(tmp_path) -> None:
     from gcs.daemon.types import SurveyJob
 
     d = Daemon(Settings(out_dir=tmp_path, copter_url="tcp:127.0.0.1:1", rover_url=None))
-    d._log_replan((149.16, -35.36), (A, B), (C,), SurveyJob(items=(), summary={"connected": False}))
-    d._log_replan((149.17, -35.37), (A,), (), SurveyJob(items=(), summary={"path_length_m": 325.0}))
+    d.survey.log_replan((149.16, -35.36), (A, B), (C,), SurveyJob(items=(), summary={"connected": False}))
+    d.survey.log_replan((149.17, -35.37), (A,), (), SurveyJob(items=(), summary={"path_length_m": 325.0}))
     doc = json.loads((tmp_path / "replans.json").read_text())
     first, second = doc["replans"]
     assert first["look_at_lonlat"] == [list(A), list(B)] and first["go_round_lonlat"] == [list(C)]
@@ -109,11 +109,11 @@ def test_stretches_looked_at_revisit_max_cut_off_times_are_not_looked_at_again(t
     d = Daemon(Settings(out_dir=tmp_path, copter_url="tcp:127.0.0.1:1", rover_url=None, revisit_max=2,
                         revisit_max_cut_off=3))
     for _ in range(3):
-        d._count_looks((A,), [A, B], 15.0)
-    d._count_looks((B,), [A, B], 15.0)
-    d._count_looks((B,), [A, B], 15.0)
-    d._request_flight_replan((149.16, -35.36), _snapshot(10))
-    _, _, revisit, avoid, again = d._survey_request.get_nowait()
+        d.survey.count_looks((A,), [A, B], 15.0)
+    d.survey.count_looks((B,), [A, B], 15.0)
+    d.survey.count_looks((B,), [A, B], 15.0)
+    d.survey.request_flight_replan((149.16, -35.36), _snapshot(10))
+    _, _, revisit, avoid, again = d.survey.requests.get_nowait()
     assert revisit == () and set(avoid) == {A, B, C} and again == (B,)  # A had its 3 looks
 
 
@@ -130,14 +130,13 @@ def test_a_rover_cut_off_by_stretches_gone_round_looks_at_them_again(tmp_path) -
     to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
     settings = Settings(out_dir=tmp_path / "out", prior_roads=tmp_path / "prior.geojson", survey_alt_m=60.0,
                         copter_url="tcp:127.0.0.1:1", rover_url=None, rover_goal_lonlat=to_ll(400, 300))
-    d = Daemon(settings)
-    d.stages = DefaultStages(settings)
+    d = Daemon(settings, stages=DefaultStages(settings))
     mapped = (to_ll(-100, -100), to_ll(500, -100), to_ll(500, 500), to_ll(-100, 500))
     rover, x1, x2 = to_ll(0, 100), to_ll(0, 40), to_ll(0, 160)  # the rover between the two on its street
     home = to_ll(400, 0)
-    job, _, _, told = d._plan_survey(rover, home, 584.0, mapped, (), (x1, x2), ())
+    job, _, _, told = d.survey.plan(rover, home, 584.0, mapped, (), (x1, x2), ())
     assert not job.items and job.summary["connected"] is False and told is None
-    job, revisit, blocked, told = d._plan_survey(rover, home, 584.0, mapped, (), (x1, x2), (x1, x2))
+    job, revisit, blocked, told = d.survey.plan(rover, home, 584.0, mapped, (), (x1, x2), (x1, x2))
     assert job.items and job.summary["connected"] is True
     assert set(revisit) == {x1, x2} and blocked == () and "looking again at 2 of them" in told
-    assert d._count_looks(revisit, survey_waypoints(job.items), 27.0) == 2  # the flight passes over both
+    assert d.survey.count_looks(revisit, survey_waypoints(job.items), 27.0) == 2  # the flight passes over both

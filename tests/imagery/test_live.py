@@ -5,10 +5,12 @@ from __future__ import annotations
 import asyncio
 import pathlib
 
-from gcs.daemon.imagery import ImageryTasks
+from gcs.daemon.context import Context
+from gcs.daemon.imagery import ImageryPipeline
 from gcs.daemon.types import FrameOutcome
 from gcs.imagery.ingest import FolderWatcher, WatchParams
 from gcs.imagery.pipeline import MosaicPipeline, Placed, Skipped
+from gcs.settings import Settings
 from gcs.store import StateStore
 
 
@@ -63,12 +65,8 @@ async def test_watcher_behind_sheds_covered_frames_and_says_so(sequence, tmp_pat
 
 
 def test_the_daemon_counts_skipped_frames_apart_from_ingested_ones() -> None:
-    class _Tasks(ImageryTasks):
-        def __init__(self) -> None:
-            self.store = StateStore()
-
-    t = _Tasks()
-    t._count_frame(FrameOutcome("a.jpg", "registered"))
-    t._count_frame(FrameOutcome("b.jpg", "skipped_redundant", "footprint 97% covered by placed frames"))
-    p = t.store.snapshot.pipeline
+    t = ImageryPipeline(Context(Settings(), StateStore()), stages=None)
+    t.count_frame(FrameOutcome("a.jpg", "registered"))
+    t.count_frame(FrameOutcome("b.jpg", "skipped_redundant", "footprint 97% covered by placed frames"))
+    p = t.ctx.store.snapshot.pipeline
     assert (p.images_ingested, p.frames_registered, p.skipped_redundant) == (1, 1, 1)

@@ -54,29 +54,31 @@ async def test_a_route_repushed_mid_curve_keeps_the_sitl_rover_on_the_road(tmp_p
                         arm_timeout_s=60.0)
     with start_sitl("rover", speedup=SPEEDUP, extra=["--home", home]) as sim:
         d = Daemon(settings, serve_api=False)
-        d._open_journal()  # the mission journal the uploads go through (as in Daemon.run)
-        link_task = asyncio.create_task(d._vehicle_task("rover", sim.url))
+        d.run_journal.open()  # the mission journal the uploads go through (as in Daemon.run)
+        agent = d.agents["rover"]
+        agent.url = sim.url
+        link_task = asyncio.create_task(agent.run())
         try:
-            await asyncio.wait_for(d._vehicle_ready["rover"].wait(), 30)
-            rover = d._vehicles["rover"]
+            await asyncio.wait_for(agent.ready.wait(), 30)
+            rover = agent.vehicle
             await rover.set_param("WP_SPEED", 2.0)
             await rover.request_telemetry(10.0)
             for _ in range(200):
                 if math.isfinite(rover.state.lat_deg):
                     break
                 await asyncio.sleep(0.05)
-            d._snapshot = scene.snapshot()
+            d.router.snapshot = scene.snapshot()
             samples: list = []
             stop = asyncio.Event()
             tracker = asyncio.create_task(_track(rover, scene, samples, stop))
 
             async def push(goal_xy, planning_s: float = 0.0) -> None:
                 here = (rover.state.lon_deg, rover.state.lat_deg)
-                plan = plan_rover_route(d._snapshot, here, scene.lonlat(goal_xy), settings)
+                plan = plan_rover_route(d.router.snapshot, here, scene.lonlat(goal_xy), settings)
                 assert plan.ok and plan.refused is None, plan
                 items = route_mission_items(plan.waypoints_lonlat, home_lonlat=here, home_alt_msl_m=584.0)
                 await asyncio.sleep(planning_s)  # the time a large map takes to plan on: the rover drives on
-                await d._push_route(items, plan)
+                await d.router.push_route(items, plan)
 
             await push(road[-1])  # along the whole curve
             loop = asyncio.get_running_loop()
