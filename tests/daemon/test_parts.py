@@ -233,9 +233,12 @@ async def test_an_agent_restores_a_mission_replaced_on_its_vehicle_and_says_so(t
     await agent.verify_mission(vehicle, "connected")
     assert vehicle.mission == list(ours) and ("current", 2) in vehicle.calls
     assert restored == ["connected"] and ctx.fault_counts["missions_restored"] == 1
-    await agent.verify_mission(vehicle, "after a reboot")  # held now: verified, nothing uploaded
+    await agent.verify_mission(vehicle, "link regained")  # held now: verified, nothing uploaded
     assert ctx.fault_counts["missions_verified"] == 1 and restored == ["connected"]
     assert [c[0] for c in vehicle.calls].count("upload") == 1
+    vehicle.mission = list(_items(1))  # lost in a reboot: restored, but the reboot hook tells the rest
+    await agent.verify_mission(vehicle, "after a reboot")
+    assert vehicle.mission == list(ours) and ctx.fault_counts["missions_restored"] == 2 and restored == ["connected"]
 
 
 async def test_an_agent_adopts_the_upload_a_crash_cut_short_of_its_journal(tmp_path) -> None:
