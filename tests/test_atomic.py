@@ -107,6 +107,7 @@ def test_full_folder_is_a_clear_error_and_keeps_the_old_file(tmp_path):
         assert (full / "frames.json").read_text() == "{}"
 
 
+@pytest.mark.slow
 def test_a_polling_reader_never_sees_a_truncated_png(tmp_path):
     p = tmp_path / "roads_overlay.png"
     rng = np.random.default_rng(1)

@@ -245,6 +245,7 @@ def test_a_malformed_prior_road_file_fails_the_survey_with_its_name(run):
     assert any(n.startswith("survey failed: ") and str(run.prior) in n for n in st["notes"])
 
 
+@pytest.mark.slow
 def test_bad_mavlink_frames_are_counted_and_the_link_kept(run):
     st = run.wait(lambda s: s["vehicles"].get("rover", {}).get("link", {}).get("connected")
                   and any("rover link" in n and "bad CRC" in n and "unknown message ids" in n for n in s["notes"]),

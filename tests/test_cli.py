@@ -39,6 +39,7 @@ def test_southern_latitudes_can_be_typed_as_separate_words(tmp_path, capsys) -> 
     assert (tmp_path / "survey.waypoints").is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv", [["plan", "--roads", "nope.geojson", "--start", "1,2", "--goal", "1,2",
                                    "--out", "x"]])
 def test_errors_end_in_one_line_that_names_the_file(argv, tmp_path) -> None:

@@ -29,6 +29,7 @@ import ast
 import pathlib
 from collections import deque
 from dataclasses import dataclass
+import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 ROOTS = ("gcs", "autopilot_bridge", "sitl")
@@ -293,6 +294,7 @@ def test_the_rings_are_read_from_raw_imports(tmp_path):
         "sitl imports autopilot_bridge.codec (sitl/__init__.py:1)"]
 
 
+@pytest.mark.slow
 def test_graph_sees_the_product():
     modules, edges, _ = _graph()
     for root in ROOTS:

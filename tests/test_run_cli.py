@@ -38,6 +38,7 @@ def _read_lines(stream, lines: list[str]) -> None:
         lines.append(raw.rstrip())
 
 
+@pytest.mark.slow
 def test_gcs_run_flies_serves_status_and_stops_on_sigint(tmp_path) -> None:
     world, meta = _world(tmp_path)
     images = tmp_path / "images"

@@ -217,6 +217,7 @@ def _section(dom: str, attr: str) -> str:
     return re.search(attr + r".*?(?=data-vehicle=|</section>)", dom, re.DOTALL).group(0)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
                     reason=f"{CHROMIUM} is absent: install Debian's chromium (apt-get install chromium)")
 @pytest.mark.timeout(60)

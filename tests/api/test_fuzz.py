@@ -112,6 +112,7 @@ def _fuzz(schema, check_case) -> int:
     return calls
 
 
+@pytest.mark.slow
 def test_fuzz_with_the_token(fuzz_api, api_schema):
     def check(case):
         case.call_and_validate(base_url=fuzz_api.url, headers={"Authorization": f"Bearer {TOKEN}"}, checks=CHECKS)

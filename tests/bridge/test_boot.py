@@ -33,6 +33,7 @@ def test_no_space_is_a_wait_only_while_the_vehicle_may_be_starting():
     assert not is_booting("copter", 3, 4) and not is_booting("rover", 3, 15)
 
 
+@pytest.mark.slow
 async def test_an_upload_during_the_start_up_is_answered_no_space_and_sent_again(tmp_path):
     items = make_items(12)
     with start_sitl("copter", speedup=1, log_dir=tmp_path) as sim:
@@ -63,6 +64,7 @@ async def test_a_mission_larger_than_the_vehicle_holds_fails_at_once(tmp_path):
     assert took < v.transfer_params.boot_wait_s / 4          # not waited out as a start-up
 
 
+@pytest.mark.slow
 async def test_a_mode_set_during_the_start_up_waits_for_its_end(tmp_path):
     with start_sitl("rover", speedup=1, log_dir=tmp_path) as sim:
         async with await connect(sim.url) as link:

@@ -27,6 +27,7 @@ def copter():
         yield sim
 
 
+@pytest.mark.slow
 def test_cli_upload_download_vehicle_clear(copter, tmp_path):
     items = make_items(80)
     src = tmp_path / "m.waypoints"
@@ -66,6 +67,7 @@ def test_cli_rejected_upload_is_one_line(copter, tmp_path):
     assert r.stderr.strip().splitlines()[-1] == "upload rejected: MAV_MISSION_UNSUPPORTED at item 3"
 
 
+@pytest.mark.slow
 def test_cli_no_space_and_unknown_sysid(copter, tmp_path):
     big = tmp_path / "big.waypoints"
     save_mission(big, make_items(701))                  # ArduPilot SITL copter holds 700
@@ -76,6 +78,7 @@ def test_cli_no_space_and_unknown_sysid(copter, tmp_path):
     assert r.returncode == 1 and "sysid 9" in r.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_cli_errors_without_vehicle(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

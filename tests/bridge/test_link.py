@@ -46,6 +46,7 @@ def test_source_stats_counts_gaps_not_reorders():
     assert s.loss_pct == pytest.approx(100 * 5 / 12)
 
 
+@pytest.mark.slow
 async def test_tcp_discovery_heartbeat_state_and_commands():
     peer = PeerVehicle(sysid=3, mav_type=2, custom_mode=0)
     port = await peer.serve_tcp()
@@ -121,6 +122,7 @@ async def test_tcp_connect_refused_is_a_link_error():
         await connect(f"tcp:127.0.0.1:{port}", connect_timeout_s=0.3)
 
 
+@pytest.mark.slow
 async def test_udpout_mission_roundtrip_with_faults_and_two_vehicles_udpin():
     a, b = PeerVehicle(sysid=1, mav_type=2), PeerVehicle(sysid=2, mav_type=10)
     pa = await a.serve_udp()

@@ -41,6 +41,7 @@ async def _until(pred, timeout: float, what: str) -> None:
         await asyncio.sleep(0.1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 async def test_copter_guided_takeoff_auto_survey_with_camera_rtl_and_landing(backend, tmp_path):
     items = [_home(),
@@ -81,6 +82,7 @@ async def test_copter_guided_takeoff_auto_survey_with_camera_rtl_and_landing(bac
     assert first.alt_msl == pytest.approx(CMAC[2] + first.alt_rel, abs=1.5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 async def test_rover_auto_route_repushed_while_driving(backend, tmp_path):
     first = [_home(), _wp(1, 0.0, 0.0, 0.0), _wp(2, 40.0, 0.0, 0.0), _wp(3, 80.0, 0.0, 0.0)]

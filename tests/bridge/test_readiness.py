@@ -20,6 +20,7 @@ from tests.sitl.ardupilot import BACKENDS, start_vehicle
 CMAC = (-35.363261, 149.165230, 584.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 async def test_arm_when_ready_gets_through_the_boot(backend, tmp_path):
     with start_vehicle(backend, "copter", tmp_path, speedup=10) as veh:
@@ -41,6 +42,7 @@ async def test_arm_when_ready_gets_through_the_boot(backend, tmp_path):
     assert state.home_alt_msl_m == pytest.approx(CMAC[2], abs=1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 async def test_permanent_refusal_names_the_vehicles_text_within_the_timeout(backend, tmp_path):
     with start_vehicle(backend, "copter", tmp_path, speedup=10, params=["ANGLE_MAX 500"]) as veh:
@@ -59,6 +61,7 @@ async def test_permanent_refusal_names_the_vehicles_text_within_the_timeout(back
     assert err.ready            # the estimator was ready: this check fails for good
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 async def test_mode_change_refused_while_armed_is_retried_until_the_ekf_has_a_position(
         backend, tmp_path):
@@ -82,6 +85,7 @@ async def test_mode_change_refused_while_armed_is_retried_until_the_ekf_has_a_po
     assert waited and "requires position" in waited[0]
 
 
+@pytest.mark.slow
 async def test_no_position_before_the_gps_fix_then_the_gps_one(tmp_path):
     """GLOBAL_POSITION_INT says 0, 0 until the fix: the state keeps NaN, readiness says why."""
     with start_vehicle("sitl", "rover", tmp_path, speedup=10, sitl_args=["--gps-warmup", "30"]) as veh:

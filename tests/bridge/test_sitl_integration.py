@@ -32,6 +32,7 @@ def _same(sent, got) -> bool:
     return len(sent) == len(got) and all(items_equal(a, b) for a, b in zip(sent, got))
 
 
+@pytest.mark.slow
 async def test_copter_and_rover_at_once_over_tcp():
     with start_sitl("copter", speedup=1, extra=["--gps-warmup", "0"]) as cop, \
             start_sitl("rover", speedup=1, extra=["--sysid", "2", "--gps-warmup", "0"]) as rov:
@@ -57,6 +58,7 @@ async def test_copter_and_rover_at_once_over_tcp():
             assert len(await c.download_mission()) == 120              # the other is untouched
 
 
+@pytest.mark.slow
 async def test_lossy_500_items_copter_and_rover_at_speedup_10():
     """30 % loss both ways on the copter, 10 % on the rover, vehicle timers 10x faster."""
     with start_sitl("copter", speedup=10, extra=["--loss", "0.3", "--seed", "3"]) as cop, \
@@ -71,6 +73,7 @@ async def test_lossy_500_items_copter_and_rover_at_speedup_10():
             assert _same(mc, await c.download_mission())
 
 
+@pytest.mark.slow
 async def test_udp_link_to_rover_with_local_faults():
     port = _free_udp_port()
     with start_sitl("rover", speedup=10, extra=["--out", f"udpout:127.0.0.1:{port}"]) as rov:
@@ -108,6 +111,7 @@ async def test_fence_and_rally_and_rejections():
                 ("UNSUPPORTED", "upload", 4)
 
 
+@pytest.mark.slow
 async def test_telemetry_snapshot_and_message_interval():
     with start_sitl("copter", speedup=10) as cop:
         async with await connect(cop.url) as link:
@@ -147,6 +151,7 @@ async def test_items_ardupilot_stores_lossily_still_verify():
                     assert abs(a.x - b.x) < 2e-7 and abs(a.y - b.y) < 2e-7
 
 
+@pytest.mark.slow
 async def test_rover_guided_goto_moves_it():
     with start_sitl("rover", speedup=10, extra=["--gps-warmup", "0"]) as rov:
         async with await connect(rov.url) as link:
@@ -166,6 +171,7 @@ async def test_rover_guided_goto_moves_it():
             assert abs(v.state.lon_deg - goal[1]) < 3e-5
 
 
+@pytest.mark.slow
 async def test_rover_auto_mission_reports_progress_stream():
     with start_sitl("rover", speedup=10, extra=["--gps-warmup", "0"]) as rov:
         async with await connect(rov.url) as link:
@@ -194,6 +200,7 @@ async def test_rover_auto_mission_reports_progress_stream():
             assert all(s.types != frozenset({"MISSION_ITEM_REACHED"}) for s in link._subs)
 
 
+@pytest.mark.slow
 async def test_telemetry_is_asked_for_again_after_a_reboot():
     """A reboot makes ArduPilot forget the rates a GCS asked for (SET_MESSAGE_INTERVAL; the
     copter's SRn_* are 0) and, in SITL, drops the TCP connection: the bridge reconnects, sees

@@ -14,6 +14,7 @@ from gcs.settings import Settings
 from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _prior_roads
 from tests.daemon.test_daemon_sitl import _road_snapshot_over_prior
 from tests.helpers.sitl_proc import start_sitl
+import pytest
 
 SPEEDUP = 10.0
 
@@ -24,6 +25,7 @@ def _settings(tmp_path, cop, rov, goal, **kw) -> Settings:
                     telemetry_interval_s=0.2, replan_min_interval_s=0.0, survey_alt_m=40.0, **kw)
 
 
+@pytest.mark.slow
 async def test_daemon_waits_through_the_boot_of_both_vehicles(tmp_path):
     frame = LocalFrame.around(*ORIGIN_LONLAT)
     to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
@@ -60,6 +62,7 @@ async def test_daemon_waits_through_the_boot_of_both_vehicles(tmp_path):
             await asyncio.wait_for(task, 15)
 
 
+@pytest.mark.slow
 async def test_daemon_reports_a_refusal_that_does_not_clear_with_the_vehicles_text(tmp_path):
     frame = LocalFrame.around(*ORIGIN_LONLAT)
     to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
@@ -99,6 +102,7 @@ def test_gcs_run_passes_arm_timeout_and_refuses_a_bad_one():
         Settings(arm_timeout_s=0)
 
 
+@pytest.mark.slow
 async def test_daemon_starts_again_a_copter_that_disarmed_before_taking_off(tmp_path):
     """MAV_CMD_MISSION_START lost for 3 s: ArduPilot's DISARM_DELAY (10 simulated s) disarms the
     copter waiting in AUTO; the daemon arms it again (through lost ARMs too, which it reports as
@@ -160,6 +164,7 @@ async def test_daemon_starts_again_a_copter_that_disarmed_before_taking_off(tmp_
             await asyncio.wait_for(task, 15)
 
 
+@pytest.mark.slow
 async def test_daemon_waits_out_an_upload_refused_during_the_copters_start_up(tmp_path):
     """ArduPilot answers a MISSION_COUNT before ``AP_Mission::init()`` with NO_SPACE and "Only 0
     items are supported" (issue 26, both mission-flow uploads on real SITL): the survey upload
@@ -185,6 +190,7 @@ async def test_daemon_waits_out_an_upload_refused_during_the_copters_start_up(tm
     assert not any("mission transfer failed" in n for n in state.notes)
 
 
+@pytest.mark.slow
 async def test_daemon_tells_a_copter_reboot_although_the_copter_streams_nothing_by_itself(tmp_path):
     """A reboot makes ArduPilot forget the requested rates (the copter's SRn_* are 0: after it,
     no SYSTEM_TIME comes unless asked for). The bridge asks again once it sees the start-up, and

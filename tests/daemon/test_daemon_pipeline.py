@@ -137,6 +137,7 @@ def test_survey_stage_plans_an_exportable_mission(tmp_path):
     assert job.survey["alt_m"] == 60.0 and len(job.survey["polygon_lonlat"]) >= 3
 
 
+@pytest.mark.slow
 async def test_daemon_ingests_images_and_serves_status_and_outputs(tmp_path):
     from tests.imagery import synth
 

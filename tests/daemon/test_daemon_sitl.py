@@ -13,6 +13,7 @@ from gcs.geo.georef import GeoReference
 from gcs.settings import Settings
 from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _prior_roads
 from tests.helpers.sitl_proc import start_sitl
+import pytest
 
 SPEEDUP = 5.0
 
@@ -40,6 +41,7 @@ def _road_snapshot_over_prior(frame: LocalFrame) -> RoadSnapshot:
     return RoadSnapshot(road, g, frames=5)
 
 
+@pytest.mark.slow
 async def test_daemon_flies_survey_and_drives_route_on_sitl(tmp_path):
     frame = LocalFrame.around(*ORIGIN_LONLAT)
     to_ll = _prior_roads(tmp_path / "prior.geojson", frame)

@@ -19,10 +19,12 @@ from gcs.geo.crs import LocalFrame
 from gcs.settings import Settings
 from tests.bridge.ap_peer import PeerVehicle
 from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _grid_snapshot, _lonlat, _prior_roads
+import pytest
 
 COPTER_AUTO, ROVER_AUTO = 3, 10
 
 
+@pytest.mark.slow
 async def test_daemon_uploads_and_starts_survey_and_route(tmp_path):
     copter = PeerVehicle(sysid=1, mav_type=2)
     rover = PeerVehicle(sysid=2, mav_type=10)

@@ -45,6 +45,7 @@ async def _daemon_outputs(settings: Settings, images: pathlib.Path) -> dict:
     return files
 
 
+@pytest.mark.slow
 def test_daemon_and_gcs_mosaic_make_the_same_road_map(world_survey, tmp_path) -> None:
     world, images = world_survey
     meta = json.loads((world / "world.json").read_text())

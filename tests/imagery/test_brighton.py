@@ -8,8 +8,10 @@ from gcs.imagery.features import FeatureParams
 from gcs.imagery.ingest import image_files, run_batch
 from gcs.imagery.mosaic import MosaicParams
 from gcs.imagery.pipeline import MosaicPipeline, PipelineParams
+import pytest
 
 
+@pytest.mark.slow
 def test_all_18_brighton_frames_are_placed_and_georeferenced(brighton_dir) -> None:
     params = PipelineParams(mosaic=MosaicParams(features=FeatureParams(n_features=3000)), max_side_px=800)
     pipe = MosaicPipeline(params)

@@ -55,6 +55,7 @@ def run_dir(sequence, tmp_path_factory) -> tuple[pathlib.Path, dict[str, str], i
     return out, expected, code
 
 
+@pytest.mark.slow
 def test_cli_writes_every_output_and_keeps_bad_files_aside(run_dir, capsys) -> None:
     out, expected, code = run_dir
     assert code == 0

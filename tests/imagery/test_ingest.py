@@ -16,6 +16,7 @@ from gcs.imagery.ingest import (
 )
 from gcs.imagery.pipeline import CameraFeedback, MosaicPipeline, Placed, Rejected
 from tests.imagery import synth
+import pytest
 
 
 def _append(path: pathlib.Path, data: bytes) -> None:
@@ -23,6 +24,7 @@ def _append(path: pathlib.Path, data: bytes) -> None:
         fh.write(data)
 
 
+@pytest.mark.slow
 async def test_watcher_picks_up_files_written_while_it_runs(sequence, tmp_path: pathlib.Path) -> None:
     folder = tmp_path / "live"
     folder.mkdir()

@@ -12,8 +12,10 @@ from gcs.imagery.ingest import FolderWatcher, WatchParams
 from gcs.imagery.pipeline import MosaicPipeline, Placed, Skipped
 from gcs.settings import Settings
 from gcs.store import StateStore
+import pytest
 
 
+@pytest.mark.slow
 def test_a_covered_frame_is_skipped_only_when_the_caller_may_skip(sequence) -> None:
     pipe = MosaicPipeline()
     for s in sequence[:8]:
@@ -28,6 +30,7 @@ def test_a_covered_frame_is_skipped_only_when_the_caller_may_skip(sequence) -> N
     assert pipe.skipped_redundant == 1 and [k.file for k in pipe.skipped] == ["IMG_00101.jpg"]
 
 
+@pytest.mark.slow
 async def test_watcher_behind_sheds_covered_frames_and_says_so(sequence, tmp_path: pathlib.Path) -> None:
     folder = tmp_path / "live"
     folder.mkdir()

@@ -32,6 +32,7 @@ def clean(sequence) -> MosaicPipeline:
     return _run(sequence, window_px=(1200, 900))
 
 
+@pytest.mark.slow
 def test_every_frame_registers_with_drift_below_3px(clean, sequence, ortho) -> None:
     assert [p.result.status for p in clean.placed] == ["registered"] * len(sequence)
     assert all(p.result.adjusted and p.result.links >= 1 for p in clean.placed)
@@ -102,6 +103,7 @@ def test_blurred_frame_is_registered_exactly_or_flagged(sequence, ortho) -> None
     assert all(p.result.status == "registered" for p in pipe.placed[5:]) and np.delete(err, 4).max() < 3.0
 
 
+@pytest.mark.slow
 def test_wrong_geotag_is_never_silently_skewed(sequence, ortho) -> None:
     shots = sequence[:10]
     datas = [None] * len(shots)

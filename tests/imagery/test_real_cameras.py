@@ -39,6 +39,7 @@ def caliterra() -> MosaicPipeline:
     return _run(image_files(shared_path("aerial_caliterra", "images")))
 
 
+@pytest.mark.slow
 def test_caliterra_canon_frames_all_register_by_features(caliterra) -> None:
     pipe = caliterra
     assert not pipe.rejected and len(pipe.placed) == 75
@@ -118,6 +119,7 @@ def brighton_bare(brighton_dir) -> tuple[MosaicPipeline, list]:
     return _run(files, datas), [parse_geotag(f.read_bytes()) for f in files]
 
 
+@pytest.mark.slow
 def test_dji_frames_without_xmp_register_and_their_height_is_found(brighton_bare) -> None:
     pipe, tags_xmp = brighton_bare
     assert not pipe.rejected and all(p.tag.alt_rel_m is None and p.tag.camera_attitude_deg is None for p in pipe.placed)
@@ -158,6 +160,7 @@ def sitl_bare(sitl_seq) -> tuple[pathlib.Path, dict, MosaicPipeline]:
     return seq, meta, _run(files, [synth.strip_xmp(f.read_bytes()) for f in files])
 
 
+@pytest.mark.slow
 def test_sitl_flight_without_attitude_or_height_matches_the_truth(sitl_bare) -> None:
     seq, meta, pipe = sitl_bare
     assert not pipe.rejected and all(p.tag.camera_attitude_deg is None for p in pipe.placed)
@@ -183,6 +186,7 @@ def test_sitl_flight_without_attitude_or_height_matches_the_truth(sitl_bare) -> 
     assert np.sqrt(np.mean((tilt - true_rp) ** 2)) < 0.7
 
 
+@pytest.mark.slow
 def test_a_camera_gps_two_seconds_behind_its_exposures_is_found_and_the_georeference_keeps(sitl_seq) -> None:
     """The same sitl flight, XMP stripped, its EXIF fixes moved to where the camera was 2 s earlier (10 m back
     along track at 5 m/s, the sign flipping from line to line), 2 m GPS noise kept."""

@@ -38,6 +38,7 @@ def flown(tmp_path_factory) -> tuple[pathlib.Path, dict, MosaicPipeline]:
     return seq, meta, pipe
 
 
+@pytest.mark.slow
 def test_sitl_sequence_registers_with_subpixel_drift(flown) -> None:
     seq, meta, pipe = flown
     assert len(pipe.placed) >= 30 and not pipe.rejected

@@ -87,6 +87,7 @@ while i < 50000 and (i % 100 or os.getppid() == parent):  # bounded, and ends wi
 """
 
 
+@pytest.mark.slow
 def test_kill9_in_the_middle_of_writes_leaves_a_sound_journal_with_every_committed_frame(tmp_path) -> None:
     path = tmp_path / "state.sqlite"
     for attempt in range(3):  # kill at three different moments of the write loop
@@ -112,6 +113,7 @@ def test_kill9_in_the_middle_of_writes_leaves_a_sound_journal_with_every_committ
         path.rename(tmp_path / f"done{attempt}.sqlite")
 
 
+@pytest.mark.slow
 def test_gcs_run_on_a_read_only_out_folder_fails_clearly_and_keeps_the_journal(tmp_path) -> None:
     src = tmp_path / "state.sqlite"
     j = Journal.open(src)

@@ -92,6 +92,7 @@ def run_with_kills(tmp, points=KILL_POINTS, timeout_s: float = 150.0) -> dict:
             "recoveries": recoveries, "wall_s": time.monotonic() - t0, "log": log}
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_kill9_at_six_points_loses_nothing_and_matches_an_uninterrupted_run(tmp_path) -> None:
     res = run_with_kills(tmp_path)

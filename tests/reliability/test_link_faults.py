@@ -35,6 +35,7 @@ from tests.reliability.link_scenarios import (
 )
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_relay_cuts_and_restores_a_sitl_link() -> None:
     """The relay itself: a black hole keeps the connection and passes nothing until it ends; a drop
@@ -74,26 +75,31 @@ def test_relay_cuts_and_restores_a_sitl_link() -> None:
         assert relay.stats.discarded > 0 and relay.stats.accepted == 3, relay.stats
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_loss_dup_reorder_on_both_links_whole_mission_at_speedup_10(tmp_path) -> None:
     check_loss(run_loss(tmp_path, speedup=10))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(330)
 def test_loss_dup_reorder_on_both_links_whole_mission_at_speedup_1(tmp_path) -> None:
     check_loss(run_loss(tmp_path, speedup=1))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_copter_link_cut_for_20_s_mid_survey_reconnects_and_resynchronises(tmp_path) -> None:
     check_cut(run_cut(tmp_path))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_rover_rebooted_while_driving_is_detected_and_driven_on_to_the_goal(tmp_path) -> None:
     check_reboot(run_reboot(tmp_path))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_second_gcs_stalling_then_uploading_its_own_mission_to_the_rover(tmp_path) -> None:
     check_second_gcs(run_second_gcs(tmp_path))

@@ -36,6 +36,7 @@ async def _upload(url: str, items) -> None:
         await link.aclose()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_restart_takes_the_upload_cut_short_by_a_crash_as_uploaded(tmp_path) -> None:
     world, meta = make_world(tmp_path)

@@ -110,6 +110,7 @@ def _coverage(pm: PassabilityMap, poly: shapely.Polygon) -> np.ndarray:
     return shapely.contains_xy(poly, c[..., 0], c[..., 1]).mean(1)
 
 
+@pytest.mark.slow
 def test_every_blockage_is_blocked_and_never_passable(surveyed) -> None:
     world, mapper = surveyed
     pm = mapper.passability
@@ -153,6 +154,7 @@ def _shadowed_world(world: World, dst: pathlib.Path, strength: float = 0.45) -> 
     return World(dst)
 
 
+@pytest.mark.slow
 def test_blockage_in_tree_shadow_is_not_passable(world, tmp_path) -> None:
     from sitl.camera import render_sequence
 
@@ -170,6 +172,7 @@ def test_blockage_in_tree_shadow_is_not_passable(world, tmp_path) -> None:
     assert _drivable_inside(dark, mapper, poly) == 0, f"shadowed fallen trees drivable: {pm.state_codes()[cov > 0]}"
 
 
+@pytest.mark.slow
 def test_blockage_seen_only_from_the_frame_edge_is_not_passable(world, tmp_path) -> None:
     from sitl.camera import render_sequence
 
@@ -184,6 +187,7 @@ def test_blockage_seen_only_from_the_frame_edge_is_not_passable(world, tmp_path)
         assert _drivable_inside(world, mapper, poly) == 0, f"{name}: edge-seen debris drivable"
 
 
+@pytest.mark.slow
 def test_route_on_the_map_never_enters_a_blockage(surveyed) -> None:
     from gcs.routing.frontier import RouteParams, plan_route
 

@@ -38,6 +38,7 @@ def test_split_is_disjoint_and_fixed() -> None:
     assert hold[:3] == ["001", "007", "013"]
 
 
+@pytest.mark.slow
 def test_default_detector_beats_thesis_on_held_out_eth(eth_holdout) -> None:
     default = _mean(eth_holdout, "default")
     thesis = _mean(eth_holdout, "thesis")
@@ -45,6 +46,7 @@ def test_default_detector_beats_thesis_on_held_out_eth(eth_holdout) -> None:
     assert default.iou >= 2.5 * thesis.iou
 
 
+@pytest.mark.slow
 def test_deepglobe_pairs() -> None:
     # thin rural roads at 0.5 m/px, unlike anything trained on: the default model finds no road at
     # the seed there (a status, not an exception); the k-means path finds some (measured 0.064)

@@ -10,8 +10,10 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2] / "tools"))
 
 import train_passability as tp  # noqa: E402
+import pytest
 
 
+@pytest.mark.slow
 def test_a_world_gives_the_same_views_whether_its_flight_is_rendered_or_reused(tmp_path: pathlib.Path) -> None:
     kw = {"size_m": (240.0, 180.0), "blockages": 3, "block_min_m": 1.0}
     x1, y1 = tp.collect_world(9901, tmp_path, rng=np.random.default_rng(9901), **kw)  # renders world and flight
@@ -21,6 +23,7 @@ def test_a_world_gives_the_same_views_whether_its_flight_is_rendered_or_reused(t
     assert np.array_equal(y1, y2) and np.allclose(x1, x2, rtol=0, atol=1e-4)  # up to float rounding (threads)
 
 
+@pytest.mark.slow
 def test_views_are_cached_per_world_and_feature_set(tmp_path: pathlib.Path) -> None:
     x1, y1 = tp._cached_world(9902, tmp_path, 3, 1.0)
     cache = list(tmp_path.glob("views_9902_500x400_b3_m1.npz"))

@@ -42,6 +42,7 @@ def test_fused_global_map_iou(survey) -> None:
     assert s.iou >= 0.85, s
 
 
+@pytest.mark.slow
 def test_kmeans_mode_is_deterministic_on_the_survey(survey) -> None:
     params = RoadMapParams(detect=DetectParams(mode="kmeans"))
     a, _ = fuse_survey(survey, RoadMapper(params, rng=5))
@@ -49,6 +50,7 @@ def test_kmeans_mode_is_deterministic_on_the_survey(survey) -> None:
     assert np.array_equal(a, b) and a.any()
 
 
+@pytest.mark.slow
 def test_gcs_mosaic_road_map_against_world_truth(survey, tmp_path) -> None:
     """End to end: ``gcs mosaic`` (engineer D's registration and georeference) + this road map."""
     import json

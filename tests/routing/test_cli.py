@@ -96,6 +96,7 @@ def test_bad_input_one_line_error(files, capsys, argv, words):
     assert all(w in err for w in words), err
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_push_to_sitl_rover(files, capsys):
     d, _, _ = files

@@ -70,6 +70,7 @@ def town():
     return m, s, g
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 async def test_route_pushed_to_sitl_rover_is_driven_to_the_goal(town):
     m, s, g = town
@@ -102,6 +103,7 @@ async def test_route_pushed_to_sitl_rover_is_driven_to_the_goal(town):
     assert worst <= 6.0, worst
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(150)
 async def test_partial_map_route_updated_while_driving_reaches_goal(town):
     m, s, g = town
@@ -163,6 +165,7 @@ def _dist(v, georef, target_px) -> float:
     return float(np.hypot(x - target_px[0], y - target_px[1]))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 async def test_guided_goto_option(town):
     m, s, g = town

@@ -45,6 +45,7 @@ def _heading_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.atan2(b[0] - a[0], -(b[1] - a[1]))) % 360
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(150)
 async def test_a_route_repushed_mid_curve_keeps_the_sitl_rover_on_the_road(tmp_path):
     scene, road = _scene()

@@ -18,6 +18,7 @@ import time
 import httpx
 
 from tests.helpers.sitl_proc import start_sitl
+import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 KEY_HEX = "5a" * 32
@@ -70,6 +71,7 @@ def _wait_connected(url: str, timeout: float = 30.0) -> dict:
     raise AssertionError(f"vehicles not connected: {status.get('vehicles')} {status.get('notes', [])[-5:]}")
 
 
+@pytest.mark.slow
 def test_gcs_run_signs_both_links_and_guards_the_api(tmp_path):
     key = tmp_path / "signing.key"
     key.write_text(KEY_HEX + "\n")
@@ -104,6 +106,7 @@ def test_gcs_run_signs_both_links_and_guards_the_api(tmp_path):
             assert _stop(proc) == 0
 
 
+@pytest.mark.slow
 def test_gcs_run_with_a_wrong_key_connects_nothing_and_says_why(tmp_path):
     good = tmp_path / "good.key"
     good.write_text(KEY_HEX)

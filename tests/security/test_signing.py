@@ -132,6 +132,7 @@ def test_sitl_refuses_a_world_readable_key_file(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the vehicle side
+@pytest.mark.slow
 def test_signed_sitl_ignores_unsigned_commands_on_serial1(key_file):
     with start_sitl("copter", extra=["--signing-key-file", str(key_file)]) as sim:
         plain = _client(sim.port + 2)
@@ -152,6 +153,7 @@ def test_signed_sitl_ignores_unsigned_commands_on_serial1(key_file):
         assert KEY.hex() not in sim.log()
 
 
+@pytest.mark.slow
 def test_a_replayed_signed_frame_is_rejected(key_file):
     with start_sitl("copter", extra=["--signing-key-file", str(key_file)]) as sim:
         conn = _client(sim.port + 2, key=KEY)
@@ -167,6 +169,7 @@ def test_a_replayed_signed_frame_is_rejected(key_file):
         conn.close()
 
 
+@pytest.mark.slow
 def test_setup_signing_enables_then_disables_signing():
     with start_sitl("copter") as sim:
         radio = _client(sim.port + 2)
@@ -186,6 +189,7 @@ def test_setup_signing_enables_then_disables_signing():
             c.close()
 
 
+@pytest.mark.slow
 def test_signing_timestamp_survives_a_reboot(key_file):
     with start_sitl("copter", speedup=10, extra=["--signing-key-file", str(key_file)]) as sim:
         conn = _client(sim.port + 2, key=KEY)
@@ -205,6 +209,7 @@ def test_signing_timestamp_survives_a_reboot(key_file):
 
 
 # ----------------------------------------------------------------------------- the bridge side
+@pytest.mark.slow
 async def test_bridge_signs_everything_for_a_signed_sitl(key_file):
     with start_sitl("copter", extra=["--signing-key-file", str(key_file), "--gps-warmup", "0"]) as sim:
         async with await connect(sim.url_serial1, signing_key=KEY) as link:

@@ -12,6 +12,7 @@ from tests.sitl.mavclient import (CMAC, collect, command, connect, distance_m, i
                                   offset, request_streams, set_mode, upload, wait, wait_fix)
 
 
+@pytest.mark.slow
 def test_copter_change_speed_loiter_time_and_land_from_mission_start():
     with start_sitl("copter", speedup=10) as sim:
         conn = connect(sim.url)
@@ -47,6 +48,7 @@ def test_copter_change_speed_loiter_time_and_land_from_mission_start():
     assert distance_m(pos.lat * 1e-7, pos.lon * 1e-7, *b) < 2.0 and abs(pos.relative_alt) < 300
 
 
+@pytest.mark.slow
 def test_guided_mission_item_current2_and_duplicate_injection():
     with start_sitl("rover", speedup=10, extra=["--dup", "0.5", "--seed", "1"]) as sim:
         conn = connect(sim.url)
@@ -67,6 +69,7 @@ def test_guided_mission_item_current2_and_duplicate_injection():
         assert wait(conn, "MISSION_ACK").type == mavlink.MAV_MISSION_ERROR
 
 
+@pytest.mark.slow
 def test_camera_feedback_renders_images_with_the_world(tmp_path):
     pytest.importorskip("sitl.camera.camera", reason="engineer C's sitl.camera not present")
     import subprocess

@@ -81,6 +81,7 @@ async def _fly(url: str) -> dict:
     return out
 
 
+@pytest.mark.slow
 async def test_mavsdk_mission_raw_action_telemetry_and_camera_feedback(tmp_path):
     parm = tmp_path / "sitl.parm"
     parm.write_text("CAM1_TYPE 1\nSERVO9_FUNCTION 10\n" + STREAMS_PARM)

@@ -59,6 +59,7 @@ def test_invalid_sequence_is_not_fatal_and_requests_are_mission_request(copter):
     assert [i.z for i in download(conn)[1:]] == pytest.approx([21.0, 22.0, 23.0])
 
 
+@pytest.mark.slow
 def test_request_resent_after_1s_and_upload_cancelled_after_8s_keeping_truncation(copter):
     conn = connect(copter.url)
     items = _mission(conn, 4)
@@ -176,6 +177,7 @@ def test_fence_and_rally_transfers_and_unknown_type(copter):
     assert _ack(conn).type == mavlink.MAV_MISSION_UNSUPPORTED
 
 
+@pytest.mark.slow
 def test_clear_refused_while_running_armed_and_upload_allowed_in_auto():
     with start_sitl("rover", speedup=SPEEDUP) as sim:
         conn = connect(sim.url)
@@ -202,6 +204,7 @@ def test_clear_refused_while_running_armed_and_upload_allowed_in_auto():
     assert distance_m(pos.lat * 1e-7, pos.lon * 1e-7, lat, lon) < 6.0  # drove to the NEW item 2
 
 
+@pytest.mark.slow
 def test_an_upload_in_the_start_up_gets_no_space_then_goes_through():
     """``MissionItemProtocol::handle_mission_count``: count > ``max_items()`` -> NO_SPACE and
     "Only N items are supported". Until ``AP_Mission::init()`` (part-way through

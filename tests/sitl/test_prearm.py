@@ -209,6 +209,7 @@ def _mode_until_accepted(conn, mode: int, timeout: float) -> tuple[list, list[st
     raise AssertionError(f"mode {mode} not accepted in {timeout} s; texts {texts[-4:]}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_copter_commanded_at_once_refuses_with_ardupilot_texts_then_arms(backend, tmp_path):
     """GUIDED at once (in the start-up), then arm until accepted: the start-up ends in
@@ -241,6 +242,7 @@ def test_copter_commanded_at_once_refuses_with_ardupilot_texts_then_arms(backend
     assert refused and using and refused[-1] < using[0]         # refused until EKF3 uses GPS
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_rover_in_guided_refuses_until_the_ekf_has_a_position(backend, tmp_path):
     """After the start-up (a mode set during it would be replaced by INITIAL_MODE) GUIDED is
@@ -275,6 +277,7 @@ def _texts_at_boot_time(conn, until_s: float, timeout: float) -> list[tuple[floa
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_bad_parameter_refuses_for_good_and_is_reported_every_30_s(backend, tmp_path):
     """``AP_Arming::update`` shows the failing checks as "PreArm: ..." once more than 30 s of
@@ -291,6 +294,7 @@ def test_bad_parameter_refuses_for_good_and_is_reported_every_30_s(backend, tmp_
     assert ack.result == FAILED and "Arm: Check ANGLE_MAX" in before  # sent before its COMMAND_ACK
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_reboot_goes_through_the_start_up_again(backend, tmp_path):
     """A reboot re-executes SITL: the TCP link drops, the new process boots when a client
@@ -333,6 +337,7 @@ def _sim_time_of(url: str, text: str, timeout: float) -> float:
     raise AssertionError(f"no {text!r} in {timeout} s")
 
 
+@pytest.mark.slow
 def test_boot_runs_in_simulated_time_at_speedup_1_and_10(tmp_path):
     args = ["--gps-warmup", "1", "--ekf-gps", "2", "--seed", "7"]
     got = []

@@ -14,6 +14,7 @@ from pymavlink import mavwp
 from tests.helpers.sitl_proc import start_sitl
 from tests.sitl.mavclient import (CMAC, collect, command, connect, distance_m, download, item_int,
                                   mavlink, offset, request_streams, set_mode, upload, wait, wait_fix)
+import pytest
 
 TRIGG_DIST_M = 20.0
 ALT_M = 30.0
@@ -46,6 +47,7 @@ def _as_int_items(conn, wp: mavwp.MAVWPLoader) -> list:
     return out
 
 
+@pytest.mark.slow
 def test_copter_survey_mission_with_mavutil_and_mavwp(tmp_path):
     parm = tmp_path / "camera.parm"
     parm.write_text("# as for arducopter --defaults\nCAM1_TYPE 1\nSERVO9_FUNCTION 10\n")
@@ -126,6 +128,7 @@ def test_copter_survey_mission_with_mavutil_and_mavwp(tmp_path):
     assert wall < 60
 
 
+@pytest.mark.slow
 def test_rover_route_in_auto_with_legacy_mission_item(tmp_path):
     with start_sitl("rover", speedup=10, extra=["--sysid", "2"]) as sim:
         conn = connect(sim.url)

@@ -84,6 +84,7 @@ def _turn(corner: tuple[float, float], turn_deg: float, length: float) -> tuple[
     return corner[0] + length * math.cos(a), corner[1] + length * math.sin(a)
 
 
+@pytest.mark.slow
 def test_rover_tracks_the_legs_and_rounds_a_sharp_corner_within_the_bound():
     corner = (40.0, 0.0)
     end = _turn(corner, 120.0, 40.0)
@@ -120,6 +121,7 @@ def test_rover_tracks_the_legs_and_rounds_a_sharp_corner_within_the_bound():
     assert [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"] == [1, 2]
 
 
+@pytest.mark.slow
 def test_skid_steering_rover_pivots_on_an_item_turning_more_than_wp_pivot_angle(tmp_path):
     parm = tmp_path / "skid.parm"
     parm.write_text("SERVO1_FUNCTION 73\nSERVO3_FUNCTION 74\n")  # ThrottleLeft/Right: skid steering
@@ -155,6 +157,7 @@ def test_skid_steering_rover_pivots_on_an_item_turning_more_than_wp_pivot_angle(
     assert leg2 and max(abs(_line_dist(p, corner, end)) for p in leg2) < 0.1
 
 
+@pytest.mark.slow
 def test_restart_of_auto_mid_route_drives_from_the_rover_to_the_current_item():
     wp1, wp2 = (60.0, 0.0), (60.0, 60.0)
     with start_sitl("rover", speedup=10, extra=["--home", f"{CMAC[0]},{CMAC[1]},{CMAC[2]},0"]) as sim:
@@ -196,6 +199,7 @@ def town(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_rover_sent_through_a_building_stops_at_its_wall_and_says_so(town, tmp_path):
     ap = building_approach(town)
     parm = tmp_path / "crash.parm"

@@ -22,10 +22,12 @@ from tests.sitl.mavclient import (
     wait,
     wait_fix,
 )
+import pytest
 
 FAILED, ACCEPTED, DENIED = 4, 0, 2
 
 
+@pytest.mark.slow
 def test_copter_arming_checks_force_arm_and_missing_takeoff_cmd():
     with start_sitl("copter", speedup=10, extra=["--gps-warmup", "20"]) as sim:
         conn = connect(sim.url)
@@ -80,6 +82,7 @@ def test_copter_arming_checks_force_arm_and_missing_takeoff_cmd():
     assert abs(home.relative_alt) < 300
 
 
+@pytest.mark.slow
 def test_rover_guided_targets_ignored_unless_guided_and_turn_rate_limited():
     with start_sitl("rover", speedup=10, extra=["--home", f"{CMAC[0]},{CMAC[1]},{CMAC[2]},0"]) as sim:
         conn = connect(sim.url)
@@ -101,6 +104,7 @@ def test_rover_guided_targets_ignored_unless_guided_and_turn_rate_limited():
     assert max(rates) > 0.2
 
 
+@pytest.mark.slow
 def test_message_intervals_request_message_and_streams_per_port():
     with start_sitl("copter", speedup=5) as sim:
         conn = connect(sim.url)
@@ -124,6 +128,7 @@ def test_message_intervals_request_message_and_streams_per_port():
         assert wait(conn, "PARAM_VALUE", lambda m: m.param_id == "SR0_POSITION").param_value == 4
 
 
+@pytest.mark.slow
 def test_params_defaults_files_camera_enable_and_reboot(tmp_path):
     parm = tmp_path / "a.parm"
     parm.write_text("WPNAV_SPEED 500\n")
@@ -165,6 +170,7 @@ def test_params_defaults_files_camera_enable_and_reboot(tmp_path):
         assert not wait(conn, "HEARTBEAT").base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
+@pytest.mark.slow
 def test_cli_errors_are_one_line_and_sigterm_exits_cleanly(tmp_path):
     import subprocess
     import sys
@@ -191,6 +197,7 @@ def test_cli_errors_are_one_line_and_sigterm_exits_cleanly(tmp_path):
         s.bind(("127.0.0.1", sim.port))
 
 
+@pytest.mark.slow
 def test_loss_injection_drops_about_the_requested_fraction():
     with start_sitl("rover", speedup=10, extra=["--loss", "0.3", "--seed", "3"]) as sim:
         conn = connect(sim.url)

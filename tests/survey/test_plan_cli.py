@@ -114,6 +114,7 @@ def test_errors_are_one_line_on_stderr(tmp_path, capsys, args, match):
     assert not (tmp_path / "o" / "survey.waypoints").exists()
 
 
+@pytest.mark.slow
 def test_cli_entry_point_runs_as_a_process(tmp_path):
     roads = shared_path("osm", "planet_10.068_48.135_10.071_48.137.osm")
     proc = subprocess.run([sys.executable, "-m", "gcs", "plan", "--roads", str(roads), "--start", "48.1352,10.0685",

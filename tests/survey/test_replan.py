@@ -101,6 +101,7 @@ def test_mapped_area_is_left_out_and_the_wave_starts_at_the_rover(ladder):
     assert np.all(np.diff(plan.band_of) >= 0)
 
 
+@pytest.mark.slow
 def test_world_blockages_push_the_path_off_the_blocked_road(world_roads):
     from shapely.geometry import shape
 

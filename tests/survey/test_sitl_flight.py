@@ -84,6 +84,7 @@ def _arm(mav):
     raise AssertionError("copter did not arm")
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(150)
 def test_planned_survey_flies_with_camera_feedback_at_trigger_spacing(tmp_path, capsys):
     roads = shared_path("osm", "planet_10.068_48.135_10.071_48.137.osm")

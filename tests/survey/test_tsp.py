@@ -118,6 +118,7 @@ def _road_points(seed: int = 0, n: int = 640) -> np.ndarray:
 ROAD_640_BEST_M = 13860.77
 
 
+@pytest.mark.slow
 def test_one_open_tour_over_640_road_points_is_within_1_percent_of_lkh_best():
     """One band of a large survey: the planner's default effort (one LKH run, a short ascent, 10
     trials; about 0.3 s) is within 1 % of LKH's best (without the ascent it was 1.6 % longer)."""

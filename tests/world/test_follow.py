@@ -166,6 +166,7 @@ def _command(mav, cmd, *params):
             return ack.result
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_triggered_survey_on_sitl_copter_gives_an_image_per_feedback(small_world_dir, tmp_path):
     defaults = tmp_path / "camera.parm"
@@ -261,6 +262,7 @@ def test_feedback_without_position_or_attitude_uses_the_latest_telemetry():
     assert (ev.lat_deg, ev.alt_rel_m, ev.roll_deg, ev.yaw_deg) == pytest.approx((-35.3632, 16.0, 1.0, 359.5))
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_camera_cli_flies_a_mission_file_and_stops_when_the_copter_lands(small_world_dir, tmp_path):
     defaults = tmp_path / "camera.parm"
