@@ -138,35 +138,43 @@ def read_from(folder: pathlib.Path) -> Callable[[str], bytes]:
     return lambda name: (folder / pathlib.Path(name).name).read_bytes()
 
 
-class ResumableStages:
-    """Mixin of :class:`gcs.daemon.stages.DefaultStages`: journal records of frames and their restore.
+class FrameRestore:
+    """Journal records of the frames a pipeline placed, and their restore on resume.
 
-    Uses the host's ``_pipeline()``, ``_lock`` (frame placement vs outputs) and ``settings``.
+    Parameters
+    ----------
+    pipeline : callable
+        ``pipeline()`` -> the :class:`gcs.imagery.pipeline.MosaicPipeline` (made on first use).
+    lock : context manager
+        Held while frames are read or put back (frame placement runs in another worker thread).
     """
 
-    #: Names an earlier run processed (the folder watcher skips them).
-    done_names: frozenset[str] = frozenset()
+    def __init__(self, pipeline: Callable[[], Any], lock: Any):
+        self._pipeline = pipeline
+        self._lock = lock
+        #: Names an earlier run processed (the folder watcher skips them).
+        self.done_names: frozenset[str] = frozenset()
 
     def frame_record(self, outcome: Any) -> dict[str, Any] | None:
         """``{"placement", "links"}`` of a just-placed frame (None for rejected/skipped ones)."""
         if not hasattr(outcome, "tag"):
             return None
-        with self._lock:  # type: ignore[attr-defined]
-            frames = self._pipeline().mosaicker.frames  # type: ignore[attr-defined]
+        with self._lock:
+            frames = self._pipeline().mosaicker.frames
             f = next((f for f in reversed(frames) if f.name == outcome.file), None)
             links = links_blob(f.links, f.params) if f is not None else None
         return {"placement": placement_doc(outcome), "links": links}
 
     def placements(self) -> list[tuple[str, str, dict[str, Any], bytes | None]]:
         """Every placed frame's current ``(name, status, result doc, links blob)`` (after adjustments)."""
-        with self._lock:  # type: ignore[attr-defined]
-            pipe = self._pipeline()  # type: ignore[attr-defined]
+        with self._lock:
+            pipe = self._pipeline()
             return [(p.file, p.result.status, result_doc(p.result), links_blob(f.links, f.params))
                     for p, f in zip(pipe.placed, pipe.mosaicker.frames)]
 
     def restore_frames(self, rows: Sequence[Any], folder: pathlib.Path) -> tuple[list[str], list[str]]:
         """Put the journal's frames back (see :func:`restore_frames`); every recorded name is done."""
-        with self._lock:  # type: ignore[attr-defined]
-            out = restore_frames(self._pipeline(), rows, read_from(folder))  # type: ignore[attr-defined]
+        with self._lock:
+            out = restore_frames(self._pipeline(), rows, read_from(folder))
         self.done_names = frozenset(r.name for r in rows)
         return out

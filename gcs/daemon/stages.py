@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.daemon.restore import ResumableStages
+from gcs.daemon.restore import FrameRestore
 from gcs.daemon.types import FrameOutcome, RoadSnapshot, RoutePlan, SurveyJob
 from gcs.settings import Settings
 
@@ -55,7 +55,7 @@ class _LockedPipe:
         return getattr(self._pipe, name)
 
 
-class DefaultStages(ResumableStages):
+class DefaultStages:
     """The real pipeline: ``gcs.survey`` planner, ``gcs.imagery`` mosaic, ``gcs.roads`` map, grid A* routing.
 
     Parameters
@@ -74,6 +74,10 @@ class DefaultStages(ResumableStages):
         import threading
 
         self._lock = threading.Lock()  # frame placement (worker thread) vs outputs (another worker thread)
+        #: The journal's side of the frames (records, placements, restore on resume).
+        self.frames = FrameRestore(self._pipeline, self._lock)
+        self.frame_record, self.placements = self.frames.frame_record, self.frames.placements
+        self.restore_frames = self.frames.restore_frames
         #: Why road detection is off (None when it works); the daemon publishes it.
         self.road_error: str | None = None
         #: Ground altitude AMSL (the copter's home) for frames without a height above take-off;
@@ -207,7 +211,7 @@ class DefaultStages(ResumableStages):
                                           feedback=self._feedback_book(),
                                           quarantine_dir=quarantine,
                                           params=WatchParams(poll_s=self.settings.poll_interval_s),
-                                          done=self.done_names)
+                                          done=self.frames.done_names)
         async for outcome in self._watcher.events(stop):
             if isinstance(outcome, Duplicate):
                 yield FrameOutcome(outcome.file, "duplicate", outcome.reason)
