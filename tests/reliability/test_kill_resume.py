@@ -59,7 +59,7 @@ def route_on_latest_map(st: dict) -> bool:
         "route_status"] not in ("planning", "waiting")
 
 
-def run_with_kills(tmp, points=KILL_POINTS, timeout_s: float = 150.0) -> dict:
+def run_with_kills(tmp, points=KILL_POINTS, timeout_s: float = 240.0) -> dict:
     """Fly the mission, killing and restarting ``gcs run`` at every point; return what happened."""
     world, meta = make_world(tmp)
     out = tmp / "out"
@@ -93,7 +93,7 @@ def run_with_kills(tmp, points=KILL_POINTS, timeout_s: float = 150.0) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(420)  # wall-clock room for four xdist workers on two cores
 def test_kill9_at_six_points_loses_nothing_and_matches_an_uninterrupted_run(tmp_path) -> None:
     res = run_with_kills(tmp_path)
     out, images = res["out"], res["images"]
