@@ -421,32 +421,7 @@ async def connect(url: str, *, sysid: int = 255, compid: int = 190,
                   signing_link_id: int | None = None) -> MavLink[Vehicle]:
     """Open a link from a connection string and start its tasks; each autopilot is a :class:`Vehicle`.
 
-    Parameters
-    ----------
-    url : str
-        ``tcp:HOST:PORT``, ``udpin:HOST:PORT``, ``udp:HOST:PORT``, ``udpout:HOST:PORT`` or
-        ``serial:DEVICE:BAUD``.
-    sysid, compid : int
-        Our MAVLink ids.
-    heartbeat_interval_s : float or None
-        GCS HEARTBEAT period (``None``: send none).
-    connect_timeout_s : float
-        TCP: how long to retry a refused connection.
-    faults : FaultParams or None
-        Wrap the transport in a :class:`~autopilot_bridge.faults.FaultyTransport` (tests).
-    fault_rng : int or None
-        Seed for the fault model.
-    signing_key : bytes or None
-        MAVLink2 signing key (32 bytes, e.g. from
-        :func:`autopilot_bridge.signing.load_key_file`): every frame is signed and unsigned
-        frames are dropped (RADIO_STATUS / RADIO excepted). Never logged.
-    signing_link_id : int or None
-        Signing link id (default: the next one of this process).
-
-    Returns
-    -------
-    MavLink
-        Started; use ``async with`` to close it.
+    :func:`autopilot_bridge.link.open_link` with ``vehicle_factory=Vehicle``; the parameters are its own.
     """
     return await open_link(url, vehicle_factory=Vehicle, sysid=sysid, compid=compid,
                            heartbeat_interval_s=heartbeat_interval_s,

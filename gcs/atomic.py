@@ -1,23 +1,9 @@
 """Replace output files atomically: a reader sees the old file or the new one, never half of one.
 
-Every file a reader may open while the daemon runs (PNG, GeoTIFF, GeoJSON, JSON, mission
-files) is written to a temporary file in the same folder, flushed to disk (``fsync``) and
-renamed over the target (``os.replace``, atomic on POSIX within one file system); the folder
-is fsynced too, so the rename survives a power cut. A failed write leaves the old file as it
-was and no temporary file behind, and raises :class:`OutputWriteError` naming the target.
-
-The writer itself is :mod:`autopilot_bridge.atomic` (the bridge's mission files use it too,
-and the bridge never imports ``gcs``); this module re-exports it and adds
-:func:`atomic_write_image` (OpenCV).
-
->>> import pathlib, tempfile
->>> d = pathlib.Path(tempfile.mkdtemp())
->>> atomic_write_text(d / "a.json", '{"ok": true}').read_text()
-'{"ok": true}'
->>> with atomic_path(d / "b.txt") as tmp:          # for writers that need a file name
-...     _ = tmp.write_text("from a library")
->>> (d / "b.txt").read_text(), sorted(p.name for p in d.iterdir())
-('from a library', ['a.json', 'b.txt'])
+The writer and its guarantees (temporary file in the same folder, ``fsync``, ``os.replace``, the
+folder fsynced, :class:`OutputWriteError` naming the target) are :mod:`autopilot_bridge.atomic`'s
+(the bridge's mission files use it too, and the bridge never imports ``gcs``); this module
+re-exports it and adds :func:`atomic_write_image` (OpenCV).
 """
 
 from __future__ import annotations
