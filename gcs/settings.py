@@ -19,6 +19,8 @@ import typing
 from collections.abc import Mapping
 from typing import Any
 
+from gcs.fleet import CopterSpec, FleetError, RoverSpec, parse_copters, parse_rovers
+
 __all__ = ["Settings", "SettingsError", "load_settings"]
 
 
@@ -121,6 +123,11 @@ class Settings:
         looks at them again, up to this many looks each, before it says nothing is left to survey.
     seed : int
         Randomness of the planners (``np.random.default_rng(seed)``).
+    copters, rovers : tuple of CopterSpec / RoverSpec
+        The fleet (:mod:`gcs.fleet`): several copters sharing the survey, several rovers each to its own
+        goal. Given as JSON lists of ``{"link", ...}`` objects. The first of each is also ``copter_url``
+        and ``rover_url`` / ``rover_goal_lonlat`` / ``rover_start_lonlat`` (the list wins over those keys);
+        empty: those keys are the fleet (:attr:`copter_specs`, :attr:`rover_specs`).
     """
 
     out_dir: pathlib.Path = pathlib.Path("gcs_out")
@@ -163,12 +170,56 @@ class Settings:
     revisit_max: int = 2
     revisit_max_cut_off: int = 4
     seed: int = 0
+    copters: tuple[CopterSpec, ...] = ()
+    rovers: tuple[RoverSpec, ...] = ()
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
+            if f.name in ("copters", "rovers"):
+                continue
             value = getattr(self, f.name)
             object.__setattr__(self, f.name, _coerce(f.name, value, _hints()[f.name]))
+        self._fleet()
         self._validate()
+
+    def _fleet(self) -> None:
+        """Parse the ``copters`` / ``rovers`` lists; their first entries become the one-vehicle keys."""
+        for name in ("copters", "rovers"):
+            if not isinstance(getattr(self, name), (list, tuple)):
+                raise SettingsError(name, f"expected a list of {{link, ...}} objects, got {getattr(self, name)!r}")
+        try:
+            copters = parse_copters(self.copters, base_alt_m=self.survey_alt_m, images_dir=self.images_dir)
+            rovers = parse_rovers(self.rovers)
+        except FleetError as exc:
+            raise SettingsError(exc.field, exc.message) from None
+        object.__setattr__(self, "copters", copters)
+        object.__setattr__(self, "rovers", rovers)
+        if copters:
+            object.__setattr__(self, "copter_url", copters[0].link)
+        if rovers:
+            object.__setattr__(self, "rover_url", rovers[0].link)
+            object.__setattr__(self, "rover_goal_lonlat", rovers[0].goal_lonlat)
+            object.__setattr__(self, "rover_start_lonlat", rovers[0].start_lonlat or self.rover_start_lonlat)
+
+    @property
+    def copter_specs(self) -> tuple[CopterSpec, ...]:
+        """Every copter: the ``copters`` list, else the one ``copter_url`` names (none without it)."""
+        if self.copters:
+            return self.copters
+        if not self.copter_url:
+            return ()
+        return (CopterSpec(link=self.copter_url, images_dir=self.images_dir, alt_m=self.survey_alt_m),)
+
+    @property
+    def rover_specs(self) -> tuple[RoverSpec, ...]:
+        """Every rover with a goal: the ``rovers`` list, else the one ``rover_url`` and ``rover_goal_lonlat``
+        name (none without a goal; a rover link without a goal is only watched)."""
+        if self.rovers:
+            return self.rovers
+        if not self.rover_url or self.rover_goal_lonlat is None:
+            return ()
+        return (RoverSpec(link=self.rover_url, goal_lonlat=self.rover_goal_lonlat,
+                          start_lonlat=self.rover_start_lonlat),)
 
     def _validate(self) -> None:
         for name in ("overlap", "sidelap"):
@@ -220,6 +271,11 @@ class Settings:
             for key in ("out_dir", "images_dir", "prior_roads", "signing_key_file"):
                 if isinstance(values.get(key), str) and not os.path.isabs(values[key]):
                     values[key] = str(base_dir / values[key])
+            if isinstance(values.get("copters"), list):
+                values["copters"] = [
+                    {**c, "images_dir": str(base_dir / c["images_dir"])}
+                    if isinstance(c, dict) and isinstance(c.get("images_dir"), str)
+                    and not os.path.isabs(c["images_dir"]) else c for c in values["copters"]]
         try:
             return cls(**values)
         except SettingsError as exc:
@@ -266,8 +322,20 @@ class Settings:
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name in ("copters", "rovers"):
+                out[f.name] = [_spec_dict(spec) for spec in v]
+                continue
             out[f.name] = str(v) if isinstance(v, pathlib.Path) else list(v) if isinstance(v, tuple) else v
         return out
+
+
+def _spec_dict(spec: CopterSpec | RoverSpec) -> dict[str, Any]:
+    """A fleet entry as JSON (the keys :mod:`gcs.fleet` reads back)."""
+    d = dataclasses.asdict(spec)
+    if isinstance(spec, RoverSpec):
+        d["goal"], d["start"] = list(d.pop("goal_lonlat")), d.pop("start_lonlat")
+        d["start"] = None if d["start"] is None else list(d["start"])
+    return {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in d.items() if v is not None}
 
 
 _HINTS: dict[str, Any] | None = None

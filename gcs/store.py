@@ -40,6 +40,7 @@ __all__ = [
     "PipelineStatus",
     "StateStore",
     "StoreClosed",
+    "TaskStatus",
     "VehicleStatus",
 ]
 
@@ -220,6 +221,40 @@ class PipelineStatus:
 
 
 @dataclasses.dataclass(frozen=True)
+class TaskStatus:
+    """What one vehicle of the fleet is doing for the mission: a copter's survey, a rover's route.
+
+    ``pipeline``'s ``survey_status`` / ``route_*`` fields are the fleet's summary (the first rover's
+    route, the copters' surveys together); these are per vehicle.
+
+    Attributes
+    ----------
+    name : str
+        The vehicle ("copter", "copter2", "rover", ...), as in ``vehicles``.
+    kind : str
+        "survey" (a copter) or "route" (a rover).
+    status : str
+        ``survey_status`` or ``route_status`` values.
+    reason : str or None
+        Why (a route's reason, a failed survey's cause).
+    length_m : float or None
+        The route's length.
+    mission : str or None
+        The name of its mission (``missions``, exports).
+    goal_lonlat : (lon, lat) or None
+        A rover's goal.
+    """
+
+    name: str
+    kind: str
+    status: str = "idle"
+    reason: str | None = None
+    length_m: float | None = None
+    mission: str | None = None
+    goal_lonlat: tuple[float, float] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
 class GcsState:
     """One immutable snapshot of everything the GCS publishes.
 
@@ -242,6 +277,8 @@ class GcsState:
         atomically by the daemon) or the bytes themselves.
     notes : tuple of str
         The most recent human-readable events (newest last, at most 50).
+    tasks : mapping of str to TaskStatus
+        Per vehicle of the fleet, its survey or route (by vehicle name).
     """
 
     version: int = 0
@@ -252,9 +289,11 @@ class GcsState:
     mission_options: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
     artifacts: Mapping[str, pathlib.Path | bytes] = dataclasses.field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    tasks: Mapping[str, TaskStatus] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vehicles", _frozen_map(self.vehicles))
+        object.__setattr__(self, "tasks", _frozen_map(self.tasks))
         object.__setattr__(self, "missions", _frozen_map(self.missions))
         object.__setattr__(
             self, "mission_options", _frozen_map({k: _frozen_map(v) for k, v in self.mission_options.items()})
@@ -337,6 +376,20 @@ class StateStore:
     def update_pipeline(self, **changes: Any) -> GcsState:
         """Replace fields of the pipeline status."""
         return self.update(lambda s: dataclasses.replace(s, pipeline=dataclasses.replace(s.pipeline, **changes)))
+
+    def update_task(self, name: str, kind: str, *, pipeline: Mapping[str, Any] | None = None,
+                    **changes: Any) -> GcsState:
+        """Replace fields of vehicle ``name``'s :class:`TaskStatus` (created on first use), and in the
+        same snapshot the ``pipeline`` fields given (the fleet's summary)."""
+
+        def change(s: GcsState) -> GcsState:
+            old = s.tasks.get(name) or TaskStatus(name=name, kind=kind)
+            new = dataclasses.replace(s, tasks={**s.tasks, name: dataclasses.replace(old, **changes)})
+            if pipeline:
+                new = dataclasses.replace(new, pipeline=dataclasses.replace(new.pipeline, **pipeline))
+            return new
+
+        return self.update(change)
 
     def count_rejected(self, reason: str, n: int = 1) -> GcsState:
         """Add ``n`` rejected images for ``reason``."""

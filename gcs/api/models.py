@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from gcs.store import ARTIFACTS, GcsState, PipelineStatus, VehicleStatus
+from gcs.store import ARTIFACTS, GcsState, PipelineStatus, TaskStatus, VehicleStatus
 
 __all__ = [
     "AcceptedModel",
@@ -18,11 +18,13 @@ __all__ = [
     "PipelineModel",
     "PositionModel",
     "StatusModel",
+    "TaskModel",
     "VehicleModel",
     "error_responses",
     "mission_summaries",
     "pipeline_model",
     "status_model",
+    "task_model",
     "vehicle_model",
 ]
 
@@ -97,6 +99,18 @@ class PipelineModel(BaseModel):
     route_frames: int = Field(0, description="frames in the road map the current route was planned on")
 
 
+class TaskModel(BaseModel):
+    """What one vehicle of the fleet is doing: a copter's survey, a rover's route."""
+
+    name: str
+    kind: str = Field(description="survey (a copter) or route (a rover)")
+    status: str
+    reason: str | None = None
+    length_m: float | None = None
+    mission: str | None = Field(None, description="its mission's name (/mission/NAME.waypoints, .plan)")
+    goal: PositionModel | None = Field(None, description="a rover's goal")
+
+
 class MissionSummaryModel(BaseModel):
     """A mission the GCS can export."""
 
@@ -118,6 +132,8 @@ class StatusModel(BaseModel):
     missions: list[MissionSummaryModel]
     artifacts: dict[str, str] = Field(description="artifact name -> URL, for outputs already written")
     notes: list[str]
+    tasks: dict[str, TaskModel] = Field(default_factory=dict,
+                                        description="per vehicle of the fleet: its survey or its route")
 
 
 class ErrorModel(BaseModel):
@@ -219,4 +235,12 @@ def status_model(state: GcsState) -> StatusModel:
         missions=mission_summaries(state),
         artifacts={name: f"/{name}" for name in ARTIFACTS if name in state.artifacts},
         notes=list(state.notes),
+        tasks={name: task_model(tk) for name, tk in sorted(state.tasks.items())},
     )
+
+
+def task_model(t: TaskStatus) -> TaskModel:
+    """Convert a store :class:`TaskStatus`."""
+    goal = None if t.goal_lonlat is None else PositionModel(lat_deg=t.goal_lonlat[1], lon_deg=t.goal_lonlat[0])
+    return TaskModel(name=t.name, kind=t.kind, status=t.status, reason=t.reason, length_m=t.length_m,
+                     mission=t.mission, goal=goal)

@@ -72,6 +72,10 @@ def register(sub: Any) -> None:
     p.add_argument("--timeout-s", type=float, default=600.0, help="give up after this many wall seconds")
     p.add_argument("--api-port", type=int, default=8080, help="status API port (0 = any free port)")
     p.add_argument("--keep-world", action="store_true", help="reuse an existing world in OUT/world")
+    p.add_argument("--copters", type=int, default=1, metavar="N",
+                   help="survey copters sharing the survey (default 1; each its own altitude band and camera)")
+    p.add_argument("--rovers", type=int, default=1, metavar="M",
+                   help="rovers, each to its own goal with a blockage on its way (default 1)")
     p.add_argument("--resume", action="store_true",
                    help="resume an interrupted demo: reuse OUT/world, OUT/images and the daemon's OUT/gcs "
                         "(its state.sqlite); the simulators start afresh")
@@ -132,6 +136,30 @@ async def _start_vehicle(cmd: list[str], log: pathlib.Path, port: int) -> asynci
         await asyncio.sleep(0.1)
     proc.kill()
     raise RuntimeError(f"simulator did not open port {port} ({log})")
+
+
+async def _start_many(build: Callable[[list[int]], list[list[str]]],
+                      logs: list[pathlib.Path]) -> tuple[list[asyncio.subprocess.Process], list[int]]:
+    """Start ``len(logs)`` simulators on free instances (``build(instances)`` -> their commands);
+    instances another program takes between the check and the bind are skipped."""
+    taken: set[int] = set()
+    procs: list[asyncio.subprocess.Process] = []
+    for _ in range(5):
+        inst = _free_instances(len(logs), skip=taken)
+        for proc in procs:
+            proc.kill()
+        procs = []
+        for cmd, log, i in zip(build(inst), logs, inst):
+            proc = await _start_vehicle(cmd, log, 5760 + 10 * i)
+            if proc is None:
+                taken.add(i)
+                break
+            procs.append(proc)
+        if len(procs) == len(logs):
+            return procs, inst
+    for proc in procs:
+        proc.kill()
+    raise RuntimeError(f"no free simulator ports: instances {sorted(taken)} were taken while starting")
 
 
 async def _start_vehicles(build: Callable[[int, int], tuple[list[str], list[str]]],
@@ -413,9 +441,28 @@ def _report(out: pathlib.Path, progress: _Progress, crossed: list[dict[str, Any]
     print(summary_text(summary, record, found), flush=True)  # a few lines; the record holds the rest
 
 
+def _fleet_helpers() -> Any:
+    """What the fleet demo (:mod:`gcs.commands.demo_fleet`) shares with this one."""
+    import types
+
+    return types.SimpleNamespace(say=_say, run_checked=_run_checked, start_many=_start_many, port_free=_port_free,
+                                 observe=_observe, check_blockages=_check_blockages, CAMERA_PARAMS=CAMERA_PARAMS,
+                                 GOAL_RADIUS_M=GOAL_RADIUS_M, OBSERVER_WAIT_S=OBSERVER_WAIT_S)
+
+
 def run(args: argparse.Namespace) -> int:
     """Handle ``gcs demo``."""
+    if args.copters < 1 or args.rovers < 1:
+        print("gcs demo: --copters and --rovers must be >= 1", file=sys.stderr)
+        return 2
     try:
+        if args.copters > 1 or args.rovers > 1:
+            if args.resume:
+                print("gcs demo: --resume is for the one-copter, one-rover demo", file=sys.stderr)
+                return 2
+            from gcs.commands.demo_fleet import run_fleet
+
+            return asyncio.run(run_fleet(args, _fleet_helpers()))
         return asyncio.run(_demo(args))
     except RuntimeError as exc:
         print(f"gcs demo: {exc}", file=sys.stderr)

@@ -21,6 +21,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import time
 from typing import Any
 
 __all__ = ["RoverObserver", "cruise_speed", "first_time_within", "haversine_m", "time_figures"]
@@ -85,6 +86,10 @@ class RoverObserver:
         self.url, self.sysid, self.rate_hz, self.timeout_s = url, sysid, rate_hz, timeout_s
         #: (rover boot time s, lon, lat), in arrival order.
         self.samples: list[tuple[float, float, float]] = []
+        #: Beside each sample: when it arrived (``time.monotonic()``, to set vehicles side by side) and the
+        #: vehicle's height above home (m; a copter's altitude band).
+        self.arrived_s: list[float] = []
+        self.alt_rel_m: list[float] = []
         self.cruise_m_s: float | None = None
         #: The rover's clock at its latest GLOBAL_POSITION_INT (with or without a position).
         self.clock_s: float | None = None
@@ -151,6 +156,8 @@ class RoverObserver:
             self._first.set()
             if msg.lat != 0 or msg.lon != 0:  # 0, 0: ArduPilot's "no position yet"
                 self.samples.append((t, msg.lon / 1e7, msg.lat / 1e7))
+                self.arrived_s.append(time.monotonic())
+                self.alt_rel_m.append(msg.relative_alt / 1000.0)
 
     async def _close(self) -> None:
         if self._task is not None:

@@ -43,18 +43,31 @@ def register(sub: Any) -> None:
         epilog=(
             "example (real ArduPilot SITL: arducopter -I0, ardurover -I1):\n"
             "  gcs run --copter tcp:127.0.0.1:5760 --rover tcp:127.0.0.1:5770 \\\n"
-            "      --prior-roads roads.geojson --goal -35.3600,149.1700 --images flight/images --out run"
+            "      --prior-roads roads.geojson --goal -35.3600,149.1700 --images flight/images --out run\n"
+            "\n"
+            "a fleet: give --copter (with its --images) and --rover (with its --goal) once per vehicle,\n"
+            "in order; LINK@SYSID picks one vehicle of several on one link (a radio, mavlink-router):\n"
+            "  gcs run --copter tcp:127.0.0.1:5760 --images img1 --copter tcp:127.0.0.1:5790 --images img2 \\\n"
+            "      --rover tcp:127.0.0.1:5800@2 --goal -35.3600,149.1700 --rover tcp:127.0.0.1:5800@3 \\\n"
+            "      --goal -35.3620,149.1650 --prior-roads roads.geojson --out run"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--config", type=pathlib.Path, help="settings JSON (keys of gcs.settings.Settings)")
     p.add_argument("--world", type=pathlib.Path, help="a 'python -m sitl world' folder: start, goal and prior roads")
-    p.add_argument("--copter", metavar="CONN", help="copter link, e.g. tcp:127.0.0.1:5760")
-    p.add_argument("--rover", metavar="CONN", help="rover link, e.g. tcp:127.0.0.1:5770")
+    p.add_argument("--copter", metavar="CONN", action="append",
+                   help="copter link, e.g. tcp:127.0.0.1:5760 (LINK@SYSID: that vehicle of a shared link); "
+                        "once per copter")
+    p.add_argument("--rover", metavar="CONN", action="append",
+                   help="rover link, e.g. tcp:127.0.0.1:5770 (LINK@SYSID as for --copter); once per rover")
     p.add_argument("--prior-roads", type=pathlib.Path, help="prior road network (GeoJSON / .osm / .osm.pbf)")
-    p.add_argument("--start", type=parse_latlon, metavar="LAT,LON", help="rover start (else its position)")
-    p.add_argument("--goal", type=parse_latlon, metavar="LAT,LON", help="rover goal")
-    p.add_argument("--images", type=pathlib.Path, help="folder the geotagged images arrive in")
+    p.add_argument("--start", type=parse_latlon, metavar="LAT,LON", action="append",
+                   help="rover start (else its position); with several rovers, once per rover")
+    p.add_argument("--goal", type=parse_latlon, metavar="LAT,LON", action="append",
+                   help="rover goal; with several rovers, once per rover, in the order of --rover")
+    p.add_argument("--images", type=pathlib.Path, action="append",
+                   help="folder the geotagged images arrive in; with several copters once per copter, in the "
+                        "order of --copter (given once: DIR/copter, DIR/copter2, ...)")
     p.add_argument("--out", type=pathlib.Path, help="output folder (default gcs_out)")
     p.add_argument("--altitude-m", type=float, help="survey height above home (default 60)")
     p.add_argument("--speed-ms", type=float, help="survey ground speed (default 8)")
@@ -71,10 +84,65 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _link(text: str) -> tuple[str, int | None]:
+    """``LINK`` or ``LINK@SYSID``."""
+    link, at, sysid = text.rpartition("@")
+    if not at:
+        return text, None
+    if not sysid.isdigit() or not 1 <= int(sysid) <= 255:
+        raise ValueError(f"expected LINK@SYSID with SYSID 1..255, got {text!r}")
+    return link, int(sysid)
+
+
+def _fleet(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``copters`` / ``rovers`` settings from repeated flags (empty for one plain vehicle of each)."""
+    copters, rovers = args.copter or [], args.rover or []
+    images, goals, starts = args.images or [], args.goal or [], args.start or []
+    out: dict[str, Any] = {}
+    one_copter = len(copters) <= 1 and "@" not in "".join(copters)
+    if not one_copter:
+        if len(images) not in (0, 1, len(copters)):
+            raise ValueError(f"give --images once, or once per --copter ({len(copters)}), not {len(images)} times")
+        entries = []
+        for i, text in enumerate(copters):
+            link, sysid = _link(text)
+            entries.append({"link": link, **({"sysid": sysid} if sysid else {}),
+                            **({"images_dir": str(images[i])} if len(images) == len(copters) > 1 else {})})
+        out["copters"] = entries
+    elif len(images) > 1:
+        raise ValueError("--images is given once per --copter: one copter, one folder")
+    one_rover = len(rovers) <= 1 and "@" not in "".join(rovers)
+    if not one_rover:
+        if len(goals) != len(rovers):
+            raise ValueError(f"give one --goal per --rover ({len(rovers)} rovers, {len(goals)} goals)")
+        if len(starts) not in (0, len(rovers)):
+            raise ValueError(f"give --start once per --rover or not at all ({len(rovers)} rovers, {len(starts)})")
+        entries = []
+        for i, text in enumerate(rovers):
+            link, sysid = _link(text)
+            entries.append({"link": link, "goal": list(goals[i]), **({"sysid": sysid} if sysid else {}),
+                            **({"start": list(starts[i])} if starts else {})})
+        out["rovers"] = entries
+    elif len(goals) > 1 or len(starts) > 1:
+        raise ValueError("several --goal / --start need as many --rover")
+    return out
+
+
 def _settings(args: argparse.Namespace):
     from gcs.settings import Settings, load_settings
 
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, Any] = _fleet(args)
+    single = {"copter": args.copter, "rover": args.rover, "start": args.start, "goal": args.goal,
+              "images": args.images}
+    for key, value in single.items():  # one of each: the one-vehicle keys
+        if value is not None and len(value) == 1 and not ({"copter": "copters", "rover": "rovers",
+                                                           "images": "copters", "start": "rovers",
+                                                           "goal": "rovers"}[key] in overrides):
+            setattr(args, key, value[0])
+        elif value is not None:
+            setattr(args, key, None)
+    if "copters" in overrides and args.images is None and len(single["images"] or []) == 1:
+        overrides["images_dir"] = single["images"][0]
     for key, name in (("copter", "copter_url"), ("rover", "rover_url"), ("prior_roads", "prior_roads"),
                       ("start", "rover_start_lonlat"), ("goal", "rover_goal_lonlat"),
                       ("images", "images_dir"), ("out", "out_dir"), ("altitude_m", "survey_alt_m"),

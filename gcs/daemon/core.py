@@ -38,6 +38,7 @@ import contextlib
 import logging
 
 from gcs.daemon.context import Context
+from gcs.daemon.fleet import FleetBoard, FleetSurvey
 from gcs.daemon.imagery import ImageryPipeline
 from gcs.daemon.resume import SURVEY_UNDER_WAY, RunJournal, publish_mission
 from gcs.daemon.route import RoverRouter
@@ -45,6 +46,7 @@ from gcs.daemon.stages import DefaultStages
 from gcs.daemon.survey import SurveyCoordinator
 from gcs.daemon.types import RoadSnapshot, Stages
 from gcs.daemon.vehicles import AgentHooks, VehicleAgent
+from gcs.fleet import CopterSpec, RoverSpec
 from gcs.settings import Settings
 from gcs.store import StateStore
 
@@ -52,8 +54,7 @@ __all__ = ["Daemon", "run_daemon"]
 
 logger = logging.getLogger(__name__)
 
-#: The mission each vehicle role flies, and the pipeline fields its upload waits are told in.
-MISSION_OF = {"copter": "survey", "rover": "rover_route"}
+#: The pipeline fields each vehicle kind's upload waits are told in.
 WAIT_FIELDS = {"copter": ("survey_status", "last_error"), "rover": ("route_status", "route_reason")}
 
 
@@ -100,26 +101,67 @@ class Daemon:
         ctx = self.ctx
 
         self.run_journal = RunJournal(ctx, extra_phase=lambda: {"last_route_status": self.router.last_status})
-        self.agents: dict[str, VehicleAgent] = {
-            name: VehicleAgent(ctx, name, url, mission=MISSION_OF[name], mission_log=self.run_journal,
-                               wait_fields=WAIT_FIELDS[name])
-            for name, url in (("copter", settings.copter_url), ("rover", settings.rover_url))}
-        copter, rover = self.agents["copter"], self.agents["rover"]
+        # the fleet; without a copter (rover) a "copter" ("rover") that is not connected (only watched)
+        copters = settings.copter_specs or (CopterSpec(link="", name="copter"),)
+        rovers: tuple[RoverSpec | None, ...] = settings.rover_specs or (None,)
+        self.agents: dict[str, VehicleAgent] = {}
+        for c in copters:
+            self.agents[c.name] = VehicleAgent(ctx, c.name, c.link or None, kind="copter", sysid=c.sysid,
+                                               mission=c.mission, mission_log=self.run_journal,
+                                               wait_fields=WAIT_FIELDS["copter"])
+        for r in rovers:
+            name, url = (r.name, r.link) if r is not None else ("rover", settings.rover_url)
+            self.agents[name] = VehicleAgent(ctx, name, url, kind="rover", sysid=r.sysid if r else None,
+                                             mission=r.mission if r else "rover_route", mission_log=self.run_journal,
+                                             wait_fields=WAIT_FIELDS["rover"])
         self.run_journal.on_state.extend(a.check_mission_count for a in self.agents.values())
 
-        self.imagery = ImageryPipeline(ctx, self.stages, journal=self.run_journal,
-                                       on_snapshot=lambda snap: self.router.set_snapshot(snap))
-        self.survey = SurveyCoordinator(ctx, self.stages, copter,
-                                        rover_lonlat=lambda: self.router.rover_lonlat(),
-                                        on_flight_done=lambda: self.router.survey_flight_done())
-        self.router = RoverRouter(ctx, self.stages, rover, replanner=self.survey,
-                                  images_pending=self.imagery.images_pending, mission=MISSION_OF["rover"])
+        self.imagery = ImageryPipeline(ctx, self.stages, journal=self.run_journal, on_snapshot=self._snapshot)
+        #: One survey coordinator per copter (the first copter's first), sharing the looks they count.
+        fleet_last: dict[str, str] = {}
+        self.copter_surveys = [
+            SurveyCoordinator(ctx, self.stages, self.agents[c.name], rover_lonlat=lambda: self.router.rover_lonlat(),
+                              on_flight_done=self._flight_done, name=c.name, mission=c.mission, alt_m=c.alt_m,
+                              publish=(FleetBoard(ctx.store, c.name, c.mission, [x.name for x in copters], fleet_last)
+                                       if len(copters) > 1 else None))
+            for c in copters]
+        for c in self.copter_surveys[1:]:
+            c.revisits, c.replan_log = self.copter_surveys[0].revisits, self.copter_surveys[0].replan_log
+        self.survey = (self.copter_surveys[0] if len(copters) == 1 else
+                       FleetSurvey(ctx, self.stages, self.copter_surveys, goals=self._rover_goals))
+        #: One router per rover (the first rover's first; without a goal it does not run).
+        self.routers = [
+            RoverRouter(ctx, self.stages, self.agents[r.name if r else "rover"], replanner=self.survey,
+                        images_pending=self.imagery.images_pending, mission=r.mission if r else "rover_route",
+                        name=r.name if r else "rover", goal_lonlat=r.goal_lonlat if r else None,
+                        start_lonlat=r.start_lonlat if r else None, primary=i == 0,
+                        files_suffix="" if i == 0 or r is None else f"_{r.name}")
+            for i, r in enumerate(rovers)]
+        self.router = self.routers[0]
 
-        copter.hooks = AgentHooks(status=self.survey.copter_status,
-                                  camera_feedback=(self.imagery.camera_feedback
-                                                   if hasattr(self.stages, "add_camera_feedback") else None))
-        rover.hooks = AgentHooks(mission_restored=self.router.mission_restored,
-                                 mission_adopted=self.router.mission_adopted, rebooted=self.router.rebooted)
+        feedback = hasattr(self.stages, "add_camera_feedback")
+        for i, (spec, coord) in enumerate(zip(copters, self.copter_surveys)):
+            self.agents[spec.name].hooks = AgentHooks(
+                status=coord.copter_status,
+                camera_feedback=self.imagery.feedback_for("" if i == 0 else f"{spec.name}/") if feedback else None)
+        for router in self.routers:
+            self.agents[router.name].hooks = AgentHooks(mission_restored=router.mission_restored,
+                                                        mission_adopted=router.mission_adopted,
+                                                        rebooted=router.rebooted)
+
+    def _snapshot(self, snapshot: RoadSnapshot) -> None:
+        """A new road map: every rover routes on it."""
+        for router in self.routers:
+            router.set_snapshot(snapshot)
+
+    def _flight_done(self) -> None:
+        """A copter's flight ended: each rover maps further if its route does not reach its goal."""
+        for router in self.routers:
+            router.survey_flight_done()
+
+    def _rover_goals(self) -> list[tuple[tuple[float, float] | None, tuple[float, float]]]:
+        """Every routed rover's start (where it is) and goal, for the fleet's survey."""
+        return [(r.rover_lonlat(), r.goal_lonlat) for r in self.routers if r.goal_lonlat is not None]
 
     @property
     def fault_counts(self) -> dict:
@@ -151,15 +193,18 @@ class Daemon:
                     if agent.url:
                         tg.create_task(self._guard(f"{name} link", agent.run))
                 if s.rover_goal_lonlat is not None and s.copter_url:
-                    tg.create_task(self._guard("survey", self.survey.run))
                     if not survey_resumes:  # else: re-verified on the copter
                         self.survey.request_first_flight()
-                if s.images_dir is not None:
-                    tg.create_task(self._guard("imagery", self.imagery.run_watch))
+                    tg.create_task(self._guard("survey", self.survey.run))
+                for source in self.imagery.folders:
+                    tg.create_task(self._guard(f"imagery {source or 'images'}", self.imagery.run_watch, source))
+                if self.imagery.folders:
                     tg.create_task(self._guard("outputs", self.imagery.run_outputs))
                     tg.create_task(self._guard("pending", self.imagery.run_pending))
-                if s.rover_goal_lonlat is not None:
-                    tg.create_task(self._guard("route", self.router.run))
+                for router in self.routers:
+                    if router.goal_lonlat is not None:
+                        tg.create_task(self._guard("route" if router.name == "rover" else f"{router.name} route",
+                                                   router.run))
                 tg.create_task(self._stopper())
                 self._started.set()
         except* _Stop:
@@ -183,9 +228,10 @@ class Daemon:
         self.run_journal.restore_counts(res.frames, res.phase, set(restored))
         for row in res.missions.values():
             publish_mission(self.ctx, row)
-        route = res.missions.get(self.router.mission)
-        self.router.restore(route.items if route is not None and route.uploaded else None,
-                            res.phase.get("last_route_status"))
+        for router in self.routers:
+            route = res.missions.get(router.mission)
+            router.restore(route.items if route is not None and route.uploaded else None,
+                           res.phase.get("last_route_status") if router is self.router else None)
         await self.imagery.restored(len(restored))
         self.ctx.fault_counts["frames_restored"] = len(restored)
         j = self.run_journal.journal

@@ -21,7 +21,7 @@ from gcs.daemon.context import Context
 from gcs.daemon.types import FrameOutcome, RoadSnapshot, Stages
 from gcs.imagery.ingest import WATCHED_EXTS
 
-__all__ = ["FEEDBACK_GRACE_S", "IMAGE_SUFFIXES", "FrameJournal", "ImageryPipeline"]
+__all__ = ["FEEDBACK_GRACE_S", "IMAGE_SUFFIXES", "FrameJournal", "ImageryPipeline", "image_sources"]
 
 logger = logging.getLogger(__name__)
 
@@ -42,6 +42,18 @@ class FrameJournal(Protocol):
     async def record_placements(self, placements: Callable[[], Any]) -> None: ...
 
 
+def image_sources(settings: Any) -> dict[str, Any]:
+    """Every copter's images folder by its frames' name prefix: "" for the first copter (or the
+    ``images_dir`` of a daemon without copters), ``"<name>/"`` for the others."""
+    out = {}
+    for i, c in enumerate(settings.copter_specs):
+        if c.images_dir is not None:
+            out["" if i == 0 else f"{c.name}/"] = c.images_dir
+    if not out and settings.images_dir is not None:
+        out[""] = settings.images_dir
+    return out
+
+
 class ImageryPipeline:
     """The imagery part of the daemon.
 
@@ -52,6 +64,12 @@ class ImageryPipeline:
     journal : FrameJournal, optional
     on_snapshot : callable, optional
         ``on_snapshot(snapshot)`` for every road snapshot taken (routing).
+
+    Attributes
+    ----------
+    folders : dict of str to pathlib.Path
+        The images folder of each copter by its frames' name prefix ("" for the first copter,
+        "copter2/" ...; :func:`image_sources`): all of them feed the one mosaic and road map.
     """
 
     def __init__(self, ctx: Context, stages: Stages, *, journal: FrameJournal | None = None,
@@ -63,20 +81,29 @@ class ImageryPipeline:
         self._unwritten = 0  # frames placed since the last snapshot
         self._outputs_due = asyncio.Event()
         self._last_feedback_at = -math.inf
+        self.folders = image_sources(ctx.settings)
 
     # -- inputs from elsewhere -------------------------------------------------------------------
-    def camera_feedback(self, msg: Any) -> None:
-        """A CAMERA_FEEDBACK of the survey copter, for geotagging (images are matched by img_idx)."""
-        self.stages.add_camera_feedback(msg)
+    def camera_feedback(self, msg: Any, source: str = "") -> None:
+        """A CAMERA_FEEDBACK of a survey copter (``source``: its frames' name prefix), for geotagging
+        (its images are matched by img_idx)."""
+        if source:
+            self.stages.add_camera_feedback(msg, source)
+        else:
+            self.stages.add_camera_feedback(msg)
         self._last_feedback_at = time.monotonic()
         p = self.ctx.store.snapshot.pipeline
         self.ctx.store.update_pipeline(camera_feedback=p.camera_feedback + 1)
 
+    def feedback_for(self, source: str) -> Callable[[Any], None]:
+        """The CAMERA_FEEDBACK callback of the copter whose frames are named ``source + file``."""
+        return lambda msg: self.camera_feedback(msg, source)
+
     async def restore_frames(self, rows: list[Any]) -> tuple[list[str], list[str]]:
         """Put the journal's frames back into the stages (on resume): ``(restored, lost)`` names."""
-        folder = self.ctx.settings.images_dir
-        if rows and folder is not None and hasattr(self.stages, "restore_frames"):
-            return await asyncio.to_thread(self.stages.restore_frames, rows, folder)
+        if rows and self.folders and hasattr(self.stages, "restore_frames"):
+            folders = self.folders if set(self.folders) != {""} else self.folders[""]
+            return await asyncio.to_thread(self.stages.restore_frames, rows, folders)
         return [], []
 
     async def restored(self, n: int) -> None:
@@ -87,12 +114,16 @@ class ImageryPipeline:
         await asyncio.to_thread(self.images_pending)
 
     # -- the tasks -------------------------------------------------------------------------------
-    async def run_watch(self) -> None:
-        """The imagery task: every new image of the folder through the stages, counted and journaled."""
+    async def run_watch(self, source: str = "") -> None:
+        """The imagery task of one copter's folder (``source``: its frames' name prefix): every new
+        image through the stages, counted and journaled."""
         s = self.ctx.settings
-        s.images_dir.mkdir(parents=True, exist_ok=True)
+        folder = self.folders[source]
+        folder.mkdir(parents=True, exist_ok=True)
         road_error_seen = None
-        async for outcome in self.stages.watch_images(s.images_dir, self.ctx.stop):
+        watch = (self.stages.watch_images(folder, self.ctx.stop, source) if source
+                 else self.stages.watch_images(folder, self.ctx.stop))
+        async for outcome in watch:
             road_error = getattr(self.stages, "road_error", None)
             if road_error and road_error != road_error_seen:
                 road_error_seen = road_error
@@ -116,12 +147,11 @@ class ImageryPipeline:
         p = store.snapshot.pipeline
         processed = p.images_ingested + p.images_rejected_total + int(getattr(p, "skipped_redundant", 0) or 0)
         files = 0
-        folder = self.ctx.settings.images_dir
-        if folder is not None:
+        for folder in self.folders.values():
             with contextlib.suppress(OSError):
-                files = sum(1 for e in os.scandir(folder) if os.path.splitext(e.name)[1].lower() in IMAGE_SUFFIXES)
+                files += sum(1 for e in os.scandir(folder) if os.path.splitext(e.name)[1].lower() in IMAGE_SUFFIXES)
         announced = files
-        if folder is not None and time.monotonic() - self._last_feedback_at < FEEDBACK_GRACE_S:
+        if self.folders and time.monotonic() - self._last_feedback_at < FEEDBACK_GRACE_S:
             announced = max(files, p.camera_feedback)  # pictures taken whose files are still on their way
         pending = max(0, announced - processed) + max(0, self._unwritten)
         if pending != p.images_pending:

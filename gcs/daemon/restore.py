@@ -15,7 +15,7 @@ import dataclasses
 import io
 import logging
 import pathlib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -133,9 +133,21 @@ def restore_frames(pipe: Any, rows: Iterable[Any], read: Callable[[str], bytes])
     return restored, lost
 
 
-def read_from(folder: pathlib.Path) -> Callable[[str], bytes]:
-    """``read(name)`` for image files of ``folder``."""
-    return lambda name: (folder / pathlib.Path(name).name).read_bytes()
+def image_path(folders: pathlib.Path | Mapping[str, pathlib.Path], name: str) -> pathlib.Path:
+    """The file of frame ``name``: in ``folders`` (one folder, or a folder per name prefix such as
+    ``"copter2/"``, ``""`` for names without one; see :class:`gcs.imagery.ingest.FolderWatcher`)."""
+    if not isinstance(folders, Mapping):
+        return folders / pathlib.PurePath(name).name
+    prefix, _, file = name.rpartition("/")
+    folder = folders.get(f"{prefix}/" if prefix else "")
+    if folder is None:
+        raise FileNotFoundError(f"frame {name!r}: no images folder for {prefix or 'the first copter'!r}")
+    return folder / file
+
+
+def read_from(folders: pathlib.Path | Mapping[str, pathlib.Path]) -> Callable[[str], bytes]:
+    """``read(name)`` for image files of ``folders`` (see :func:`image_path`)."""
+    return lambda name: image_path(folders, name).read_bytes()
 
 
 class FrameRestore:
@@ -172,7 +184,8 @@ class FrameRestore:
             return [(p.file, p.result.status, result_doc(p.result), links_blob(f.links, f.params))
                     for p, f in zip(pipe.placed, pipe.mosaicker.frames)]
 
-    def restore_frames(self, rows: Sequence[Any], folder: pathlib.Path) -> tuple[list[str], list[str]]:
+    def restore_frames(self, rows: Sequence[Any],
+                       folder: pathlib.Path | Mapping[str, pathlib.Path]) -> tuple[list[str], list[str]]:
         """Put the journal's frames back (see :func:`restore_frames`); every recorded name is done."""
         with self._lock:
             out = restore_frames(self._pipeline(), rows, read_from(folder))

@@ -26,6 +26,7 @@ from gcs.daemon.types import (
     RoadSnapshot,
     RoutePlan,
     Stages,
+    TaskBoard,
     export_mission,
     finite_lonlat,
     route_geojson,
@@ -63,7 +64,8 @@ class Replanner(Protocol):
     def finished(self) -> bool:
         """Whether the last survey flight is over."""
 
-    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None: ...
+    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot, *,
+                              goal_lonlat: tuple[float, float] | None = None) -> None: ...
 
 
 class RoverRouter:
@@ -80,6 +82,15 @@ class RoverRouter:
         ``images_pending() -> int`` (run in a worker thread): images not in the road map yet.
     mission : str
         The name of the rover's mission (store, exports).
+    name : str
+        The rover's name ("rover", "rover2", ...: its task in ``/status``, its notes).
+    goal_lonlat, start_lonlat : (lon, lat), optional
+        Its goal, and where it starts before it reports a position (default: the settings'
+        ``rover_goal_lonlat`` / ``rover_start_lonlat``).
+    primary : bool
+        The fleet's first rover: its route is also the pipeline's ``route_*`` summary.
+    files_suffix : str
+        Appended to its output files' names (``route<suffix>.geojson``, ``route_history<suffix>.jsonl``).
 
     Attributes
     ----------
@@ -92,18 +103,31 @@ class RoverRouter:
     """
 
     def __init__(self, ctx: Context, stages: Stages, rover: Rover, *, replanner: Replanner,
-                 images_pending: Callable[[], int], mission: str = "rover_route"):
+                 images_pending: Callable[[], int], mission: str = "rover_route", name: str = "rover",
+                 goal_lonlat: tuple[float, float] | None = None, start_lonlat: tuple[float, float] | None = None,
+                 primary: bool = True, files_suffix: str = ""):
         self.ctx = ctx
         self.stages = stages
         self.rover = rover
         self.replanner = replanner
         self.images_pending = images_pending
         self.mission = mission
+        self.name = name
+        self.goal_lonlat = goal_lonlat or ctx.settings.rover_goal_lonlat
+        self.start_lonlat = start_lonlat or ctx.settings.rover_start_lonlat
+        self.files_suffix = files_suffix
+        self.publish = TaskBoard(ctx.store, name, "route", "route_", primary=primary, mission=mission,
+                                 goal_lonlat=self.goal_lonlat)
         self.snapshot: RoadSnapshot | None = None
         self.last_status: str | None = None
         self.uploaded_route: tuple[MissionItem, ...] | None = None
         self._request = asyncio.Event()
         self._last_route_at = -math.inf
+
+    @property
+    def _route_name(self) -> str:
+        """"route " for the one rover, "rover2 route " in a fleet (the notes)."""
+        return "route " if self.name == "rover" else f"{self.name} route "
 
     # -- asked from elsewhere --------------------------------------------------------------------
     def set_snapshot(self, snapshot: RoadSnapshot) -> None:
@@ -124,16 +148,16 @@ class RoverRouter:
 
     def rover_lonlat(self) -> tuple[float, float] | None:
         """Where the rover is (its last position, else ``rover_start_lonlat``)."""
-        return finite_lonlat(self.rover.status()) or self.ctx.settings.rover_start_lonlat
+        return finite_lonlat(self.rover.status()) or self.start_lonlat
 
     def survey_flight_done(self) -> None:
         """A survey flight ended: map further if the route does not reach the goal."""
-        p = self.ctx.store.snapshot.pipeline
-        if p.route_status in ("approximate", "unreachable") or (p.route_status in ("uploaded", "driving")
-                                                                 and self.last_status == "approximate"):
+        status = self.publish.get("route_status")
+        if status in ("approximate", "unreachable") or (status in ("uploaded", "driving")
+                                                         and self.last_status == "approximate"):
             start, snap = self.rover_lonlat(), self.snapshot
             if start is not None and snap is not None:
-                self.replanner.request_flight_replan(start, snap)
+                self.replanner.request_flight_replan(start, snap, goal_lonlat=self.goal_lonlat)
 
     # -- the rover agent's hooks -----------------------------------------------------------------
     def mission_restored(self, why: str) -> None:
@@ -147,13 +171,12 @@ class RoverRouter:
 
     async def rebooted(self, vehicle: Any) -> None:
         """The rover rebooted (its mission re-verified): drive the route again if it was driving one."""
-        p = self.ctx.store.snapshot.pipeline
         # sent a route and not there yet (route_status may be "planning" this very moment)
-        driving = self.uploaded_route is not None and p.route_status != "arrived"
+        driving = self.uploaded_route is not None and self.publish.get("route_status") != "arrived"
         if driving and self.ctx.settings.drive_rover:
-            self.ctx.store.note("rover: driving the route again after its reboot")
+            self.ctx.store.note(f"{self.name}: driving the route again after its reboot")
             if await self._start_rover(vehicle, self.uploaded_route):
-                self.ctx.store.update_pipeline(route_status="driving")
+                self.publish(route_status="driving")
 
     # -- the task --------------------------------------------------------------------------------
     async def run(self) -> None:
@@ -181,33 +204,36 @@ class RoverRouter:
         start = self.rover_lonlat()
         if snapshot is None or start is None:
             why = "no road map yet" if snapshot is None else "no rover position yet"
-            store.update_pipeline(route_status="waiting", route_reason=why)
+            self.publish(route_status="waiting", route_reason=why)
             return
-        store.update_pipeline(route_status="planning", route_reason=None)
-        plan = await asyncio.to_thread(self.stages.plan_route, snapshot, start, s.rover_goal_lonlat)
-        store.update_pipeline(route_frames=snapshot.frames)
-        geo = route_geojson(plan, goal_lonlat=s.rover_goal_lonlat)
-        path = await asyncio.to_thread(write_atomic, s.out_dir / "route.geojson", json.dumps(geo).encode())
-        store.set_artifact("route.geojson", path)
+        self.publish(route_status="planning", route_reason=None)
+        plan = await asyncio.to_thread(self.stages.plan_route, snapshot, start, self.goal_lonlat)
+        if self.publish.primary:
+            store.update_pipeline(route_frames=snapshot.frames)
+        geo = route_geojson(plan, goal_lonlat=self.goal_lonlat)
+        route_file = f"route{self.files_suffix}.geojson"
+        path = await asyncio.to_thread(write_atomic, s.out_dir / route_file, json.dumps(geo).encode())
+        store.set_artifact(route_file, path)
         pending = await asyncio.to_thread(self.images_pending)
         if not plan.ok:
             self.last_status = "unreachable"
             reason = plan.reason if not pending else f"{plan.reason} (not final: {pending} images still to process)"
-            store.update_pipeline(route_status="unreachable", route_reason=reason, route_length_m=None)
-            store.note(f"route unreachable: {reason}")
+            self.publish(route_status="unreachable", route_reason=reason, route_length_m=None)
+            store.note(f"{self._route_name}unreachable: {reason}")
             # while the survey flies, or pictures wait to be processed, the map is still growing
             if self.replanner.finished() and not pending:
-                self.replanner.request_flight_replan(start, snapshot)
+                self.replanner.request_flight_replan(start, snapshot, goal_lonlat=self.goal_lonlat)
             return
         if plan.refused:
             await self._refuse_route(plan)
             return
         self.last_status = plan.status
-        store.update_pipeline(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
+        self.publish(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
         if plan.status == "approximate" and self.replanner.finished() and not pending:
-            self.replanner.request_flight_replan(start, snapshot)  # the map ends before the goal: map further
+            # the map ends before the goal: map further
+            self.replanner.request_flight_replan(start, snapshot, goal_lonlat=self.goal_lonlat)
         if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal or intermediate goal)
-            store.update_pipeline(route_status="arrived" if plan.status == "exact" else plan.status)
+            self.publish(route_status="arrived" if plan.status == "exact" else plan.status)
             return
         rs = self.rover.status()
         home_alt = rs.alt_msl_m if rs is not None and rs.alt_msl_m is not None else 0.0
@@ -221,8 +247,8 @@ class RoverRouter:
         """The guard refused every candidate: nothing is pushed, and a rover driving an older route
         holds where it is (that route was planned on an older map) until a route passes."""
         self.last_status = "refused"
-        self.ctx.store.update_pipeline(route_status="refused", route_reason=plan.refused, route_length_m=None)
-        self.ctx.store.note(f"rover route not pushed: {plan.refused}")
+        self.publish(route_status="refused", route_reason=plan.refused, route_length_m=None)
+        self.ctx.store.note(f"{self.name} route not pushed: {plan.refused}")
         rover = self.rover.vehicle
         if rover is None or self.uploaded_route is None or rover.state.mode != "AUTO":
             return
@@ -231,10 +257,10 @@ class RoverRouter:
         try:
             await rover.set_mode("HOLD", timeout=self.ctx.settings.arm_timeout_s)
         except (BridgeError, TimeoutError) as exc:
-            self.ctx.error(f"rover not held after a refused route ({type(exc).__name__}: {exc})")
+            self.ctx.error(f"{self.name} not held after a refused route ({type(exc).__name__}: {exc})")
             return
         self.uploaded_route = None  # the next route that passes is uploaded and started
-        self.ctx.store.note("rover: held until a route passes the guard")
+        self.ctx.store.note(f"{self.name}: held until a route passes the guard")
 
     async def push_route(self, items: tuple[MissionItem, ...], plan: RoutePlan) -> None:
         """Upload ``items`` (the route ``plan``) to the rover through its agent and start it; a
@@ -243,7 +269,7 @@ class RoverRouter:
 
         rover = self.rover.vehicle
         if rover is None:
-            self.ctx.store.note("route planned; rover not connected, not uploaded")
+            self.ctx.store.note(f"route planned; {self.name} not connected, not uploaded")
             return
         if self.uploaded_route is not None and _same_route(self.uploaded_route, items):
             return
@@ -253,18 +279,19 @@ class RoverRouter:
             await self.rover.upload_mission(rover, items, vehicle_type=VEHICLE_TYPE_ROVER)
         except (BridgeError, TimeoutError) as exc:  # e.g. DENIED: another GCS holds the rover's mission
             # no new road map may come to ask again: ask now (planned again after replan_min_interval_s)
-            self.ctx.error(f"rover route not uploaded ({type(exc).__name__}: {exc}); trying again")
+            self.ctx.error(f"{self.name} route not uploaded ({type(exc).__name__}: {exc}); trying again")
             self._request.set()
             return
         self.uploaded_route = items
-        await asyncio.to_thread(_log_route, self.ctx.settings.out_dir / "route_history.jsonl", plan, items)
-        self.ctx.store.update_pipeline(route_status="uploaded")
+        await asyncio.to_thread(_log_route, self.ctx.settings.out_dir / f"route_history{self.files_suffix}.jsonl",
+                                plan, items)
+        self.publish(route_status="uploaded")
         note = self.ctx.store.note
-        note(f"rover route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
+        note(f"{self.name} route uploaded: {len(items) - 1} items, {plan.length_m or 0:.0f} m ({plan.status})")
         for caution in plan.cautions:
-            note(f"rover route: {caution}")
+            note(f"{self.name} route: {caution}")
         if self.ctx.settings.drive_rover and await self._start_rover(rover, items):
-            self.ctx.store.update_pipeline(route_status="driving")
+            self.publish(route_status="driving")
 
     async def _hold_rover(self, rover) -> None:
         """Stop a driving rover before its mission is replaced.
@@ -277,7 +304,7 @@ class RoverRouter:
         """
         if rover.state.mode != "AUTO" or not rover.state.armed:
             return
-        waiting = wait_reporter(self.ctx.store, "rover", "route_status", "route_reason")
+        waiting = wait_reporter(self.ctx.store, self.name, "route_status", "route_reason", self.publish)
         await rover.set_mode("HOLD", timeout=self.ctx.settings.arm_timeout_s, on_wait=waiting("HOLD"))
         loop = asyncio.get_running_loop()
         t0 = loop.time()
@@ -307,7 +334,7 @@ class RoverRouter:
 
         timeout = self.ctx.settings.arm_timeout_s
 
-        waiting = wait_reporter(self.ctx.store, "rover", "route_status", "route_reason")
+        waiting = wait_reporter(self.ctx.store, self.name, "route_status", "route_reason", self.publish)
 
         seq = await self._first_item(rover, items)
         if seq is None:
@@ -321,10 +348,10 @@ class RoverRouter:
                 await rover.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"), mode="AUTO")
         except NotReadyError as exc:
             self.uploaded_route = None  # not driving it: the next request uploads and starts it again
-            self.ctx.store.update_pipeline(route_status="failed", route_reason=f"rover: {exc}")
+            self.publish(route_status="failed", route_reason=f"{self.name}: {exc}")
             raise
-        if (self.ctx.store.snapshot.pipeline.route_reason or "").startswith("rover: waiting for"):
-            self.ctx.store.update_pipeline(route_reason=None)
+        if (self.publish.get("route_reason") or "").startswith(f"{self.name}: waiting for"):
+            self.publish(route_reason=None)
         return True
 
     async def _first_item(self, rover, items: Sequence[MissionItem]) -> int | None:
@@ -340,12 +367,12 @@ class RoverRouter:
                                          self.ctx.settings)
         if k is None:
             self.uploaded_route = None
-            self.ctx.store.update_pipeline(route_status="refused", route_reason=f"rover not started: {why}")
-            self.ctx.store.note(f"rover not started on its new route: {why}; planning again from where it is")
+            self.publish(route_status="refused", route_reason=f"{self.name} not started: {why}")
+            self.ctx.store.note(f"{self.name} not started on its new route: {why}; planning again from where it is")
             self._request.set()
             return None
         if k > 1:
-            self.ctx.store.note(f"rover starts its new route at item {k} (it stands past the first ones)")
+            self.ctx.store.note(f"{self.name} starts its new route at item {k} (it stands past the first ones)")
         return nav[k - 1].seq
 
     def _drive_again(self, why: str) -> None:
@@ -354,10 +381,10 @@ class RoverRouter:
         For a rover whose mission was replaced under it: a finished AUTO mission is not started
         again by MISSION_SET_CURRENT alone, and the rover may have been taken off its route.
         """
-        p = self.ctx.store.snapshot.pipeline
-        if self.uploaded_route is None or p.route_status == "arrived" or not self.ctx.settings.drive_rover:
+        if (self.uploaded_route is None or self.publish.get("route_status") == "arrived"
+                or not self.ctx.settings.drive_rover):
             return
-        self.ctx.store.note(f"rover: {why}; replanning its route from where it is and driving it")
+        self.ctx.store.note(f"{self.name}: {why}; replanning its route from where it is and driving it")
         self.uploaded_route = None  # pushed and started even if the plan is the same
         self._last_route_at = -math.inf
         self._request.set()

@@ -68,9 +68,10 @@ class DefaultStages:
         self._network = None
         self._graph = None  # (passability map, its RoadGraph in global px)
         self._pipe = None
-        self._images_dir: pathlib.Path | None = None
-        self._feedback = None
-        self._watcher = None
+        #: Images folder per frame-name prefix ("" for the first copter, "copter2/" ...).
+        self._images_dirs: dict[str, pathlib.Path] = {}
+        self._feedback: dict[str, Any] = {}  # a CAMERA_FEEDBACK book per copter (its own img_idx)
+        self._watchers: dict[str, Any] = {}
         import threading
 
         self._lock = threading.Lock()  # frame placement (worker thread) vs outputs (another worker thread)
@@ -85,8 +86,8 @@ class DefaultStages:
         self.ground_msl_m: float | None = None
 
     # -- camera feedback -------------------------------------------------------------------------
-    def _feedback_book(self):
-        if self._feedback is None:
+    def _feedback_book(self, source: str = ""):
+        if source not in self._feedback:
             import threading
 
             from gcs.imagery.ingest import FeedbackBook
@@ -106,14 +107,15 @@ class DefaultStages:
                     with self._lock:
                         return super().match(name, tag)
 
-            self._feedback = _LockedFeedbackBook()
-        return self._feedback
+            self._feedback[source] = _LockedFeedbackBook()
+        return self._feedback[source]
 
-    def add_camera_feedback(self, msg: Any) -> None:
-        """Record a CAMERA_FEEDBACK (pymavlink message: lat/lng degE7) for geotagging images."""
+    def add_camera_feedback(self, msg: Any, source: str = "") -> None:
+        """Record a CAMERA_FEEDBACK (pymavlink message: lat/lng degE7) for geotagging the images of
+        copter ``source`` (its frame-name prefix, see :meth:`watch_images`)."""
         from gcs.imagery.pipeline import CameraFeedback
 
-        self._feedback_book().add(CameraFeedback(
+        self._feedback_book(source).add(CameraFeedback(
             img_idx=int(msg.img_idx), time_usec=int(msg.time_usec), lat_deg=msg.lat * 1e-7, lon_deg=msg.lng * 1e-7,
             alt_msl_m=float(msg.alt_msl), alt_rel_m=float(msg.alt_rel), roll_deg=float(msg.roll),
             pitch_deg=float(msg.pitch), yaw_deg=float(msg.yaw)))
@@ -128,19 +130,21 @@ class DefaultStages:
             self._network = load_road_network(self.settings.prior_roads)
         return self._network
 
-    def _geometry(self):
+    def _geometry(self, alt_m: float | None = None):
         from gcs.survey.camera import camera_by_name, survey_geometry
 
         s = self.settings
-        return survey_geometry(camera_by_name(s.camera), alt_m=s.survey_alt_m, overlap=s.overlap,
-                               sidelap=s.sidelap, speed_m_s=s.survey_speed_m_s)
+        return survey_geometry(camera_by_name(s.camera), alt_m=s.survey_alt_m if alt_m is None else alt_m,
+                               overlap=s.overlap, sidelap=s.sidelap, speed_m_s=s.survey_speed_m_s)
 
     def plan_survey(self, start_lonlat, goal_lonlat, *, home_lonlat, home_alt_msl_m, mapped_lonlat=(),
-                    revisit_lonlat=(), blocked_lonlat=()):
+                    revisit_lonlat=(), blocked_lonlat=(), alt_m=None):
         """Plan with :func:`gcs.survey.planner.plan_survey` (first flight) or
-        :func:`gcs.survey.replan.replan_survey` (from the rover, without the mapped area)."""
+        :func:`gcs.survey.replan.replan_survey` (from the rover, without the mapped area); ``alt_m``:
+        the copter's own survey height (a fleet's copters fly one altitude band each), with the
+        trigger distance and cover of that height."""
         net = self._road_network()
-        geometry = self._geometry()
+        geometry = self._geometry(alt_m)
         if mapped_lonlat:
             import dataclasses
             import math
@@ -199,34 +203,39 @@ class DefaultStages:
                                         seeds_lonlat=seeds, prior_lines_lonlat=prior)
         return self._pipe
 
-    async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event):
-        """Yield a :class:`FrameOutcome` per new file (via :class:`gcs.imagery.ingest.FolderWatcher`)."""
+    async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event, source: str = ""):
+        """Yield a :class:`FrameOutcome` per new file (via :class:`gcs.imagery.ingest.FolderWatcher`).
+
+        ``source``: the frame-name prefix of this folder's copter ("" for the first, "copter2/" ...):
+        several folders feed the one mosaic and road map, each with its camera's feedback."""
         from gcs.imagery.ingest import Duplicate, FolderWatcher, WatchParams
         from gcs.imagery.pipeline import Rejected
 
-        self._images_dir = folder
-        if self._watcher is None:  # kept across restarts of the imagery task: no file is placed twice
-            quarantine = self.settings.out_dir / "quarantine"
-            self._watcher = FolderWatcher(folder, _LockedPipe(self._pipeline(), self._lock),
-                                          feedback=self._feedback_book(),
-                                          quarantine_dir=quarantine,
-                                          params=WatchParams(poll_s=self.settings.poll_interval_s),
-                                          done=self.frames.done_names)
-        async for outcome in self._watcher.events(stop):
+        self._images_dirs[source] = folder
+        if source not in self._watchers:  # kept across restarts of the imagery task: no file is placed twice
+            quarantine = self.settings.out_dir / "quarantine" / source
+            self._watchers[source] = FolderWatcher(folder, _LockedPipe(self._pipeline(), self._lock),
+                                                   feedback=self._feedback_book(source),
+                                                   quarantine_dir=quarantine,
+                                                   params=WatchParams(poll_s=self.settings.poll_interval_s),
+                                                   done=self.frames.done_names, name_prefix=source)
+        async for outcome in self._watchers[source].events(stop):
             if isinstance(outcome, Duplicate):
                 yield FrameOutcome(outcome.file, "duplicate", outcome.reason)
             elif isinstance(outcome, Rejected):
-                yield FrameOutcome(pathlib.Path(outcome.file).name, "rejected", f"{outcome.field}: {outcome.reason}")
+                yield FrameOutcome(outcome.file, "rejected", f"{outcome.field}: {outcome.reason}")
             else:
-                yield FrameOutcome(pathlib.Path(outcome.file).name, outcome.result.status, outcome.result.error,
+                yield FrameOutcome(outcome.file, outcome.result.status, outcome.result.error,
                                    record=self.frame_record(outcome))
 
     def _load(self, name: str):
         import cv2
 
+        from gcs.daemon.restore import image_path
+
         path = pathlib.Path(name)
-        if not path.is_absolute() and self._images_dir is not None:
-            path = self._images_dir / path.name
+        if not path.is_absolute() and self._images_dirs:
+            path = image_path(self._images_dirs, name)
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             raise ValueError(f"cannot decode {path}")

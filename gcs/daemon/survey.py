@@ -26,6 +26,7 @@ from gcs.daemon.types import (
     RoadSnapshot,
     Stages,
     SurveyJob,
+    TaskBoard,
     export_mission,
     finite_lonlat,
     wait_reporter,
@@ -108,6 +109,17 @@ class SurveyCoordinator:
         ``rover_lonlat()``: where the rover is (or starts), None if unknown.
     on_flight_done : callable, optional
         Called once a survey flight has ended (the router decides whether to map further).
+    name : str
+        The copter's name ("copter", "copter2", ...: its task in ``/status``).
+    mission : str
+        Its mission's name ("survey", "survey_copter2", ...: store, exports).
+    alt_m : float, optional
+        Its survey height (default the settings' ``survey_alt_m``).
+    publish : callable, optional
+        ``publish(survey_status=...)`` with ``.get(field)``: where its survey status goes (default a
+        :class:`~gcs.daemon.types.TaskBoard` that is also the pipeline's ``survey_status``).
+    revisits, replan_log : dict, list, optional
+        Shared by the copters of a fleet (a stretch's looks count whoever flew them).
 
     Attributes
     ----------
@@ -118,16 +130,22 @@ class SurveyCoordinator:
     """
 
     def __init__(self, ctx: Context, stages: Stages, copter: Copter, *,
-                 rover_lonlat: Callable[[], LonLat | None], on_flight_done: Callable[[], None] | None = None):
+                 rover_lonlat: Callable[[], LonLat | None], on_flight_done: Callable[[], None] | None = None,
+                 name: str = "copter", mission: str = "survey", alt_m: float | None = None,
+                 publish: Any = None, revisits: dict | None = None, replan_log: list | None = None):
         self.ctx = ctx
         self.stages = stages
         self.copter = copter
         self.rover_lonlat = rover_lonlat
         self.on_flight_done = on_flight_done
+        self.name, self.mission = name, mission
+        self.alt_m = ctx.settings.survey_alt_m if alt_m is None else alt_m
+        self.publish = publish or TaskBoard(ctx.store, name, "survey", "survey_", mission=mission)
         self.requests: asyncio.Queue[tuple] = asyncio.Queue()
-        self.revisits: dict[tuple[float, float], int] = {}
-        self.replan_log: list[dict] = []  # every flight replan, as written to OUT/replans.json
-        self._replanned_for_frames = -1
+        self.revisits: dict[tuple[float, float], int] = {} if revisits is None else revisits
+        # every flight replan, as written to OUT/replans.json
+        self.replan_log: list[dict] = [] if replan_log is None else replan_log
+        self._replanned_for: Any = None
         #: False from a survey start until the copter is seen in the air (True after a resume: unknown).
         self._airborne = True
         self._started_at = 0.0
@@ -139,14 +157,17 @@ class SurveyCoordinator:
 
     def finished(self) -> bool:
         """Whether the last survey flight is over (flown, or failed)."""
-        return self.ctx.store.snapshot.pipeline.survey_status in ("done", "failed")
+        return self.publish.get("survey_status") in ("done", "failed")
+
+    def status(self) -> str:
+        """Its survey's status ("idle", "planning", "flying", "done", "complete", ...)."""
+        return self.publish.get("survey_status")
 
     def copter_status(self, copter: VehicleStatus) -> None:
         """The copter's telemetry: "flying" -> "done" once it reaches the end of the survey (or lands
         and disarms); a copter that disarmed on the ground before taking off is started again."""
         store = self.ctx.store
-        p = store.snapshot.pipeline
-        if p.survey_status != "flying":
+        if self.publish.get("survey_status") != "flying":
             return
         seq, total = copter.mission_seq, copter.mission_total
         if (copter.alt_rel_m or 0.0) > TAKEOFF_SEEN_M or (seq or 0) > 1:
@@ -157,8 +178,8 @@ class SurveyCoordinator:
         if not (at_end or self._airborne):
             self._restart_copter()
             return
-        store.update_pipeline(survey_status="done")
-        store.note("survey flight finished")
+        self.publish(survey_status="done")
+        store.note(f"{self._flight} finished")
         if self.on_flight_done is not None:
             self.on_flight_done()
 
@@ -179,16 +200,26 @@ class SurveyCoordinator:
                 raise
             except Exception as exc:
                 logger.exception("survey failed")
-                self.ctx.store.update_pipeline(survey_status="failed",
-                                               last_error=f"survey: {type(exc).__name__}: {exc}")
-                self.ctx.store.note(f"survey failed: {exc}")
+                self.publish(survey_status="failed", last_error=f"{self._survey}: {type(exc).__name__}: {exc}")
+                self.ctx.store.note(f"{self._survey} failed: {exc}")
+
+    @property
+    def _survey(self) -> str:
+        """"survey" for the one copter, "copter2 survey" in a fleet (the notes)."""
+        return "survey" if self.name == "copter" else f"{self.name} survey"
+
+    @property
+    def _flight(self) -> str:
+        return "survey flight" if self.name == "copter" else f"{self.name} survey flight"
 
     async def fly(self, start: LonLat | None, mapped: tuple[LonLat, ...], revisit: tuple[LonLat, ...] = (),
-                  blocked: tuple[LonLat, ...] = (), again: tuple[LonLat, ...] = ()) -> None:
-        """Plan the survey from ``start`` (leaving out the ``mapped`` outline, looking again at
-        ``revisit``, going round ``blocked``; see :meth:`plan` for ``again``), export, upload and start it."""
+                  blocked: tuple[LonLat, ...] = (), again: tuple[LonLat, ...] = (),
+                  goal: LonLat | None = None, job: SurveyJob | None = None) -> None:
+        """Plan the survey from ``start`` to ``goal`` (default the first rover's; leaving out the
+        ``mapped`` outline, looking again at ``revisit``, going round ``blocked``; see :meth:`plan` for
+        ``again``), export, upload and start it. ``job``: a share of a fleet's survey, planned already."""
         s, store = self.ctx.settings, self.ctx.store
-        store.update_pipeline(survey_status="waiting for copter")
+        self.publish(survey_status="waiting for copter")
         copter = await self.copter.wait_vehicle()
         if copter is None:
             return
@@ -198,42 +229,45 @@ class SurveyCoordinator:
         start = start or self.rover_lonlat() or home
         if home is None or start is None:
             raise ValueError("no start position: the copter has no GPS fix and 'rover_start_lonlat' is not set")
-        store.update_pipeline(survey_status="planning")
+        self.publish(survey_status="planning")
         home_alt = cs.alt_msl_m if cs is not None and cs.alt_msl_m is not None else 0.0
         if cs is not None and cs.alt_msl_m is not None and getattr(self.stages, "ground_msl_m", 0.0) is None:
             self.stages.ground_msl_m = float(cs.alt_msl_m)  # the copter on the ground at home
-        job, revisit, blocked, told = await asyncio.to_thread(self.plan, start, home, home_alt, mapped,
-                                                              revisit, blocked, again)
+        told = None
+        if job is None:
+            job, revisit, blocked, told = await asyncio.to_thread(self.plan, start, home, home_alt, mapped,
+                                                                  revisit, blocked, again, goal)
         if told:
             store.note(told)
         if revisit or blocked:
             await asyncio.to_thread(self.log_replan, start, revisit, blocked, job)
         if not job.items:
-            store.update_pipeline(survey_status="complete")
-            store.note("nothing left to survey between the rover and the goal" + _why_nothing_left(job, blocked))
+            self.publish(survey_status="complete")
+            store.note(("nothing left to survey between the rover and the goal" if self.name == "copter" else
+                        f"{self.name}: nothing left to survey") + _why_nothing_left(job, blocked))
             return
         if revisit:
             from gcs.survey.mission import survey_waypoints
 
             looked = self.count_looks(revisit, survey_waypoints(job.items), look_radius_m(job))
-            store.note(f"the survey flies over {looked} of the {len(revisit)} unknown stretches to look at")
+            store.note(f"the {self._survey} flies over {looked} of the {len(revisit)} unknown stretches to look at")
         mf = MissionFile.from_items(job.items, vehicle_type=VEHICLE_TYPE_QUAD, cruise_speed_m_s=s.survey_speed_m_s)
-        store.set_mission("survey", mf, survey=job.survey, vehicle_type=VEHICLE_TYPE_QUAD)
-        await asyncio.to_thread(export_mission, s.out_dir, "survey", mf, job.survey, VEHICLE_TYPE_QUAD)
-        store.update_pipeline(survey_status="uploading")
+        store.set_mission(self.mission, mf, survey=job.survey, vehicle_type=VEHICLE_TYPE_QUAD)
+        await asyncio.to_thread(export_mission, s.out_dir, self.mission, mf, job.survey, VEHICLE_TYPE_QUAD)
+        self.publish(survey_status="uploading")
         await self.copter.upload_mission(copter, mf.items, vehicle_type=VEHICLE_TYPE_QUAD, survey=job.survey)
-        store.note(f"survey uploaded: {len(mf.items) - 1} items")
+        store.note(f"{self._survey} uploaded: {len(mf.items) - 1} items")
         if not s.fly_survey:
-            store.update_pipeline(survey_status="uploaded")
+            self.publish(survey_status="uploaded")
             return
         self._airborne = False  # until the copter is seen climbing (see copter_status)
         self._started_at = asyncio.get_running_loop().time()
         await self._start_copter(copter)
-        store.update_pipeline(survey_status="flying")
+        self.publish(survey_status="flying")
 
     def _fail(self, why: str) -> None:
-        self.ctx.store.update_pipeline(survey_status="failed", last_error=f"survey: {why}")
-        self.ctx.store.note(f"survey failed: {why}")
+        self.publish(survey_status="failed", last_error=f"{self._survey}: {why}")
+        self.ctx.store.note(f"{self._survey} failed: {why}")
 
     def _restart_copter(self) -> None:
         """The copter disarmed before taking off: ArduPilot's DISARM_DELAY ran out before AUTO and
@@ -244,7 +278,7 @@ class SurveyCoordinator:
         if asyncio.get_running_loop().time() - self._started_at > self.ctx.settings.arm_timeout_s:
             self._fail(f"the copter disarmed before taking off, again for {self.ctx.settings.arm_timeout_s:.0f} s")
             return
-        self.ctx.error("copter disarmed on the ground before taking off: starting the survey flight again")
+        self.ctx.error(f"{self.name} disarmed on the ground before taking off: starting the survey flight again")
 
         async def restart() -> None:
             from autopilot_bridge import NotReadyError
@@ -252,13 +286,13 @@ class SurveyCoordinator:
             try:
                 await self._start_copter(copter)
             except NotReadyError as exc:  # refused for arm_timeout_s: the survey is over
-                self._fail(f"copter start: {exc}")
+                self._fail(f"{self.name} start: {exc}")
                 return
             except Exception as exc:  # noqa: BLE001 - published; the next telemetry decides again
-                self.ctx.error(f"copter start: {type(exc).__name__}: {exc}")
+                self.ctx.error(f"{self.name} start: {type(exc).__name__}: {exc}")
             # a wait reported on the way ("waiting for pre-arm") is over: back to "flying", where
             # copter_status follows the flight to its end (or starts it again, within arm_timeout_s)
-            self.ctx.store.update_pipeline(survey_status="flying")
+            self.publish(survey_status="flying")
 
         self._restart = asyncio.create_task(restart())
 
@@ -279,7 +313,7 @@ class SurveyCoordinator:
             return
         timeout = self.ctx.settings.arm_timeout_s
 
-        waiting = wait_reporter(self.ctx.store, "copter", "survey_status", "last_error")
+        waiting = wait_reporter(self.ctx.store, self.name, "survey_status", "last_error", self.publish)
 
         # disarmed: at once, once the start-up is over (a mode set during it is replaced by
         # INITIAL_MODE); armed in GUIDED: the bridge sets it again if the vehicle left it
@@ -287,13 +321,13 @@ class SurveyCoordinator:
         if not copter.state.armed:
             await copter.arm_when_ready(timeout_s=timeout, on_wait=waiting("pre-arm"), mode="GUIDED")
         await copter.set_mode("AUTO", timeout=timeout, on_wait=waiting("AUTO"))
-        if (self.ctx.store.snapshot.pipeline.last_error or "").startswith("copter: waiting for"):
+        if (self.ctx.store.snapshot.pipeline.last_error or "").startswith(f"{self.name}: waiting for"):
             self.ctx.store.update_pipeline(last_error=None)
         with contextlib.suppress(CommandError, TimeoutError):
             await copter.command_long(300, 0, 0)  # MAV_CMD_MISSION_START
 
     def plan(self, start, home, home_alt, mapped, revisit, blocked,
-             again) -> tuple[SurveyJob, tuple, tuple, str | None]:
+             again, goal=None) -> tuple[SurveyJob, tuple, tuple, str | None]:
         """Plan the survey (a worker thread); return it with the stretches it looks at and goes round,
         and a note for the operator (or None).
 
@@ -301,16 +335,20 @@ class SurveyCoordinator:
         more should going round them cut the rover off from the goal (a stretch seen once, at a
         frame's edge, may well be passable)."""
         s = self.ctx.settings
+        goal = goal or s.rover_goal_lonlat
         extra = {k: v for k, v in (("revisit_lonlat", revisit), ("blocked_lonlat", blocked)) if v}
-        job = self.stages.plan_survey(start, s.rover_goal_lonlat, home_lonlat=home, home_alt_msl_m=home_alt,
+        if self.alt_m != s.survey_alt_m:  # a fleet's copter in its own altitude band
+            extra["alt_m"] = self.alt_m
+        job = self.stages.plan_survey(start, goal, home_lonlat=home, home_alt_msl_m=home_alt,
                                       mapped_lonlat=mapped, **extra)
         if not again or (job.summary or {}).get("connected") is not False:
             return job, revisit, blocked, None
         keep = set(again)
         revisit2, blocked2 = tuple(revisit) + tuple(again), tuple(ll for ll in blocked if ll not in keep)
-        job2 = self.stages.plan_survey(start, s.rover_goal_lonlat, home_lonlat=home, home_alt_msl_m=home_alt,
+        job2 = self.stages.plan_survey(start, goal, home_lonlat=home, home_alt_msl_m=home_alt,
                                        mapped_lonlat=mapped, revisit_lonlat=revisit2,
-                                       **({"blocked_lonlat": blocked2} if blocked2 else {}))
+                                       **({"blocked_lonlat": blocked2} if blocked2 else {}),
+                                       **({"alt_m": extra["alt_m"]} if "alt_m" in extra else {}))
         if not job2.items:
             return job, revisit, blocked, None
         return job2, revisit2, blocked2, (f"going round them leaves the rover no road to the goal: looking again "
@@ -333,14 +371,17 @@ class SurveyCoordinator:
         except OSError as exc:
             logger.warning("replans.json not written: %s", exc)
 
-    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot) -> None:
-        """Goal unreachable on the map: survey again from the rover, skipping the mapped area (once per map)."""
+    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot, *,
+                              goal_lonlat: tuple[float, float] | None = None) -> None:
+        """Goal unreachable on the map: survey again from the rover towards its goal (default the first
+        rover's), skipping the mapped area (once per map and goal)."""
         s, store = self.ctx.settings, self.ctx.store
-        if not s.copter_url or self._replanned_for_frames == snapshot.frames:
+        key = (snapshot.frames, goal_lonlat)
+        if not s.copter_url or self._replanned_for == key:
             return
-        if store.snapshot.pipeline.survey_status in ("planning", "uploading", "waiting for copter"):
+        if self.publish.get("survey_status") in ("planning", "uploading", "waiting for copter"):
             return  # a survey is being set up already
-        self._replanned_for_frames = snapshot.frames
+        self._replanned_for = key
         p = store.snapshot.pipeline
         limit = s.flight_replans_max
         if limit is not None and p.replans >= limit:
@@ -359,7 +400,8 @@ class SurveyCoordinator:
         # ... and looked at again, up to revisit_max_cut_off times, should that cut the rover off
         again = tuple(ll for ll in settled_doubt
                       if self.revisits.get((round(ll[0], 5), round(ll[1], 5)), 0) < s.revisit_max_cut_off)
-        self.requests.put_nowait((start, snapshot.mapped_lonlat, revisit, avoid, again))
+        request = (start, snapshot.mapped_lonlat, revisit, avoid, again)
+        self.requests.put_nowait(request + ((goal_lonlat,) if goal_lonlat is not None else ()))
 
     def doubt_looked_at(self, snapshot: RoadSnapshot) -> tuple[tuple[float, float], ...]:
         """Stretches still unknown after ``revisit_max`` looks: a canopy lane or a faint track that

@@ -6,7 +6,7 @@ import asyncio
 import dataclasses
 import math
 import pathlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -24,6 +24,7 @@ __all__ = [
     "RoutePlan",
     "Stages",
     "SurveyJob",
+    "TaskBoard",
     "export_mission",
     "finite_lonlat",
     "wait_reporter",
@@ -193,16 +194,73 @@ def export_mission(out_dir: pathlib.Path, name: str, mf: Any, survey: dict | Non
     save_mission(out_dir / f"{name}.plan", mf, survey=survey, vehicle_type=vehicle_type)
 
 
-def wait_reporter(store: Any, role: str, status_field: str, reason_field: str):
+def wait_reporter(store: Any, role: str, status_field: str, reason_field: str,
+                  publish: Callable[..., Any] | None = None):
     """``on_wait`` callbacks for the bridge's retried commands: ``waiting(what)(reason)`` publishes
-    "<role>: waiting for <what>: <reason>" in ``status_field``/``reason_field`` and the notes."""
+    "<role>: waiting for <what>: <reason>" in ``status_field``/``reason_field`` (through ``publish``,
+    default the store's pipeline) and the notes."""
+    publish = publish or store.update_pipeline
+
     def waiting(what: str):
         def report(reason: str) -> None:
             text = f"{role}: waiting for {what}: {reason}"
-            store.update_pipeline(**{status_field: f"waiting for {what}", reason_field: text})
+            publish(**{status_field: f"waiting for {what}", reason_field: text})
             store.note(text)
         return report
     return waiting
+
+
+class TaskBoard:
+    """Publishes one vehicle's task (:class:`gcs.store.TaskStatus`) under its pipeline field names.
+
+    ``board(route_status="driving", route_reason=None)`` sets the vehicle's task ``status`` / ``reason``
+    / ``length_m`` and, for the fleet's first vehicle of its kind (``primary``), the same pipeline fields
+    in the same snapshot (``/status``'s one-rover summary). Other fields go to the pipeline as given.
+
+    Parameters
+    ----------
+    store : StateStore
+    name : str
+        The vehicle.
+    kind : str
+        "route" or "survey".
+    prefix : str
+        Its pipeline fields' prefix ("route_" or "survey_").
+    primary : bool
+    mission : str or None
+    goal_lonlat : (lon, lat) or None
+    """
+
+    def __init__(self, store: Any, name: str, kind: str, prefix: str, *, primary: bool = True,
+                 mission: str | None = None, goal_lonlat: tuple[float, float] | None = None):
+        self.store, self.name, self.kind, self.prefix, self.primary = store, name, kind, prefix, primary
+        self.mission, self.goal_lonlat = mission, goal_lonlat
+
+    def __call__(self, **fields: Any) -> None:
+        task: dict[str, Any] = {}
+        pipeline: dict[str, Any] = {}
+        for key, value in fields.items():
+            short = key[len(self.prefix):] if key.startswith(self.prefix) else None
+            if short in ("status", "reason", "length_m"):
+                task[short] = value
+                if self.primary:
+                    pipeline[key] = value
+            else:
+                pipeline[key] = value
+        self.store.update_task(self.name, self.kind, pipeline=pipeline, mission=self.mission,
+                               goal_lonlat=self.goal_lonlat, **task)
+
+    def get(self, field: str) -> Any:
+        """A field of the vehicle's task (``route_status`` -> its ``status``); the primary vehicle's
+        is the pipeline's own field (one vehicle of its kind: the pipeline is its task)."""
+        snap = self.store.snapshot
+        if self.primary:
+            return getattr(snap.pipeline, field)
+        task = snap.tasks.get(self.name)
+        short = field[len(self.prefix):]
+        if task is None:
+            return "idle" if short == "status" else None
+        return getattr(task, short)
 
 
 def finite_lonlat(status: VehicleStatus | None) -> tuple[float, float] | None:

@@ -142,23 +142,25 @@ def _peek_tag(data: bytes, name: str) -> GeoTag | None:
 
 
 def process_file(pipe: MosaicPipeline, path: pathlib.Path, *, feedback: FeedbackBook | None = None,
-                 quarantine_dir: pathlib.Path | None = None, may_skip: bool = False) -> Placed | Rejected | Skipped:
-    """Read one file and run it through the pipeline; keep it aside if rejected (``may_skip``: see
-    :meth:`MosaicPipeline.process`)."""
+                 quarantine_dir: pathlib.Path | None = None, may_skip: bool = False,
+                 name: str | None = None) -> Placed | Rejected | Skipped:
+    """Read one file and run it through the pipeline under ``name`` (default its file name); keep it
+    aside if rejected (``may_skip``: see :meth:`MosaicPipeline.process`)."""
+    name = name or path.name
     try:
         data = path.read_bytes()
     except OSError as exc:
-        rej = Rejected(path.name, "file", f"unreadable: {exc}")
+        rej = Rejected(name, "file", f"unreadable: {exc}")
         pipe.rejected.append(rej)
         quarantine(path, rej, quarantine_dir)
         return rej
     fb = feedback.match(path.name, _peek_tag(data, path.name)) if feedback is not None and len(feedback) else None
-    out = pipe.process(path.name, data, feedback=fb, may_skip=True) if may_skip else \
-        pipe.process(path.name, data, feedback=fb)
+    out = pipe.process(name, data, feedback=fb, may_skip=True) if may_skip else \
+        pipe.process(name, data, feedback=fb)
     if isinstance(out, Rejected):
         quarantine(path, out, quarantine_dir)
-    elif any(r.file == path.name for r in pipe.rejected):  # an earlier, incomplete copy was rejected
-        pipe.rejected[:] = [r for r in pipe.rejected if r.file != path.name]
+    elif any(r.file == name for r in pipe.rejected):  # an earlier, incomplete copy was rejected
+        pipe.rejected[:] = [r for r in pipe.rejected if r.file != name]
     return out
 
 
@@ -210,7 +212,10 @@ class FolderWatcher:
     quarantine_dir : path, optional
     params : WatchParams
     done : iterable of str, optional
-        File names processed already (by the run this one resumes): skipped.
+        Frame names processed already (by the run this one resumes): skipped.
+    name_prefix : str
+        Frames are named ``name_prefix + file name`` (e.g. ``"copter2/"``: several aircraft's folders
+        feed one pipeline, and their cameras may well use the same file names).
 
     Examples
     --------
@@ -222,15 +227,18 @@ class FolderWatcher:
 
     def __init__(self, folder: pathlib.Path, pipe: MosaicPipeline, *, feedback: FeedbackBook | None = None,
                  quarantine_dir: pathlib.Path | None = None, params: WatchParams = WatchParams(),
-                 done: Iterable[str] = ()) -> None:
+                 done: Iterable[str] = (), name_prefix: str = "") -> None:
         self.folder = folder
+        self.name_prefix = name_prefix
         self.pipe = pipe
         self.feedback = feedback
         self.quarantine_dir = quarantine_dir
         self.params = params
         self._seen: dict[str, tuple[int, int]] = {}
         self._sizes: dict[str, int] = {}
-        self._placed: set[str] = set(done)  # names an earlier run processed (resume): never again
+        # file names an earlier run processed (resume): never again
+        self._placed: set[str] = {n[len(name_prefix):] for n in done if n.startswith(name_prefix)
+                                  and "/" not in n[len(name_prefix):]}
         self._waiting: dict[str, pathlib.Path] = {}  # rejected for no position: retried when its feedback comes
         self._arrived: dict[str, float] = {}  # monotonic time the file was first seen
         self._size_t: dict[str, tuple[int, float]] = {}  # size and when it was first seen at that size
@@ -287,7 +295,7 @@ class FolderWatcher:
         for p in self.folder.iterdir():
             if p.suffix.lower() in UNSUPPORTED_EXTS and p.name not in self._seen and p.is_file():
                 self._seen[p.name] = (0, 0)
-                rej = Rejected(p.name, "file", f"unsupported image type {p.suffix!r}: only JPEG (.jpg/.jpeg) with GPS "
+                rej = Rejected(self.name_prefix + p.name, "file", f"unsupported image type {p.suffix!r}: only JPEG (.jpg/.jpeg) with GPS "
                                               "EXIF is ingested; convert it (keeping its EXIF) to add it")
                 self.pipe.rejected.append(rej)
                 self._notes.append(rej)
@@ -299,7 +307,7 @@ class FolderWatcher:
             if not _ends_with_eoi(p, key[0]):
                 return  # still being written: report the complete file
             self._reported_dups.add((p.name, key))
-            self._notes.append(Duplicate(p.name, f"duplicate name: a second file named {p.name} ({key[0]} bytes, the placed one "
+            self._notes.append(Duplicate(self.name_prefix + p.name, f"duplicate name: a second file named {p.name} ({key[0]} bytes, the placed one "
                                                  f"{before[0]} bytes) is not placed: a frame of that name is in the "
                                                  "map already; give it another name to add it"))
 
@@ -321,7 +329,8 @@ class FolderWatcher:
                     behind = self.params.shed and (len(ready) - i - 1 >= self.params.shed_backlog
                                                    or time.monotonic() - arrived > self.params.shed_age_s)
                     outcome = await asyncio.to_thread(process_file, self.pipe, p, feedback=self.feedback,
-                                                      quarantine_dir=self.quarantine_dir, may_skip=behind)
+                                                      quarantine_dir=self.quarantine_dir, may_skip=behind,
+                                                      name=self.name_prefix + p.name)
                     self.latencies_s.append((p.name, time.monotonic() - arrived))
                     if isinstance(outcome, (Placed, Skipped)):
                         self._placed.add(p.name)

@@ -94,7 +94,7 @@ class FakeReplanner:
     def finished(self):
         return self.done
 
-    def request_flight_replan(self, start, snapshot):
+    def request_flight_replan(self, start, snapshot, **kw):
         self.asked.append((start, snapshot))
 
 
