@@ -24,6 +24,7 @@ from autopilot_bridge.errors import (
 from autopilot_bridge.faults import FaultParams, FaultyTransport
 from autopilot_bridge.link import MavLink
 from autopilot_bridge.mission_transfer import TransferParams, UploadReport
+from autopilot_bridge.pool import LinkPool, LinkPoolConflict
 from autopilot_bridge.readiness import Readiness, RetryPolicy
 from autopilot_bridge.telemetry import VehicleState
 from autopilot_bridge.types import (
@@ -49,6 +50,8 @@ __all__ = [
     "FaultyTransport",
     "LinkClosed",
     "LinkError",
+    "LinkPool",
+    "LinkPoolConflict",
     "LinkTimeout",
     "MavCmd",
     "MavFrame",
