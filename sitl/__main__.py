@@ -1,4 +1,4 @@
-"""``python -m sitl copter|rover [options]`` and the ``world``/``camera``/``render`` tools."""
+"""``python -m sitl copter|rover [options]``, the ``world``/``camera``/``render`` tools and ``router``."""
 
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ examples:
   python -m sitl copter --world W --images W/images   # render a JPEG per CAMERA_FEEDBACK
   python -m sitl rover --world W               # the rover gets stuck on W's buildings, woods ...
   python -m sitl world --out W                # world tools (see python -m sitl world --help)
+  python -m sitl router --listen tcp:127.0.0.1:5800 --to tcp:127.0.0.1:5760 --to tcp:127.0.0.1:5770
+                                              # both vehicles on one link (python -m sitl router --help)
 """
 
 
@@ -145,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         from sitl.tools import main as world_main
 
         return int(world_main(argv))
+    if argv and argv[0] == "router":
+        from sitl.router import main as router_main
+
+        return int(router_main(argv[1:]))
     args = _parser().parse_args(_join_negative_values(argv))
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
     from sitl.autopilot.params import ParamFileError
