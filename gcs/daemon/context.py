@@ -34,6 +34,11 @@ class Context:
         self.settings = settings
         self.store = store or StateStore()
         self.stop = asyncio.Event()
+        #: The vehicle links, one per connection string, shared by the vehicles on it (a radio or
+        #: mavlink-router carrying several system ids).
+        from autopilot_bridge import LinkPool
+
+        self.link_pool = LinkPool()
         self.fault_counts: dict[str, Any] = {"missions_restored": 0, "missions_verified": 0, "reboots": 0,
                                              "frames_restored": 0}
 

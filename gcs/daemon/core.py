@@ -279,8 +279,8 @@ class Daemon:
                 await self.ctx.sleep(max(self.settings.retry_delay_s, 0.1))
 
     def set_road_snapshot(self, snapshot: RoadSnapshot) -> None:
-        """Route on this road map now (e.g. a map known beforehand); the imagery does this itself."""
-        self.router.set_snapshot(snapshot)
+        """Route every rover on this road map now (e.g. a map known beforehand); the imagery does this itself."""
+        self._snapshot(snapshot)
 
     # -- services for the API --------------------------------------------------------------------
     async def set_stretch_state(self, stretch_id: int, state: str | None) -> None:
@@ -292,12 +292,14 @@ class Daemon:
         await asyncio.to_thread(fn, stretch_id, state)
         self.store.note(f"operator marked road stretch {stretch_id} {state or 'back to the evidence'}")
         await self.imagery.take_snapshot()
-        self.router.replan_now()
+        for router in self.routers:
+            router.replan_now()
 
     async def request_replan(self, reason: str) -> None:
         """Replan the rover route now (``POST /route/replan``)."""
         self.store.note(f"route replan requested: {reason}")
-        self.router.replan_now()
+        for router in self.routers:
+            router.replan_now()
 
 
 async def run_daemon(settings: Settings, *, store: StateStore | None = None) -> None:

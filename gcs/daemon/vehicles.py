@@ -146,15 +146,17 @@ class VehicleAgent:
     # -- the link --------------------------------------------------------------------------------
     async def run(self) -> None:
         """Connect, publish telemetry and link health, reconnect; until the daemon stops."""
-        from autopilot_bridge import BridgeError, connect
+        from autopilot_bridge import BridgeError, LinkPoolConflict
         from autopilot_bridge.signing import SigningKeyError, load_key_file
 
         s, name, url = self.ctx.settings, self.name, self.url
         while not self.ctx.stopping:
             try:
                 key = await asyncio.to_thread(load_key_file, s.signing_key_file) if s.signing_key_file else None
-                async with await connect(url, sysid=s.gcs_sysid, compid=s.gcs_compid,
-                                         connect_timeout_s=s.connect_timeout_s, signing_key=key) as link:
+                # shared with the other vehicles on this link; released (not closed) at the block's end
+                async with self.ctx.link_pool.acquire(url, sysid=s.gcs_sysid, compid=s.gcs_compid,
+                                                      connect_timeout_s=s.connect_timeout_s,
+                                                      signing_key=key) as link:
                     vehicle = await self._wait_vehicle_on(link)
                     self._vehicle = vehicle
                     self.ready.set()
@@ -173,6 +175,11 @@ class VehicleAgent:
                             feedback.cancel()
                             with contextlib.suppress(asyncio.CancelledError, Exception):
                                 await feedback
+            except LinkPoolConflict as exc:  # a configuration error: retrying cannot mend it
+                self.ctx.error(f"{name}: {exc}")
+                self.ctx.store.set_vehicle(VehicleStatus(name=name, kind=self.kind, url=url, connected=False,
+                                                         error=f"{type(exc).__name__}: {exc}"))
+                return
             except (BridgeError, OSError, TimeoutError, SigningKeyError) as exc:
                 self.ctx.store.set_vehicle(VehicleStatus(name=name, kind=self.kind, url=url, connected=False,
                                                          error=f"{type(exc).__name__}: {exc}"))
