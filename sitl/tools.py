@@ -4,6 +4,7 @@
 
     python -m sitl world  --out DIR [--seed S] [--size-m 1200x900] [--gsd-m 0.1]
                           [--origin LAT,LON] [--blockages N] [--ground-alt-m 584]
+                          [--rovers M] [--copters N]
     python -m sitl render --world DIR --route FILE.waypoints|FILE.geojson --out OUT
                           [--spacing-m 20] [--altitude-m 60] [--gps-noise-m 0] [--seed S]
     python -m sitl camera --world DIR --link tcp:127.0.0.1:5762 --images OUT [--truth DIR]
@@ -56,6 +57,10 @@ def _add_world(sub) -> None:
     p.add_argument("--origin", type=_latlon, default=DEFAULT_ORIGIN,
                    help="LAT,LON of the world centre (default ArduPilot SITL's CMAC home)")
     p.add_argument("--blockages", type=int, default=3, help="number of blocked roads (default 3)")
+    p.add_argument("--rovers", type=int, default=1,
+                   help="rovers: a start and goal each, forced around a blockage (world.json 'rovers'; default 1)")
+    p.add_argument("--copters", type=int, default=1,
+                   help="copters: a home each, 40 m apart on open road (world.json 'copters'; default 1)")
     p.add_argument("--ground-alt-m", type=float, default=DEFAULT_GROUND_ALT_M,
                    help=f"ground altitude AMSL (default {DEFAULT_GROUND_ALT_M})")
     p.set_defaults(func=_run_world)
@@ -114,9 +119,10 @@ def _run_world(args: argparse.Namespace) -> int:
     print(f"sitl world: generating {args.size_m[0]:g}x{args.size_m[1]:g} m at {args.gsd_m} m/px "
           f"into {args.out} ...", file=sys.stderr)
     meta = generate_world(args.out, seed=args.seed, size_m=args.size_m, gsd_m=args.gsd_m,
-                          origin=args.origin, blockages=args.blockages, ground_alt_m=args.ground_alt_m)
+                          origin=args.origin, blockages=args.blockages, ground_alt_m=args.ground_alt_m,
+                          rovers=args.rovers, copters=args.copters)
     summary = {k: meta[k] for k in ("seed", "epsg", "gsd_m", "size_m", "size_px", "rover_start",
-                                    "rover_goal", "rover_route", "blockages", "home")}
+                                    "rover_goal", "rover_route", "blockages", "home", "rovers", "copters")}
     summary["out"] = str(args.out)
     print(json.dumps(summary))
     return 0

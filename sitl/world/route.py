@@ -13,12 +13,12 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from sitl.world.roads import Blockage, RoadNetwork, road_graph
 
-__all__ = ["RoverRoute", "choose_rover_route", "grid_path_length_m"]
+__all__ = ["PairStats", "RoverRoute", "choose_rover_route", "grid_graph", "grid_path_length_m", "pair_stats"]
 
 logger = logging.getLogger(__name__)
 
@@ -63,6 +63,21 @@ def grid_path_length_m(mask: npt.NDArray[np.bool_], start_px: tuple[int, int],
     g = _snap(mask, *goal_px)
     if s is None or g is None:
         return math.inf
+    idx, graph = grid_graph(mask)
+    d = dijkstra(graph, directed=False, indices=int(idx[s[1], s[0]]))
+    return float(d[idx[g[1], g[0]]]) * cell_m
+
+
+def grid_graph(mask: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.int64], csr_matrix]:
+    """The 8-connected graph (cell steps, 1 or sqrt 2) over the set cells of ``mask``.
+
+    Returns
+    -------
+    idx : (H, W) int64
+        Node index of each set cell (-1 elsewhere).
+    graph : scipy.sparse.csr_matrix
+        Upper-triangular adjacency (use it undirected).
+    """
     h, w = mask.shape
     idx = -np.ones(mask.shape, np.int64)
     ys, xs = np.nonzero(mask)
@@ -79,17 +94,34 @@ def grid_path_length_m(mask: npt.NDArray[np.bool_], start_px: tuple[int, int],
     n = len(xs)
     graph = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                        shape=(n, n)).tocsr()
-    d = dijkstra(graph, directed=False, indices=int(idx[s[1], s[0]]))
-    return float(d[idx[g[1], g[0]]]) * cell_m
+    return idx, graph
 
 
-def _candidates(net: RoadNetwork, blocks: list[Blockage], rng: np.random.Generator):
+@dataclasses.dataclass(frozen=True)
+class PairStats:
+    """Graph route lengths between the candidate nodes (intersections 25 m inside the world).
+
+    ``i[k], j[k]`` index ``nodes`` (pair ``k``, ``i < j``); ``dp``/``dt`` are the prior and the
+    passable (blocked roads removed) shortest route lengths, ``score`` is finite for pairs
+    whose passable route is a real detour (longer), ``-inf`` otherwise.
+    """
+
+    nodes: list[int]
+    i: npt.NDArray[np.intp]
+    j: npt.NDArray[np.intp]
+    dp: npt.NDArray[np.float64]
+    dt: npt.NDArray[np.float64]
+    score: npt.NDArray[np.float64]
+
+
+def pair_stats(net: RoadNetwork, blocks: list[Blockage]) -> PairStats | None:
+    """Prior and passable route lengths between every two candidate nodes (None if < 2 nodes)."""
     roads = net.routable_roads()
     n = len(net.nodes_m)
     nodes = sorted({r.u for r in roads} | {r.v for r in roads})
     nodes = [k for k in nodes if net.inside(net.nodes_m[k], 25.0)]
     if len(nodes) < 2:
-        return [], nodes, None, None
+        return None
     d_prior = dijkstra(road_graph(roads, n), directed=False, indices=nodes)[:, nodes]
     d_truth = dijkstra(road_graph(roads, n, {b.road_id for b in blocks}), directed=False,
                        indices=nodes)[:, nodes]
@@ -98,12 +130,21 @@ def _candidates(net: RoadNetwork, blocks: list[Blockage], rng: np.random.Generat
     dp, dt = d_prior[i, j], d_truth[i, j]
     ok = np.isfinite(dp) & np.isfinite(dt) & (dp >= min(300.0, 0.3 * diag)) & (dt >= 1.15 * dp + 30.0)
     score = np.where(ok, (dt - dp) / np.maximum(dp, 1.0) + dp / diag, -np.inf)
+    return PairStats(nodes, i, j, dp, dt, score)
+
+
+def _candidates(net: RoadNetwork, blocks: list[Blockage], rng: np.random.Generator):
+    st = pair_stats(net, blocks)
+    if st is None:
+        nodes = sorted({r.u for r in net.routable_roads()} | {r.v for r in net.routable_roads()})
+        return [], [k for k in nodes if net.inside(net.nodes_m[k], 25.0)], None, None
+    nodes, i, j, dp, dt, score = st.nodes, st.i, st.j, st.dp, st.dt, st.score
     order = np.argsort(-score)
     order = order[np.isfinite(score[order])]
     top = order[: max(1, min(40, len(order)))]
     picks = rng.permutation(top) if len(order) else np.array([], int)
     pairs = [(nodes[i[k]], nodes[j[k]], float(dp[k]), float(dt[k])) for k in picks]
-    return pairs, nodes, d_prior, (i, j, dp, dt)
+    return pairs, nodes, None, (i, j, dp, dt)
 
 
 def choose_rover_route(

@@ -12,7 +12,9 @@
 - ``world.json``: origin (the world's *centre*), EPSG, GSD, sizes, ``ortho_px_to_crs`` (pixel
   centre (col,row) -> (E,N), as ``GeoReference.px_to_crs``), ``ground_alt_m`` (the flat ground,
   AMSL), ``home``, and a suggested ``rover_start``/``rover_goal`` whose route must detour
-  around a blockage (``rover_route`` holds the graph and grid-checked route lengths).
+  around a blockage (``rover_route`` holds the graph and grid-checked route lengths), and the
+  fleet: ``rovers`` (a start, goal and route per rover, the first being ``rover_start``/
+  ``rover_goal``/``rover_route``) and ``copters`` (a ``home`` per copter, the first being ``home``).
 
 The default origin is ArduPilot SITL's default home (CMAC, -35.363261, 149.165230, 584 m AMSL),
 so a real ``arducopter`` started without ``--home`` flies over the default world.
@@ -33,6 +35,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sitl.world.fleet import COPTER_STREAM, ROVER_STREAM, FleetError, choose_homes, choose_more_rovers, fleet_rng
 from sitl.world.geo import Georef, transformer, utm_epsg
 from sitl.world.obstacles import CLASSES, OBST_GSD_M, clear_trees_on_roads, write_layer
 from sitl.world.paint import OCC_GSD_M, paint_world
@@ -175,18 +178,53 @@ def _write_rasters(out: pathlib.Path, img: np.ndarray, truth: np.ndarray, geo: G
             job.result()
 
 
-def _route_json(route: RoverRoute, geo: Georef, blocks: list[Blockage]) -> dict[str, Any]:
-    s = _m_to_lonlat(geo, route.start_m)[0]
-    g = _m_to_lonlat(geo, route.goal_m)[0]
+def _lat_lon(geo: Georef, p_m: tuple[float, float]) -> dict[str, float]:
+    ll = _m_to_lonlat(geo, p_m)[0]
+    return {"lat_deg": round(float(ll[1]), 8), "lon_deg": round(float(ll[0]), 8)}
+
+
+def _rover_json(route: RoverRoute, geo: Georef, blocks: list[Blockage]) -> dict[str, Any]:
     return {
-        "rover_start": {"lat_deg": round(float(s[1]), 8), "lon_deg": round(float(s[0]), 8)},
-        "rover_goal": {"lat_deg": round(float(g[1]), 8), "lon_deg": round(float(g[0]), 8)},
-        "rover_route": {
+        "start": _lat_lon(geo, route.start_m),
+        "goal": _lat_lon(geo, route.goal_m),
+        "route": {
             "detour": route.detour,
             "graph_prior_m": round(route.graph_prior_m, 1), "graph_truth_m": round(route.graph_truth_m, 1),
             "grid_prior_m": round(route.grid_prior_m, 1), "grid_truth_m": round(route.grid_truth_m, 1),
             "blocked_road_ids": [b.road_id for b in blocks],
         },
+    }
+
+
+def _route_json(route: RoverRoute, geo: Georef, blocks: list[Blockage]) -> dict[str, Any]:
+    r = _rover_json(route, geo, blocks)
+    return {"rover_start": r["start"], "rover_goal": r["goal"], "rover_route": r["route"]}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Site:
+    """What the fleet is placed on: the network, its blockages and the 1 m road masks."""
+
+    net: RoadNetwork
+    blocks: list[Blockage]
+    truth_lo: npt.NDArray[np.bool_]
+    prior_lo: npt.NDArray[np.bool_]
+    obst: npt.NDArray[np.uint8] | None
+
+
+def _fleet_json(seed: int, rovers: int, copters: int, site: _Site, route: RoverRoute,
+                home: dict[str, float], geo: Georef) -> dict[str, Any]:
+    """``rovers`` and ``copters`` of world.json: the first of each is the world's own rover route
+    and home; the others come from the fleet's random streams (:mod:`sitl.world.fleet`)."""
+    net, blocks, truth_lo, prior_lo = site.net, site.blocks, site.truth_lo, site.prior_lo
+    more = choose_more_rovers(net, blocks, truth_lo, prior_lo, OCC_GSD_M, route, rovers - 1,
+                              fleet_rng(seed, ROVER_STREAM))
+    centre = (net.size_m[0] / 2, net.size_m[1] / 2)
+    homes = choose_homes(centre, copters - 1, truth_lo, site.obst, OCC_GSD_M, fleet_rng(seed, COPTER_STREAM))
+    return {
+        "rovers": [_rover_json(r, geo, blocks) for r in [route, *more]],
+        "copters": [{"home": dict(home)}] + [{"home": {**_lat_lon(geo, h), "alt_m": home["alt_m"]}}
+                                             for h in homes],
     }
 
 
@@ -200,6 +238,8 @@ def generate_world(
     blockages: int = 3,
     ground_alt_m: float = DEFAULT_GROUND_ALT_M,
     network: NetworkParams = NetworkParams(),
+    rovers: int = 1,
+    copters: int = 1,
 ) -> dict[str, Any]:
     """Generate a world folder and return its ``world.json`` content.
 
@@ -221,6 +261,11 @@ def generate_world(
         Altitude AMSL of the (flat) ground.
     network : NetworkParams
         Road network knobs.
+    rovers, copters : int
+        Fleet size: ``world.json`` lists a start/goal per rover (each forced around a
+        blockage) and a home per copter (40 m apart on open road); the first rover and
+        copter are ``rover_start``/``rover_goal`` and ``home``, the others are drawn from
+        their own random streams, so the world itself does not depend on the fleet.
 
     Returns
     -------
@@ -230,9 +275,11 @@ def generate_world(
     Raises
     ------
     WorldError
-        On a bad parameter (the message names it).
+        On a bad parameter (the message names it), or when the fleet does not fit.
     """
     _check_args(seed, size_m, gsd_m, origin, blockages)
+    if rovers < 1 or copters < 1:
+        raise WorldError(f"rovers and copters must be >= 1, got {rovers} and {copters}")
     t0 = time.perf_counter()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -252,6 +299,12 @@ def generate_world(
     if cv.obst is not None:
         clear_trees_on_roads(cv.obst, cv.truth)
         write_layer(out / "obstacles.png", cv.obst)
+    home = {"lat_deg": float(origin[0]), "lon_deg": float(origin[1]), "alt_m": float(ground_alt_m)}
+    try:
+        site = _Site(net, blocks, truth_lo, prior_lo, cv.obst)
+        fleet = _fleet_json(seed, rovers, copters, site, route, home, geo)
+    except FleetError as exc:
+        raise WorldError(f"world {size_m[0]:g}x{size_m[1]:g} m: {exc}") from None
     (out / "prior_roads.geojson").write_text(json.dumps(_roads_geojson(net, geo)))
     (out / "blockages.geojson").write_text(json.dumps(_blockages_geojson(blocks, geo)))
     meta = {
@@ -260,8 +313,9 @@ def generate_world(
         "epsg": geo.epsg, "crs": f"EPSG:{geo.epsg}", "gsd_m": gsd_m,
         "size_m": [size_m[0], size_m[1]], "size_px": list(size_px),
         "ortho_px_to_crs": [list(r) for r in geo.px_to_crs], "ground_alt_m": float(ground_alt_m),
-        "home": {"lat_deg": float(origin[0]), "lon_deg": float(origin[1]), "alt_m": float(ground_alt_m)},
+        "home": home,
         **_route_json(route, geo, blocks),
+        **fleet,
         "blockages": len(blocks), "counts": counts,
         "obstacles_gsd_m": OBST_GSD_M, "obstacle_classes": {str(k): v for k, v in CLASSES.items()},
         "files": {"ortho": "ortho.tif", "ortho_png": "ortho.png", "roads_truth": "roads_truth.png",
