@@ -15,13 +15,14 @@ import dataclasses
 import io
 import logging
 import pathlib
+import re
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
-__all__ = ["links_blob", "links_from_blob", "placement_doc", "restore_frames", "result_doc", "result_from_doc",
-           "tag_from_doc"]
+__all__ = ["links_blob", "links_from_blob", "placement_doc", "restore_frames", "restore_unplaced", "result_doc",
+           "result_from_doc", "tag_from_doc"]
 
 logger = logging.getLogger(__name__)
 
@@ -130,7 +131,35 @@ def restore_frames(pipe: Any, rows: Iterable[Any], read: Callable[[str], bytes])
             continue
         index[old] = len(restored)
         restored.append(row.name)
+    restore_unplaced(pipe, rows, lost)
     return restored, lost
+
+
+_COVERAGE = re.compile(r"footprint (\d+(?:\.\d+)?)% covered")
+
+
+def restore_unplaced(pipe: Any, rows: Iterable[Any], lost: Sequence[str] = ()) -> None:
+    """Put the journal's rejected and skipped files back into ``pipe.rejected`` / ``pipe.skipped``
+    (so ``frames.json`` still lists them), and each ``lost`` frame as rejected (field ``resume``).
+
+    A rejected row's reason is ``"field: why"`` (as the daemon journals it); a skipped row's is
+    ``Skipped.result.error`` (``"footprint 97% covered ..."``), whose coverage is read back (the
+    pipeline's ``redundant_coverage`` if it cannot be).
+    """
+    from gcs.imagery.pipeline import Rejected, Skipped
+
+    for row in rows:
+        if row.placement is not None:
+            continue
+        if row.status == "rejected":
+            field, _, why = (row.reason or "").partition(": ")
+            pipe.rejected.append(Rejected(row.name, field if why else "", why or field))
+        elif row.status == "skipped_redundant":
+            m = _COVERAGE.search(row.reason or "")
+            pipe.skipped.append(Skipped(row.name, float(m.group(1)) / 100 if m else pipe.params.redundant_coverage))
+    for what in lost:
+        name, _, why = what.partition(": ")
+        pipe.rejected.append(Rejected(name, "resume", f"placed by the earlier run, not restored: {why}"))
 
 
 def read_from(folder: pathlib.Path) -> Callable[[str], bytes]:

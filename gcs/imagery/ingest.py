@@ -285,7 +285,8 @@ class FolderWatcher:
         if not self.folder.is_dir():
             return
         for p in self.folder.iterdir():
-            if p.suffix.lower() in UNSUPPORTED_EXTS and p.name not in self._seen and p.is_file():
+            if (p.suffix.lower() in UNSUPPORTED_EXTS and p.name not in self._seen and p.name not in self._placed
+                    and p.is_file()):  # a resumed run's done names were reported by the earlier run
                 self._seen[p.name] = (0, 0)
                 rej = Rejected(p.name, "file", f"unsupported image type {p.suffix!r}: only JPEG (.jpg/.jpeg) with GPS "
                                               "EXIF is ingested; convert it (keeping its EXIF) to add it")

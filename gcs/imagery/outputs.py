@@ -1,7 +1,12 @@
 """Write a pipeline's products: ``mosaic.png``, ``mosaic.tif``, ``frames.json``, ``georef.json``.
 
-``frames.json`` is ``{"frames": [...], "rejected": [{"file", "field", "reason"}],
-"skipped": [{"file", "coverage"}], "summary": {...}}``; each frame entry carries
+``frames.json`` is ``{"frames": [...], "rejected": [{"file", "status", "field", "reason"}],
+"skipped": [{"file", "status", "coverage"}], "images": [{"file", "status", "reason"}],
+"summary": {...}}``. ``images`` accounts for every image the pipeline has seen, one entry per
+file name in capture order (:func:`image_entries`): ``status`` registered | geotag (placed, in
+``frames``), skipped_redundant (in ``skipped``) or rejected (in ``rejected``), and ``reason``
+(``"field: why"`` of a rejection, the coverage of a skip, a placed frame's ``error``). Each frame
+entry carries
 ``file``, ``status`` (registered | geotag), ``H_image_to_mosaic`` (the file's
 pixels -> ``mosaic.png`` pixels), the estimated and EXIF centre lat/lon,
 ``inliers`` and ``error``, and from the registration and the global adjustment
@@ -19,6 +24,7 @@ import json
 import logging
 import math
 import pathlib
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -31,7 +37,7 @@ from gcs.geo.georef import GeoReference
 from gcs.imagery.framestore import FrameResult
 from gcs.imagery.pipeline import MosaicPipeline
 
-__all__ = ["write_geotiff", "write_mosaic_outputs"]
+__all__ = ["image_entries", "write_geotiff", "write_mosaic_outputs"]
 
 logger = logging.getLogger(__name__)
 
@@ -105,8 +111,11 @@ def write_mosaic_outputs(
     records = [{**rec, **_adjust_fields(p.result)}
                for rec, p in zip(pipe.frame_records(fit.georef, scale=scale), pipe.placed)]
     summary = _summary(pipe, fit.georef, records, mosaic.shape)
-    doc = {"frames": records, "rejected": [r.__dict__ for r in pipe.rejected],
-           "skipped": [{"file": k.file, "coverage": k.coverage} for k in pipe.skipped], "summary": summary}
+    doc = {"frames": records,
+           "rejected": [{"file": r.file, "status": "rejected", "field": r.field, "reason": r.reason}
+                        for r in pipe.rejected],
+           "skipped": [{"file": k.file, "status": k.result.status, "coverage": k.coverage} for k in pipe.skipped],
+           "images": image_entries(pipe), "summary": summary}
     atomic_write_text(out_dir / "frames.json", json.dumps(doc, indent=1))
     if pipe.road_mapper is not None:
         g2m = pipe.global_to_mosaic(scale=scale)
@@ -117,6 +126,37 @@ def write_mosaic_outputs(
             logger.exception("imagery: road outputs failed")
             summary["roads_error"] = f"{type(exc).__name__}: {exc}"
     return summary
+
+
+def _capture_order(name: str) -> tuple[bool, int, str]:
+    """The folder's capture order (:func:`gcs.imagery.ingest.image_files`): trailing number, then name."""
+    m = re.search(r"(\d+)\D*$", pathlib.Path(name).stem)
+    return m is None, int(m.group(1)) if m else 0, name
+
+
+def image_entries(pipe: MosaicPipeline) -> list[dict[str, Any]]:
+    """One ``{"file", "status", "reason"}`` per image ``pipe`` has seen, in capture order.
+
+    A file met more than once (rejected, then placed or skipped once complete) counts by its
+    last word: placed over skipped over rejected; of two rejections, the later one.
+
+    Examples
+    --------
+    >>> from gcs.imagery.pipeline import Rejected, Skipped
+    >>> pipe = MosaicPipeline()
+    >>> pipe.rejected.append(Rejected("IMG_2.jpg", "jpeg", "corrupt"))
+    >>> pipe.skipped.append(Skipped("IMG_10.jpg", 0.97))
+    >>> [(e["file"], e["status"]) for e in image_entries(pipe)]
+    [('IMG_2.jpg', 'rejected'), ('IMG_10.jpg', 'skipped_redundant')]
+    """
+    seen: dict[str, dict[str, Any]] = {}
+    for r in pipe.rejected:
+        seen[r.file] = {"file": r.file, "status": "rejected", "reason": f"{r.field}: {r.reason}" if r.field else r.reason}
+    for k in pipe.skipped:
+        seen[k.file] = {"file": k.file, "status": k.result.status, "reason": k.result.error}
+    for p in pipe.placed:
+        seen[p.file] = {"file": p.file, "status": p.result.status, "reason": p.result.error}
+    return [seen[name] for name in sorted(seen, key=_capture_order)]
 
 
 def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[float, float, int, int],
@@ -164,6 +204,7 @@ def _summary(pipe: MosaicPipeline, georef: GeoReference, records: list[dict[str,
     res = [r["gps_residual_m"] for r in records]
     return {
         "frames_in": len(pipe.placed) + len(pipe.rejected) + len(pipe.skipped),
+        "images": len(image_entries(pipe)),
         "placed": len(pipe.placed),
         "registered": n_reg,
         "registered_fraction": n_reg / len(records) if records else 0.0,

@@ -119,3 +119,18 @@ def test_cli_exits_1_when_nothing_can_be_placed(tmp_path, capsys) -> None:
     (src / "IMG_00001.jpg").write_bytes(b"\xff\xd8 broken")
     assert main(["mosaic", str(src), "--out", str(tmp_path / "o"), "--no-roads"]) == 1
     assert "no frame could be placed" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_frames_json_accounts_for_every_image_of_the_folder(run_dir, sequence) -> None:
+    out, expected, _ = run_dir
+    doc = json.loads((out / "frames.json").read_text())
+    good = [s.path.name for s in sequence[:9]]
+    entries = {e["file"]: e for e in doc["images"]}
+    assert len(doc["images"]) == len(entries) == 14 == doc["summary"]["images"]
+    assert set(entries) == set(good) | set(expected)
+    assert [e["file"] for e in doc["images"]] == good + sorted(expected)  # capture order
+    assert all(entries[n]["status"] == "registered" for n in good[1:])
+    for name, field in expected.items():
+        assert entries[name]["status"] == "rejected" and entries[name]["reason"].startswith(field + ": ")
+    assert all(r["status"] == "rejected" for r in doc["rejected"])
