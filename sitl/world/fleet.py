@@ -172,11 +172,14 @@ def choose_more_rovers(
         for k in _tier_pairs(st, tier, count, rng):
             if len(out) == count:
                 return out
-            route = _try_pair(net, st, int(k), grids, cell_m, tier, rng.random() < 0.5)
-            if route is None:
+            a, b = st.nodes[st.i[k]], st.nodes[st.j[k]]
+            if rng.random() < 0.5:
+                a, b = b, a
+            s, g = net.nodes_m[a], net.nodes_m[b]
+            if not (_far(s, starts + goals, min_gap_m) and _far(g, starts, min_gap_m) and _far(g, goals, 1e-6)):
                 continue
-            s, g = np.asarray(route.start_m), np.asarray(route.goal_m)
-            if _far(s, starts + goals, min_gap_m) and _far(g, starts, min_gap_m) and _far(g, goals, 1e-6):
+            route = _try_pair(net, (a, b), st, int(k), grids, cell_m, tier)
+            if route is not None:
                 starts.append(s)
                 goals.append(g)
                 out.append(route)
@@ -185,11 +188,10 @@ def choose_more_rovers(
     return out
 
 
-def _try_pair(net: RoadNetwork, st: PairStats, k: int, grids: tuple[GridRoutes, GridRoutes], cell_m: float,
-              tier: str, flip: bool) -> RoverRoute | None:
-    a, b = st.nodes[st.i[k]], st.nodes[st.j[k]]
-    if flip:
-        a, b = b, a
+def _try_pair(net: RoadNetwork, ab: tuple[int, int], st: PairStats, k: int, grids: tuple[GridRoutes, GridRoutes],
+              cell_m: float, tier: str) -> RoverRoute | None:
+    """The route from node ``a`` to ``b`` (pair ``k``), checked on the rasters; None if the tier wants more."""
+    a, b = ab
 
     def cell(n: int) -> tuple[int, int]:
         p = net.nodes_m[n] / cell_m - 0.5

@@ -300,11 +300,13 @@ def generate_world(
         clear_trees_on_roads(cv.obst, cv.truth)
         write_layer(out / "obstacles.png", cv.obst)
     home = {"lat_deg": float(origin[0]), "lon_deg": float(origin[1]), "alt_m": float(ground_alt_m)}
+    t_fleet = time.perf_counter()
     try:
         site = _Site(net, blocks, truth_lo, prior_lo, cv.obst)
         fleet = _fleet_json(seed, rovers, copters, site, route, home, geo)
     except FleetError as exc:
         raise WorldError(f"world {size_m[0]:g}x{size_m[1]:g} m: {exc}") from None
+    t_fleet = time.perf_counter() - t_fleet
     (out / "prior_roads.geojson").write_text(json.dumps(_roads_geojson(net, geo)))
     (out / "blockages.geojson").write_text(json.dumps(_blockages_geojson(blocks, geo)))
     meta = {
@@ -323,8 +325,8 @@ def generate_world(
                   "obstacles": "obstacles.png"},
     }
     (out / "world.json").write_text(json.dumps(meta, indent=2))
-    logger.info("world: %s %dx%d px in %.1f s (paint %.1f s)", out, *size_px,
-                time.perf_counter() - t0, t_paint)
+    logger.info("world: %s %dx%d px in %.1f s (paint %.1f s, fleet %.1f s)", out, *size_px,
+                time.perf_counter() - t0, t_paint, t_fleet)
     return meta
 
 
