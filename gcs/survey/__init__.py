@@ -8,6 +8,8 @@ Public API::
     geo = survey_geometry(camera_by_name("sitl"), alt_m=60, overlap=0.5, sidelap=0.3, speed_m_s=8)
     plan = plan_survey(net, net.to_xy(lon0, lat0), net.to_xy(lon1, lat1), geo, params=SurveyParams())
     items = plan.mission_items()          # autopilot_bridge.types.MissionItem list, seq 0 = home
+    fleet = make_fleet([home1_lonlat, home2_lonlat], camera_by_name("sitl"), base_alt_m=60)
+    shares = split_survey(net, start_xy, goal_xy, fleet)   # one SurveyPlan per copter (gcs.survey.fleet)
 """
 
 from gcs.survey.camera import (
@@ -19,6 +21,7 @@ from gcs.survey.camera import (
     survey_geometry,
 )
 from gcs.survey.corridor import Corridor, CorridorParams, build_corridor, prune_covered
+from gcs.survey.fleet import Aircraft, FleetParams, assign_replan, fleet_altitudes, make_fleet, split_survey
 from gcs.survey.mission import build_mission
 from gcs.survey.planner import SurveyParams, SurveyPlan, plan_from_corridor, plan_survey
 from gcs.survey.replan import ReplanParams, replan_survey
@@ -28,10 +31,12 @@ from gcs.survey.wave import plan_lawnmower, plan_wave
 
 __all__ = [
     "CAMERAS",
+    "Aircraft",
     "Camera",
     "CameraGeometry",
     "Corridor",
     "CorridorParams",
+    "FleetParams",
     "ReplanParams",
     "RoadNetwork",
     "RoadNetworkError",
@@ -39,12 +44,15 @@ __all__ = [
     "SurveyParams",
     "SurveyPlan",
     "TspParams",
+    "assign_replan",
     "build_corridor",
     "build_mission",
     "camera_by_name",
     "closed_tour",
     "custom_camera",
+    "fleet_altitudes",
     "load_road_network",
+    "make_fleet",
     "open_tour",
     "plan_from_corridor",
     "plan_lawnmower",
@@ -52,5 +60,6 @@ __all__ = [
     "plan_wave",
     "prune_covered",
     "replan_survey",
+    "split_survey",
     "survey_geometry",
 ]

@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["camera", "corridor", "mission", "replan", "roadnet", "tsp", "tsplib", "wave"]
+MODULES = ["camera", "corridor", "fleet", "mission", "replan", "roadnet", "tsp", "tsplib", "wave"]
 
 
 @pytest.mark.parametrize("name", MODULES)
