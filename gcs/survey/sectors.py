@@ -53,6 +53,13 @@ class FleetParams:
     rover_side_slack : float
         A share's tour starts at its point nearest a rover unless that makes the copter's flight
         more than this fraction longer in time than starting at its point nearest the copter's home.
+    rover_first : bool
+        True: the share holding the rover's own ground always starts at the rover, as the one-copter
+        plan does, whatever the slack. False (the default): that share too follows
+        ``rover_side_slack``. Measured (``bench/fleet_survey.py --variants``, five worlds whose home
+        lies between the rover's start and goal), True made the makespan ~2.5 % longer and imaged
+        the first quarter of the rover's road path no sooner (mostly later): from the rover the wave
+        first images the whole band around it, off-path roads included.
     dedupe_m : float
         Several rovers' corridor points closer than this are one point.
     keep_band_width : bool or None
@@ -61,13 +68,15 @@ class FleetParams:
         ``SurveyParams.band_width_m`` is set. False: each share gets ``bands`` bands of its own
         (narrower on a shorter share, which may cost zig-zags between parallel roads). None (the
         default): plan each share both ways and keep the faster (``bench/fleet_survey.py`` on five
-        worlds: 2/1 makespan 0.500 against 0.522 kept and 0.511 own, at twice the planning time).
+        worlds: 2/1 makespan 0.500 against 0.522 kept and 0.511 own, at twice the planning time;
+        figures with ``rover_first=False``).
     balance_tol : float
         Stop iterating once the copters' real flight times are within this fraction of each other.
     """
 
     iterations: int = 4
     rover_side_slack: float = 0.05
+    rover_first: bool = False
     dedupe_m: float = 1.0
     keep_band_width: bool | None = None
     balance_tol: float = 0.02
@@ -261,12 +270,13 @@ class _Splitter:
     def _plan(self, cuts: list[int], sigma: list[int]) -> _Share:
         plans: list[SurveyPlan | None] = [None] * len(self.fleet)
         times = [0.0] * len(self.fleet)
-        for (i, j), c in zip(self._bounds(cuts), sigma):
-            plans[c], times[c] = self._share_plan(i, j, c)
+        for k, ((i, j), c) in enumerate(zip(self._bounds(cuts), sigma)):
+            plans[c], times[c] = self._share_plan(i, j, c, at_rover=k == 0 and self.fp.rover_first)
         return _Share([p for p in plans if p is not None], times)
 
-    def _share_plan(self, i: int, j: int, c: int) -> tuple[SurveyPlan, float]:
-        """Plan points ``i:j`` for copter ``c``: from the rover's side unless the home's side is clearly faster."""
+    def _share_plan(self, i: int, j: int, c: int, *, at_rover: bool) -> tuple[SurveyPlan, float]:
+        """Plan points ``i:j`` for copter ``c``: from the rover's side unless (not ``at_rover``) the home's
+        side is clearly faster."""
         a = self.fleet[c]
         pts = self.P[i:j]
         if pts.shape[0] == 0:
@@ -274,7 +284,7 @@ class _Splitter:
         rover_side = pts[int(np.argmin(np.hypot(*(pts[:, None, :] - self.rovers[None]).transpose(2, 0, 1)).min(1)))]
         home_side = pts[int(np.argmin(np.hypot(*(pts - self.homes[c]).T)))]
         plan, t = self._fastest(i, j, rover_side, a)
-        if float(np.hypot(*(rover_side - home_side))) > 1.0:
+        if not at_rover and float(np.hypot(*(rover_side - home_side))) > 1.0:
             alt, t_alt = self._fastest(i, j, home_side, a)
             if t > (1.0 + self.fp.rover_side_slack) * t_alt:
                 plan, t = alt, t_alt

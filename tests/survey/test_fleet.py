@@ -13,6 +13,7 @@ from gcs.survey.corridor import CorridorParams, build_corridor
 from gcs.survey.fleet import (
     Aircraft,
     AircraftState,
+    FleetParams,
     assign_replan,
     fleet_altitudes,
     flight_time_s,
@@ -175,6 +176,19 @@ def test_the_copter_nearest_the_rover_takes_the_rover_s_ground_and_starts_over_i
     near_plan = plans[1]
     assert np.hypot(*(near_plan.corridor.points_xy_m - s).T).min() < 1.0  # the rover's own spot is its
     np.testing.assert_allclose(near_plan.waypoints_xy_m[0], s, atol=1.0)  # and it starts there
+
+
+@pytest.mark.slow
+def test_rover_first_starts_the_rover_s_share_at_the_rover_even_from_a_far_home(ladder):
+    s, g = _ends(ladder)
+    mid, east = (LON0 + LENGTH_DEG / 2, LAT0 - 0.0005), (LON0 + LENGTH_DEG + 0.0005, LAT0 - 0.0005)
+    fleet = _fleet([east, mid])  # the middle copter is over the rover first, from 1.1 km off
+    free = split_survey(ladder, s, g, fleet, PARAMS)
+    forced = split_survey(ladder, s, g, fleet, PARAMS, fleet=FleetParams(rover_first=True))
+    for plans in (free, forced):
+        assert np.hypot(*(plans[1].corridor.points_xy_m - s).T).min() < 1.0  # the rover's sector is the middle's
+    assert np.hypot(*(free[1].waypoints_xy_m[0] - s)) > 300.0  # left alone, it starts on its home's side
+    np.testing.assert_allclose(forced[1].waypoints_xy_m[0], s, atol=1.0)
 
 
 @pytest.mark.slow
