@@ -147,8 +147,14 @@ def _share_params(params: SurveyParams, points: npt.NDArray[np.float64],
     """The survey params with the one-copter plan's band width (unless they set one)."""
     if params.band_width_m is not None or not params.bands or points.shape[0] == 0:
         return params
-    far = float(np.hypot(*(points[:, None, :] - rovers[None]).transpose(2, 0, 1)).min(axis=1).max())
+    far = float(_nearest_m(points, rovers).max())
     return dataclasses.replace(params, band_width_m=max(far / params.bands, 1.0)) if far > 0 else params
+
+
+def _nearest_m(points: npt.NDArray[np.float64], others: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Each point's distance to the nearest of ``others``."""
+    d = points[:, None, :] - others[None, :, :]
+    return np.sqrt((d * d).sum(axis=-1)).min(axis=1)
 
 
 @dataclasses.dataclass
@@ -175,8 +181,8 @@ class _Splitter:
         self.homes = np.array([corridor.network.to_xy(*a.home_lonlat) for a in fleet]).reshape(-1, 2)
         self.speeds = np.array([a.speed_m_s for a in fleet])
         self.w_m = np.full(self.P.shape[0], params.corridor.spacing_m)  # estimated flight metres per point
-        to_rover = np.hypot(*(self.homes[:, None, :] - rovers[None, :, :]).transpose(2, 0, 1)).min(axis=1)
-        self.first = int(np.argmin(to_rover / self.speeds))  # the copter over a rover first takes its sector
+        # the copter over a rover first takes the rover's sector
+        self.first = int(np.argmin(_nearest_m(self.homes, rovers) / self.speeds))
 
     def run(self) -> list[SurveyPlan]:
         """Iterate and return the plans of the partition with the smallest real makespan."""
@@ -281,8 +287,8 @@ class _Splitter:
         pts = self.P[i:j]
         if pts.shape[0] == 0:
             return self._sub_plan(i, j, self.corridor.start_xy_m, a, self.fast[0]), 0.0
-        rover_side = pts[int(np.argmin(np.hypot(*(pts[:, None, :] - self.rovers[None]).transpose(2, 0, 1)).min(1)))]
-        home_side = pts[int(np.argmin(np.hypot(*(pts - self.homes[c]).T)))]
+        rover_side = pts[int(np.argmin(_nearest_m(pts, self.rovers)))]
+        home_side = pts[int(np.argmin(_nearest_m(pts, self.homes[c:c + 1])))]
         plan, t = self._fastest(i, j, rover_side, a)
         if not at_rover and float(np.hypot(*(rover_side - home_side))) > 1.0:
             alt, t_alt = self._fastest(i, j, home_side, a)
