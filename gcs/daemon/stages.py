@@ -173,6 +173,35 @@ class DefaultStages:
         items = plan.mission_items(home_lonlat=tuple(home_lonlat), home_alt_msl_m=home_alt_msl_m)
         return SurveyJob(items=tuple(items), survey=plan.survey_dict(), summary=plan.summary())
 
+    def plan_fleet_survey(self, pairs, copters):
+        """The first survey split between several copters (:func:`gcs.survey.fleet.split_survey`).
+
+        ``pairs``: every rover's ``(start, goal)`` (lon, lat); ``copters``: each copter's ``(home lonlat,
+        home AMSL m, survey height m)``. One :class:`SurveyJob` per copter, in order (without items when
+        there is nothing for it): each flown from its own home, at its own height, with the trigger
+        distance and cover of that height."""
+        import numpy as np
+
+        from gcs.survey.fleet import Aircraft, split_survey
+
+        s = self.settings
+        net = self._road_network()
+        fleet = [Aircraft(name=f"copter{i + 1}", home_lonlat=tuple(home), alt_m=float(alt),
+                          speed_m_s=s.survey_speed_m_s, geometry=self._geometry(alt))
+                 for i, (home, _, alt) in enumerate(copters)]
+        starts = np.array([net.to_xy(*start) for start, _ in pairs], float)
+        goals = np.array([net.to_xy(*goal) for _, goal in pairs], float)
+        plans = split_survey(net, starts if len(pairs) > 1 else starts[0], goals if len(pairs) > 1 else goals[0],
+                             fleet)
+        jobs = []
+        for plan, (home, home_alt, _) in zip(plans, copters):
+            if plan.waypoints_xy_m.size == 0:
+                jobs.append(SurveyJob(items=(), survey=None, summary=plan.summary()))
+                continue
+            items = plan.mission_items(home_lonlat=tuple(home), home_alt_msl_m=home_alt)
+            jobs.append(SurveyJob(items=tuple(items), survey=plan.survey_dict(), summary=plan.summary()))
+        return jobs
+
     # -- imagery ---------------------------------------------------------------------------------
     def _pipeline(self):
         if self._pipe is None:
