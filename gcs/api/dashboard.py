@@ -224,6 +224,9 @@ def overlay_document(state: GcsState) -> dict[str, Any]:
     doc["georef"] = georef.to_dict()
     doc.update(overlay_pixels(georef, state.vehicles, _load_geojson(state, "route.geojson"),
                               _load_geojson(state, "roads.geojson")))
+    # a fleet's other rovers: route_<name>.geojson each
+    doc["routes"] = {name[len("route_"):-len(".geojson")]: _route_pixels(georef, _load_geojson(state, name))
+                     for name in sorted(state.artifacts) if name.startswith("route_") and name.endswith(".geojson")}
     return doc
 
 

@@ -277,3 +277,61 @@ def _assert_map_drawn(shot: pathlib.Path) -> None:
     assert route_blue[map_part].sum() > 500, "route not drawn"
     assert road_amber[map_part].sum() > 2000, "roads overlay not drawn"
     assert mosaic_green[map_part].sum() > 50_000, "mosaic not drawn"
+
+
+ROUTE2_PX = [(560.0, 90.0), (560.0, 240.0), (320.0, 240.0), (70.0, 240.0)]  # rover2: east spur to the west road
+
+
+def _add_second_rover(store, out: pathlib.Path) -> None:
+    """A fleet's second rover, driving its own route (``route_rover2.geojson``) to its own goal."""
+    lon, lat = _lonlat_of_px(*ROUTE2_PX[0])
+    store.set_vehicle(VehicleStatus(name="rover2", kind="rover", sysid=3, connected=True, mode="AUTO", armed=True,
+                                    lat_deg=lat, lon_deg=lon, gps_fix_type=3, last_heartbeat_age_s=0.2))
+    store.update_task("rover2", "route", status="driving", length_m=740.0, mission="rover_route_rover2",
+                      goal_lonlat=_lonlat_of_px(*ROUTE2_PX[-1]))
+    store.update_task("rover", "route", status="approximate", reason="the road map ends 95 m before the goal",
+                      mission="rover_route")
+    doc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"kind": "route", "status": "exact", "length_m": 740.0},
+         "geometry": {"type": "LineString", "coordinates": [list(_lonlat_of_px(*p)) for p in ROUTE2_PX]}},
+        {"type": "Feature", "properties": {"kind": "goal", "status": "exact"},
+         "geometry": {"type": "Point", "coordinates": list(_lonlat_of_px(*ROUTE2_PX[-1]))}}]}
+    (out / "route_rover2.geojson").write_text(json.dumps(doc))
+    store.set_artifact("route_rover2.geojson", out / "route_rover2.geojson")
+
+
+def test_overlay_and_status_give_every_rover_of_a_fleet_its_route_and_task(filled):
+    api, out = filled
+    _add_second_rover(api.store, out)
+    doc = api.client.get("/overlay.json").json()
+    (line,) = doc["routes"]["rover2"]["lines_px"]
+    assert np.allclose(line, ROUTE2_PX, atol=0.02) and doc["routes"]["rover2"]["goal_px"] == pytest.approx(ROUTE2_PX[-1], abs=0.02)
+    assert doc["vehicles"]["rover2"]["on_map"] and set(doc["routes"]) == {"rover2"}
+    tasks = api.client.get("/status").json()["tasks"]
+    assert tasks["rover2"] == {"name": "rover2", "kind": "route", "status": "driving", "reason": None, "length_m": 740.0,
+                               "mission": "rover_route_rover2",
+                               "goal": pytest.approx({"lat_deg": _lonlat_of_px(*ROUTE2_PX[-1])[1],
+                                                      "lon_deg": _lonlat_of_px(*ROUTE2_PX[-1])[0],
+                                                      "alt_msl_m": None, "alt_rel_m": None, "yaw_deg": None,
+                                                      "groundspeed_m_s": None})}
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
+                    reason=f"{CHROMIUM} is absent: install Debian's chromium (apt-get install chromium)")
+@pytest.mark.timeout(60)
+def test_browser_shows_every_vehicle_of_a_fleet_with_its_task_and_route(filled, tmp_path):
+    api, out = filled
+    _add_second_rover(api.store, out)
+    ready = READY.replace("'copter,rover'", "'copter,rover,rover2'")
+    with Chromium(tmp_path / "profile", width=1280, height=900) as browser:
+        browser.navigate(api.url + "/dashboard")
+        browser.wait_for(ready)
+        dom = browser.dom()
+        rover2 = _section(dom, 'data-vehicle="rover2"')
+        assert 'data-field="task-status">driving<' in rover2 and "0.74 km" in rover2
+        assert 'data-field="task-status">approximate<' in _section(dom, 'data-vehicle="rover"')
+        img = np.asarray(Image.open(browser.screenshot(tmp_path / "fleet.png")).convert("RGB")).astype(int)
+        r, g, b = img[..., 0], img[..., 1], img[..., 2]
+        cyan = (r < 60) & (abs(g - 0xA3) < 35) & (abs(b - 0xC4) < 35)  # the second rover's route
+        assert cyan[60:, 420:].sum() > 300, "the second rover's route is not drawn"
