@@ -63,6 +63,8 @@ def run_one(seed: int, copters: int, rovers: int, size: str, out: pathlib.Path, 
                time_ratio_all=s.get("time_ratio_all"), min_rover_m=s.get("min_rover_separation_m"),
                min_copter_band_m=s.get("min_copter_separation_same_band_m"),
                images=(s.get("pipeline") or {}).get("images_ingested"),
+               lat_p50_s=(s.get("pipeline") or {}).get("image_latency_p50_s"),
+               lat_p95_s=(s.get("pipeline") or {}).get("image_latency_p95_s"),
                note=s.get("stuck_reason") or ("timeout" if s.get("timed_out") else ""))
     return row
 
@@ -71,22 +73,30 @@ def _f(v, spec: str) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
+def _med(rows: list[dict], key: str) -> str:
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return _f(float(np.median(vals)) if vals else None, ".2f")
+
+
 def print_table(rows: list[dict], size: str, rovers: int) -> None:
     """Per world and copter count, then the medians against one copter."""
     print(f"\n### fleet sweep, {size} m, {rovers} rovers\n")
     print("| seed | copters | all at goal | blockages crossed | worst off road | worst excursion m | time all s "
-          "| slowest oracle s | time / oracle | closest rovers m | closest copters in a band m | images | wall s | note |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| slowest oracle s | time / oracle | closest rovers m | closest copters in a band m | images "
+          "| image-to-map p50 / p95 s | wall s | note |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r["seed"], r["copters"])):
         print(f"| {r['seed']} | {r['copters']} | {r.get('reached', 0)}/{r.get('rovers', '-')} | {r.get('crossed', '-')} "
               f"| {_f(r.get('off_road'), '.1%')} | {_f(r.get('max_excursion_m'), '.1f')} | {_f(r.get('time_all_s'), '.0f')} "
               f"| {_f(r.get('oracle_all_s'), '.0f')} | {_f(r.get('time_ratio_all'), '.2f')} | {_f(r.get('min_rover_m'), '.1f')} "
               f"| {_f(r.get('min_copter_band_m'), '.0f') if r.get('min_copter_band_m') is not None else 'never'} "
-              f"| {r.get('images', '-')} | {r['wall_s']:.0f} | {str(r.get('error') or r.get('note') or '')[:60]} |")
+              f"| {r.get('images', '-')} | {_f(r.get('lat_p50_s'), '.2f')} / {_f(r.get('lat_p95_s'), '.2f')} "
+              f"| {r['wall_s']:.0f} | {str(r.get('error') or r.get('note') or '')[:60]} |")
     counts = sorted({r["copters"] for r in rows})
     base = {r["seed"]: r.get("time_all_s") for r in rows if r["copters"] == 1}
-    print("\n| copters | worlds all at goal | median time all s | median vs 1 copter (same worlds) | crossed |")
-    print("|---|---|---|---|---|")
+    print("\n| copters | worlds all at goal | median time all s | median vs 1 copter (same worlds) | crossed "
+          "| image-to-map p50 / p95 s (median of worlds) |")
+    print("|---|---|---|---|---|---|")
     for n in counts:
         rs = [r for r in rows if r["copters"] == n]
         ok = [r for r in rs if r.get("all_reached")]
@@ -94,7 +104,8 @@ def print_table(rows: list[dict], size: str, rovers: int) -> None:
         ratios = [r["time_all_s"] / base[r["seed"]] for r in ok
                   if r.get("time_all_s") is not None and base.get(r["seed"])]
         print(f"| {n} | {len(ok)}/{len(rs)} | {_f(float(np.median(times)) if times else None, '.0f')} "
-              f"| {_f(float(np.median(ratios)) if ratios else None, '.2f')} | {sum(r.get('crossed') or 0 for r in rs)} |")
+              f"| {_f(float(np.median(ratios)) if ratios else None, '.2f')} | {sum(r.get('crossed') or 0 for r in rs)} "
+              f"| {_med(rs, 'lat_p50_s')} / {_med(rs, 'lat_p95_s')} |")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -188,6 +188,9 @@ class PipelineStatus:
     skipped_redundant : int
         Images not placed because placed frames already covered their footprint (the imagery
         stage shed load while behind); not counted in ``images_ingested``.
+    image_latency_p50_s, image_latency_p95_s : float or None
+        From a file's arrival in an images folder to its frame in the road map (or its rejection),
+        over every image so far: median and 95th percentile.
     """
 
     survey_status: str = "idle"
@@ -208,6 +211,8 @@ class PipelineStatus:
     skipped_redundant: int = 0
     map_frames: int = 0
     route_frames: int = 0
+    image_latency_p50_s: float | None = None
+    image_latency_p95_s: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "images_rejected", _frozen_map(self.images_rejected))

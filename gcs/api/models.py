@@ -97,6 +97,8 @@ class PipelineModel(BaseModel):
     skipped_redundant: int = Field(0, description="images not placed: placed frames already covered them (load shed)")
     map_frames: int = Field(0, description="frames in the latest road map")
     route_frames: int = Field(0, description="frames in the road map the current route was planned on")
+    image_latency_p50_s: float | None = Field(None, description="file arrival to its frame in the road map, median")
+    image_latency_p95_s: float | None = Field(None, description="... and 95th percentile, over every image so far")
 
 
 class TaskModel(BaseModel):
@@ -213,6 +215,8 @@ def pipeline_model(p: PipelineStatus) -> PipelineModel:
         skipped_redundant=p.skipped_redundant,
         map_frames=p.map_frames,
         route_frames=p.route_frames,
+        image_latency_p50_s=p.image_latency_p50_s,
+        image_latency_p95_s=p.image_latency_p95_s,
     )
 
 

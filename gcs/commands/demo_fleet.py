@@ -283,6 +283,10 @@ def fleet_text(summary: dict[str, Any], record: pathlib.Path) -> str:
     d, c = summary.get("min_rover_separation_m"), summary.get("min_copter_separation_same_band_m")
     lines.append("  closest rovers " + ("-" if d is None else f"{d:.1f} m")
                  + ", closest copters in one band " + ("never in one band" if c is None else f"{c:.0f} m"))
+    p = summary.get("pipeline") or {}
+    if p.get("image_latency_p95_s") is not None:
+        lines.append(f"  images {p.get('images_ingested')}: file to road map p50 {p['image_latency_p50_s']:.2f} s, "
+                     f"p95 {p['image_latency_p95_s']:.2f} s")
     lines.append(f"  summary: {record}")
     return "\n".join(lines)
 

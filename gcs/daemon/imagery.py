@@ -159,9 +159,24 @@ class ImageryPipeline:
         return pending
 
     async def run_pending(self) -> None:
-        """Publish ``images_pending`` every second (the status API and the demo read it)."""
+        """Publish ``images_pending`` and the image-to-map latency every second (the status API and the
+        demo read them)."""
         while not await self.ctx.sleep(1.0):
             await asyncio.to_thread(self.images_pending)
+            self.publish_latency()
+
+    def publish_latency(self) -> None:
+        """``image_latency_p50_s`` / ``p95_s`` from the stages' per-image latencies (when they keep them)."""
+        fn = getattr(self.stages, "image_latencies_s", None)
+        lat = fn() if fn is not None else []
+        if not lat:
+            return
+        import numpy as np
+
+        p50, p95 = (round(float(v), 3) for v in np.percentile(lat, [50, 95]))
+        p = self.ctx.store.snapshot.pipeline
+        if (p.image_latency_p50_s, p.image_latency_p95_s) != (p50, p95):
+            self.ctx.store.update_pipeline(image_latency_p50_s=p50, image_latency_p95_s=p95)
 
     async def run_outputs(self) -> None:
         """Every ``outputs_every_frames`` new frames (at most every ``outputs_min_interval_s``) take

@@ -257,6 +257,11 @@ class DefaultStages:
                 yield FrameOutcome(outcome.file, outcome.result.status, outcome.result.error,
                                    record=self.frame_record(outcome))
 
+    def image_latencies_s(self) -> list[float]:
+        """Seconds from each image file's arrival to its outcome (placed in the road map, skipped or
+        rejected), over every copter's folder."""
+        return [s for w in list(self._watchers.values()) for _, s in list(w.latencies_s)]
+
     def _load(self, name: str):
         import cv2
 

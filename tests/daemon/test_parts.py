@@ -352,6 +352,40 @@ async def test_the_imagery_counts_journals_and_hands_on_its_snapshots(tmp_path) 
     assert ctx.store.snapshot.pipeline.stretches == {"passable": 3} and "mosaic.png" in ctx.store.snapshot.artifacts
 
 
+class FakeFleetImageryStages(FakeImageryStages):
+    """Two copters' folders: each yields its own frames, named by its prefix; latencies kept per image."""
+
+    def __init__(self):
+        super().__init__([])
+        self.watched: list = []
+
+    async def watch_images(self, folder, stop, source=""):
+        self.watched.append((folder.name, source))
+        for i in range(2):
+            yield FrameOutcome(f"{source}IMG_{i:05d}.jpg", "registered")
+
+    def image_latencies_s(self):
+        return [0.1 * k for k in range(1, 11)]  # 0.1 .. 1.0 s
+
+
+async def test_the_imagery_watches_every_copters_folder_into_one_map_and_publishes_its_latency(tmp_path) -> None:
+    s = Settings(out_dir=tmp_path / "out", images_dir=tmp_path / "img",
+                 copters=[{"link": "tcp:127.0.0.1:1"}, {"link": "tcp:127.0.0.1:2", "images_dir": str(tmp_path / "b")}])
+    ctx = Context(s, StateStore())
+    stages = FakeFleetImageryStages()
+    imagery = ImageryPipeline(ctx, stages)
+    # the first copter's folder has no prefix (as with one copter), the second's names are copter2/...
+    assert imagery.folders == {"": tmp_path / "img" / "copter", "copter2/": tmp_path / "b"}
+    for source in imagery.folders:
+        await imagery.run_watch(source)
+    assert stages.watched == [("copter", ""), ("b", "copter2/")]
+    assert ctx.store.snapshot.pipeline.images_ingested == 4 and ctx.store.snapshot.pipeline.frames_registered == 4
+    imagery.publish_latency()
+    p = ctx.store.snapshot.pipeline
+    # linear-interpolated percentiles of 0.1..1.0: the 50th between 0.5 and 0.6, the 95th between 0.9 and 1.0
+    assert (p.image_latency_p50_s, p.image_latency_p95_s) == (0.55, 0.955)
+
+
 # -- the structure -------------------------------------------------------------------------------
 
 def test_the_parts_import_no_part_above_them() -> None:
