@@ -127,7 +127,7 @@ class Daemon:
             for c in copters]
         for c in self.copter_surveys[1:]:
             c.revisits, c.replan_log = self.copter_surveys[0].revisits, self.copter_surveys[0].replan_log
-        self.survey = (self.copter_surveys[0] if len(copters) == 1 else
+        self.survey = (self.copter_surveys[0] if len(copters) == 1 and len(settings.rover_specs) <= 1 else
                        FleetSurvey(ctx, self.stages, self.copter_surveys, goals=self._rover_goals))
         #: One router per rover (the first rover's first; without a goal it does not run).
         self.routers = [

@@ -102,6 +102,9 @@ class FleetSurvey:
         One per copter, the first copter's first.
     goals : callable
         ``goals() -> [(start, goal), ...]``: every rover's start (its position) and goal, for the split.
+
+    The first survey is planned over every rover's corridor (``plan_fleet_survey``) when there are
+    several copters or several rovers; one copter for one rover plans its own, as without a fleet.
     """
 
     def __init__(self, ctx: Context, stages: Any, coordinators: Sequence[SurveyCoordinator], *,
@@ -117,8 +120,9 @@ class FleetSurvey:
         return self.coordinators[0].revisits
 
     def request_first_flight(self) -> None:
-        """Queue the first survey: the one copter's, or the fleet's split (planned once all have homes)."""
-        if len(self.coordinators) == 1:
+        """Queue the first survey: the one copter's for one rover, else the fleet's split over every rover's
+        corridor (planned once every copter has a home)."""
+        if len(self.coordinators) == 1 and len(self.goals()) <= 1:
             self.coordinators[0].request_first_flight()
         else:
             self._split_wanted = True
