@@ -29,25 +29,30 @@ import time
 import numpy as np
 
 
+def make_world(seed: int, copters: int, rovers: int, size: str, out: pathlib.Path) -> pathlib.Path:
+    """The world of ``seed`` with homes for the most copters compared, made once for every run."""
+    world = out / f"world_{seed}"
+    if not (world / "world.json").is_file():
+        subprocess.run([sys.executable, "-m", "sitl", "world", "--out", str(world), "--seed", str(seed),
+                        "--size-m", size, "--gsd-m", "0.15", "--copters", str(copters), "--rovers", str(rovers)],
+                       check=True, stdout=subprocess.DEVNULL)
+    return world
+
+
 def run_one(seed: int, copters: int, rovers: int, size: str, out: pathlib.Path, speedup: float,
             timeout_s: float) -> dict:
-    """One fleet demo as a subprocess (its world made once per seed and kept for the other copter counts)."""
+    """One fleet demo as a subprocess, on the world :func:`make_world` made."""
     wdir = out / f"seed_{seed}_c{copters}"
     world = out / f"world_{seed}"
+    wdir.mkdir(parents=True, exist_ok=True)
+    if not (wdir / "world").exists():
+        (wdir / "world").symlink_to(world.resolve(), target_is_directory=True)
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "gcs", "demo", "--seed", str(seed), "--size-m", size, "--out", str(wdir),
            "--speedup", str(speedup), "--timeout-s", str(timeout_s), "--api-port", "0",
-           "--copters", str(copters), "--rovers", str(rovers)]
-    if (world / "world.json").is_file():  # the same world for every copter count
-        (wdir).mkdir(parents=True, exist_ok=True)
-        if not (wdir / "world").exists():
-            (wdir / "world").symlink_to(world.resolve(), target_is_directory=True)
-        cmd.append("--keep-world")
+           "--copters", str(copters), "--rovers", str(rovers), "--keep-world"]
     with open(out / f"seed_{seed}_c{copters}.log", "w") as log:
         rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=False).returncode
-    if not world.exists() and (wdir / "world" / "world.json").is_file():
-        (wdir / "world").rename(world)
-        (wdir / "world").symlink_to(world.resolve(), target_is_directory=True)
     row: dict = {"seed": seed, "copters": copters, "rc": rc, "wall_s": round(time.monotonic() - t0, 1)}
     try:
         s = json.loads((wdir / "gcs" / "demo_summary.json").read_text())
@@ -126,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     counts = [int(c) for c in a.copters.split(",")]
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     rows: list[dict] = []
-    # the world of each seed is made by its first run: that run goes first, the others after it
+    for s in seeds:
+        make_world(s, max(counts), a.rovers, a.size_m, out)
     with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         for n in counts:
             futs = [pool.submit(run_one, s, n, a.rovers, a.size_m, out, a.speedup, a.timeout_s) for s in seeds]

@@ -99,8 +99,8 @@ class FleetProgress:
             return True
         p = s.pipeline
         waiting = [n for n, ok in self.reached.items() if not ok]
-        idle = all((s.tasks[n].status if n in s.tasks else "idle") not in ("exact", "driving", "uploaded", "arrived")
-                   for n in waiting)
+        idle = all((s.tasks[n].status if n in s.tasks else "idle")
+                   not in ("exact", "driving", "uploaded", "arrived", "holding") for n in waiting)
         if p.survey_status == "complete" and p.images_pending == 0 and idle:
             self._stuck_since = self._stuck_since or now
             if now - self._stuck_since > 45.0:

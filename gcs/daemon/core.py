@@ -44,6 +44,7 @@ from gcs.daemon.resume import SURVEY_UNDER_WAY, RunJournal, publish_mission
 from gcs.daemon.route import RoverRouter
 from gcs.daemon.stages import DefaultStages
 from gcs.daemon.survey import SurveyCoordinator
+from gcs.daemon.traffic import FleetTraffic
 from gcs.daemon.types import RoadSnapshot, Stages
 from gcs.daemon.vehicles import AgentHooks, VehicleAgent
 from gcs.fleet import CopterSpec, RoverSpec
@@ -138,6 +139,15 @@ class Daemon:
                         files_suffix="" if i == 0 or r is None else f"_{r.name}")
             for i, r in enumerate(rovers)]
         self.router = self.routers[0]
+        #: Several rovers: each pushed only as far as the others' ways allow (None with one rover).
+        self.traffic: FleetTraffic | None = None
+        if len(self.routers) > 1:
+            by_name = {r.name: r for r in self.routers}
+            self.traffic = FleetTraffic(ctx, [(r.name, r.rover_lonlat) for r in self.routers],
+                                        snapshot=lambda: self.router.snapshot,
+                                        replan=lambda name: by_name[name].replan_now())
+            for r in self.routers:
+                r.traffic = self.traffic
 
         feedback = hasattr(self.stages, "add_camera_feedback")
         for i, (spec, coord) in enumerate(zip(copters, self.copter_surveys)):
@@ -201,6 +211,8 @@ class Daemon:
                 if self.imagery.folders:
                     tg.create_task(self._guard("outputs", self.imagery.run_outputs))
                     tg.create_task(self._guard("pending", self.imagery.run_pending))
+                if self.traffic is not None:
+                    tg.create_task(self._guard("traffic", self.traffic.run))
                 for router in self.routers:
                     if router.goal_lonlat is not None:
                         tg.create_task(self._guard("route" if router.name == "rover" else f"{router.name} route",

@@ -68,6 +68,13 @@ class Replanner(Protocol):
                               goal_lonlat: tuple[float, float] | None = None) -> None: ...
 
 
+class Traffic(Protocol):
+    """Who says how far a fleet's rover may drive now (:class:`gcs.daemon.traffic.FleetTraffic`)."""
+
+    def allow(self, name: str, position: tuple[float, float],
+              route_lonlat: Sequence[tuple[float, float]]) -> tuple[list[tuple[float, float]], str | None]: ...
+
+
 class RoverRouter:
     """Routes one rover to the goal on the road snapshots it is given.
 
@@ -91,6 +98,9 @@ class RoverRouter:
         The fleet's first rover: its route is also the pipeline's ``route_*`` summary.
     files_suffix : str
         Appended to its output files' names (``route<suffix>.geojson``, ``route_history<suffix>.jsonl``).
+    traffic : Traffic, optional
+        A fleet's traffic control: only the part of a route the rover may drive now is pushed (it
+        stops at the end of it, a hold point clear of another rover's way), the rest when released.
 
     Attributes
     ----------
@@ -105,7 +115,7 @@ class RoverRouter:
     def __init__(self, ctx: Context, stages: Stages, rover: Rover, *, replanner: Replanner,
                  images_pending: Callable[[], int], mission: str = "rover_route", name: str = "rover",
                  goal_lonlat: tuple[float, float] | None = None, start_lonlat: tuple[float, float] | None = None,
-                 primary: bool = True, files_suffix: str = ""):
+                 primary: bool = True, files_suffix: str = "", traffic: Traffic | None = None):
         self.ctx = ctx
         self.stages = stages
         self.rover = rover
@@ -116,6 +126,9 @@ class RoverRouter:
         self.goal_lonlat = goal_lonlat or ctx.settings.rover_goal_lonlat
         self.start_lonlat = start_lonlat or ctx.settings.rover_start_lonlat
         self.files_suffix = files_suffix
+        self.traffic = traffic
+        #: The last route planned, whole (the traffic may let the rover drive only part of it).
+        self.planned_lonlat: list[tuple[float, float]] | None = None
         self.publish = TaskBoard(ctx.store, name, "route", "route_", primary=primary, mission=mission,
                                  goal_lonlat=self.goal_lonlat)
         self.snapshot: RoadSnapshot | None = None
@@ -235,13 +248,38 @@ class RoverRouter:
         if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal or intermediate goal)
             self.publish(route_status="arrived" if plan.status == "exact" else plan.status)
             return
+        waypoints = list(plan.waypoints_lonlat)
+        self.planned_lonlat = waypoints
+        if self.traffic is not None:
+            waypoints, held = await asyncio.to_thread(self.traffic.allow, self.name, start, waypoints)
+            if held is not None:
+                self.publish(route_reason=f"traffic: {held}")
+                if _polyline_m(waypoints) < MIN_ROUTE_M:  # its hold point is where it stands
+                    await self._hold_for_traffic(held)
+                    return
         rs = self.rover.status()
         home_alt = rs.alt_msl_m if rs is not None and rs.alt_msl_m is not None else 0.0
-        items = route_mission_items(plan.waypoints_lonlat, home_lonlat=start, home_alt_msl_m=home_alt)
+        items = route_mission_items(waypoints, home_lonlat=start, home_alt_msl_m=home_alt)
         mf = MissionFile.from_items(items, vehicle_type=VEHICLE_TYPE_ROVER)
         store.set_mission(self.mission, mf, vehicle_type=VEHICLE_TYPE_ROVER)
         await asyncio.to_thread(export_mission, s.out_dir, self.mission, mf, None, VEHICLE_TYPE_ROVER)
         await self.push_route(mf.items, plan)
+
+    async def _hold_for_traffic(self, why: str) -> None:
+        """Stop where it stands until the traffic lets it on (the check asks for a new push then)."""
+        from autopilot_bridge import BridgeError
+
+        self.publish(route_status="holding", route_reason=f"traffic: {why}")
+        rover = self.rover.vehicle
+        if rover is None or rover.state.mode != "AUTO" or not rover.state.armed:
+            return
+        try:
+            await rover.set_mode("HOLD", timeout=self.ctx.settings.arm_timeout_s)
+        except (BridgeError, TimeoutError) as exc:
+            self.ctx.error(f"{self.name} not held for the traffic ({type(exc).__name__}: {exc})")
+            return
+        self.uploaded_route = None  # the next route is uploaded and started
+        self.ctx.store.note(f"{self.name}: holds for the traffic: {why}")
 
     async def _refuse_route(self, plan: RoutePlan) -> None:
         """The guard refused every candidate: nothing is pushed, and a rover driving an older route
@@ -388,6 +426,15 @@ class RoverRouter:
         self.uploaded_route = None  # pushed and started even if the plan is the same
         self._last_route_at = -math.inf
         self._request.set()
+
+
+def _polyline_m(lonlat: Sequence[tuple[float, float]]) -> float:
+    """Length (m) of a (lon, lat) polyline (equirectangular: metres over a route's extent)."""
+    if len(lonlat) < 2:
+        return 0.0
+    ll = [(math.radians(a), math.radians(b)) for a, b in lonlat]
+    k = math.cos(ll[0][1])
+    return sum(6_371_000.0 * math.hypot((b[0] - a[0]) * k, b[1] - a[1]) for a, b in zip(ll, ll[1:]))
 
 
 def _same_route(a: Sequence[MissionItem], b: Sequence[MissionItem]) -> bool:
