@@ -9,7 +9,9 @@ Pure cores (no I/O, randomness through an injected ``rng``):
 * :mod:`gcs.routing.smooth` - shortcut smoothing and waypoint thinning that stay on road;
 * :mod:`gcs.routing.frontier` - incomplete maps, intermediate goals, replanning (§4.2.2);
 * :mod:`gcs.routing.result` - :class:`PlanResult`;
-* :mod:`gcs.routing.maps` - seeded generators of test/bench road rasters.
+* :mod:`gcs.routing.maps` - seeded generators of test/bench road rasters;
+* :mod:`gcs.routing.traffic` - several rovers on one map: conflict zones, reservations, hold points
+  (geometry in :mod:`gcs.routing.traffic_geom`).
 
 Edge: :mod:`gcs.routing.push` converts pixel paths to lat/lon and drives a rover.
 """

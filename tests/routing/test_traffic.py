@@ -160,6 +160,17 @@ def test_rover_with_no_place_to_wait_is_told_so():
     assert plan.allowances["a"].status == TrafficStatus.GO
 
 
+def test_face_off_on_one_lane_is_a_deadlock_reported():
+    """Both already on a one-lane road facing each other: neither can wait anywhere; the first in
+    order holds the zone, stops short of the other, and the cycle is reported."""
+    plan = TrafficController().step([RoverPlan("a", (0.0, 0.0), [[40.0, 0.0]]),
+                                     RoverPlan("b", (40.0, 0.0), [[0.0, 0.0]])], lambda xy: np.full(len(xy), 1.5))
+    assert plan.holders == ("a",)
+    assert plan.allowances["b"].status == TrafficStatus.NO_HOLD
+    assert plan.allowances["a"].s_allowed_m == pytest.approx(35.5)  # 4.5 m short of b
+    assert plan.deadlocks == (("a", "b"),)
+
+
 def test_no_place_to_wait_gives_the_other_priority_when_it_can_wait():
     a_route = np.array([[10.0, -3.5], [36.0, -3.5], [40.0, 0.0], [110.0, 0.0]])
     b_route = np.array([[85.0, 0.0], [40.0, 0.0], [36.0, 3.5], [5.0, 3.5]])
