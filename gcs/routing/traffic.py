@@ -19,11 +19,13 @@ Model
   (hysteresis) unless exactly one rover is inside it now.
 * **Hold points**: the other rover stops on its own route before the zone, at the farthest sample at
   least ``clear + stop_m`` from the holder's whole remaining route (never on the holder's way; a
-  rover waiting at the exit of a one-lane stretch would block it). In a ``follow`` zone that point
-  moves with the leader (whose remaining route starts where it is), ``clear + stop_m`` behind it; a
-  follower nearer than that already is only kept from closing in. Else, if the waiter has no such
-  point and the holder, not inside, has one, the zone goes to the waiter (reason says so); else the
-  waiter stops where it is with status ``NO_HOLD`` (the caller re-plans or gives it priority).
+  rover waiting at the exit of a one-lane stretch would block it); a waiter already nearer than
+  that, but not inside, holds where it stands (it is off the holder's way). In a ``follow`` zone the
+  point moves with the leader (whose remaining route starts where it is), ``clear + stop_m`` behind
+  it; a follower nearer than that already is only kept from closing in. A waiter *inside* the zone
+  has no place to wait before it: the zone is then its own, unless the holder is inside too
+  (both on a one-lane stretch, facing each other): it stops where it is with status ``NO_HOLD``
+  and the caller re-plans one of them.
 * **Distances to rovers**: every rover also stops before coming within ``clear`` of another rover's
   current position (the follower's hold point moves with the leader; nobody drives into a rover
   stopped on its way).
@@ -313,8 +315,8 @@ class TrafficController:
                                      half_width_at=half_width_at)]
         holders = self._holders(zones, by_id, order)
         cuts: dict[str, list[tuple[int, Wait, bool]]] = {r: [] for r in by_id}
-        for k, z in enumerate(zones):
-            holders[k] = self._wait_at(z, holders[k], samples, cuts)
+        for z, h in zip(zones, holders):
+            self._wait_at(z, h, samples, cuts)
         self._remember(zones, holders)
         self._rover_cuts(plans, samples, cuts)
         allowances = {r: self._allowance(r, samples[r], cuts[r]) for r in by_id}
@@ -356,29 +358,19 @@ class TrafficController:
 
     # ------------------------------------------------------------------ cuts
     def _wait_at(self, z: Zone, holder: str, samples: dict[str, Samples],
-                 cuts: dict[str, list[tuple[int, Wait, bool]]]) -> str:
-        """Put the waiter's hold point for zone ``z`` into ``cuts``; return the holder (which changes
-        when only the holder has a place to wait)."""
+                 cuts: dict[str, list[tuple[int, Wait, bool]]]) -> None:
+        """Put the waiter's hold point for zone ``z`` into ``cuts``."""
         waiter = z.other(holder)
-        clear = z.clear_m + self.params.stop_m
         where = f"{z.kind.value} zone at {z.start_m(waiter):.1f} m" + (" (one lane)" if z.narrow else "")
-        k = hold_point(samples[waiter], _start(z, waiter), samples[holder], clear)
-        if k is None and z.kind == ZoneKind.FOLLOW:
-            return holder  # close behind the leader already: the distance to rovers keeps it from closing in
-        if k is None and not z.inside(holder):
-            k_holder = hold_point(samples[holder], _start(z, holder), samples[waiter], clear)
-            if k_holder is not None:
-                s = float(samples[holder].s_m[k_holder])
-                cuts[holder].append((k_holder, Wait(waiter, z.kind.value, s, f"yields to {waiter} at the {where}: "
-                                                    f"{waiter} has no place to wait"), False))
-                return waiter
-        if k is None:
-            cuts[waiter].append((0, Wait(holder, z.kind.value, 0.0, f"no place to wait for {holder} before the "
-                                         f"{where}: stopped"), True))
-        else:
+        k = hold_point(samples[waiter], _start(z, waiter), samples[holder], z.clear_m + self.params.stop_m)
+        if k is None and not z.inside(waiter):
+            k = 0  # nearer than clear + stop_m already, but clear of the holder's way: it stays there
+        if k is not None:
             s = float(samples[waiter].s_m[k])
             cuts[waiter].append((k, Wait(holder, z.kind.value, s, f"waits for {holder} at the {where}"), False))
-        return holder
+        elif z.kind != ZoneKind.FOLLOW:  # (close behind the leader, the distance to rovers keeps it back)
+            cuts[waiter].append((0, Wait(holder, z.kind.value, 0.0, f"no place to wait for {holder} before the "
+                                         f"{where}: stopped"), True))
 
     def _rover_cuts(self, plans: Sequence[RoverPlan], samples: dict[str, Samples],
                     cuts: dict[str, list[tuple[int, Wait, bool]]]) -> None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -76,14 +75,11 @@ def sample_route(xy_m: tuple[float, float], route_m: npt.ArrayLike, step_m: floa
     seg = np.hypot(*np.diff(r, axis=0).T)
     keep = np.r_[True, seg > 1e-9]
     r, seg = r[keep], seg[seg > 1e-9]
-    pts, s0 = [r[:1]], np.r_[0.0, np.cumsum(seg)]
-    arcs = [s0[:1]]
-    for k, ln in enumerate(seg):
-        n = max(1, math.ceil(ln / step_m))
-        t = np.arange(1, n + 1) / n
-        pts.append(r[k] + (r[k + 1] - r[k]) * t[:, None])
-        arcs.append(s0[k] + ln * t)
-    xy, s = np.vstack(pts), np.concatenate(arcs)
+    n = np.maximum(1, np.ceil(seg / step_m)).astype(np.int64)  # pieces per segment
+    k = np.repeat(np.arange(len(seg)), n)
+    t = (np.arange(len(k)) - np.repeat(np.cumsum(n) - n, n) + 1) / n[k]  # (0, 1] along each segment
+    xy = np.vstack([r[:1], r[k] + (r[k + 1] - r[k]) * t[:, None]])
+    s = np.r_[0.0, np.r_[0.0, np.cumsum(seg)][k] + seg[k] * t]
     d = np.diff(xy, axis=0)
     tan = np.vstack([d, d[-1:]]) if len(d) else np.array([[1.0, 0.0]])
     tan = tan / np.maximum(np.hypot(*tan.T), 1e-12)[:, None]

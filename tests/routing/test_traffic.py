@@ -60,6 +60,21 @@ def test_head_on_with_calls_every_two_seconds():
     assert res.min_gap_m >= GAP_M
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_head_on_with_routes_moving_between_calls_does_not_flap(seed):
+    """Each call gets routes whose vertices moved by up to 0.4 m (planned again on a growing map):
+    the lane stays a's until it is out, b waits once."""
+    res = simulate([SimRover("a", EAST), SimRover("b", WEST)], TrafficController(), one_lane_between_wide,
+                   route_noise_m=0.4, seed=seed)
+    assert set(res.arrived) == {"a", "b"}
+    assert res.min_gap_m >= GAP_M
+    held = [p.allowances["b"].status == TrafficStatus.HOLD and "head-on" in p.allowances["b"].waits[0].kind
+            for _, p in res.plans]
+    first, last = held.index(True), len(held) - held[::-1].index(True)
+    assert all(held[first:last])  # one wait, no go-and-stop
+    assert all(h == "a" for _, p in res.plans for z, h in zip(p.zones, p.holders) if z.kind == ZoneKind.HEAD_ON)
+
+
 def test_holder_that_stops_keeps_the_zone():
     """a stops inside the lane for 30 s (link loss): b keeps waiting in the wide part, then both arrive."""
     a = SimRover("a", EAST, stopped=((22.0, 52.0),))
@@ -148,21 +163,23 @@ def narrow_east_of_40(xy: np.ndarray) -> np.ndarray:
 
 
 def test_rover_with_no_place_to_wait_is_told_so():
-    """b stands 5 m beyond the end of a's route on a one-lane road, a already in it: b cannot wait
-    anywhere before the zone (every point of its route is within 5.5 m of a's)."""
+    """a and b both on the one-lane stretch, facing each other: b (farther from the zone's end) has no
+    place to wait before the zone; a, holding it, stops 4.5 m short of b; the cycle is reported."""
     plan = TrafficController().step([RoverPlan("a", (45.0, 0.0), [[80.0, 0.0]]),
-                                     RoverPlan("b", (85.0, 0.0), [[40.0, 0.0], [36.0, 3.5], [5.0, 3.5]])],
+                                     RoverPlan("b", (78.0, 0.0), [[40.0, 0.0], [36.0, 3.5], [5.0, 3.5]])],
                                     narrow_east_of_40)
+    assert [(z.kind, z.narrow) for z in plan.zones] == [(ZoneKind.HEAD_ON, True)]
     assert plan.holders == ("a",)
     b = plan.allowances["b"]
     assert b.status == TrafficStatus.NO_HOLD and b.s_allowed_m == 0.0
     assert "no place to wait" in b.waits[0].reason and b.yields_to == ("a",)
-    assert plan.allowances["a"].status == TrafficStatus.GO
+    a = plan.allowances["a"]
+    assert a.status == TrafficStatus.HOLD and a.hold_xy_m == pytest.approx((73.5, 0.0))
+    assert plan.deadlocks == (("a", "b"),)
 
 
 def test_face_off_on_one_lane_is_a_deadlock_reported():
-    """Both already on a one-lane road facing each other: neither can wait anywhere; the first in
-    order holds the zone, stops short of the other, and the cycle is reported."""
+    """Both at the ends of a one-lane road facing each other: the first in order holds the zone."""
     plan = TrafficController().step([RoverPlan("a", (0.0, 0.0), [[40.0, 0.0]]),
                                      RoverPlan("b", (40.0, 0.0), [[0.0, 0.0]])], lambda xy: np.full(len(xy), 1.5))
     assert plan.holders == ("a",)
@@ -171,25 +188,32 @@ def test_face_off_on_one_lane_is_a_deadlock_reported():
     assert plan.deadlocks == (("a", "b"),)
 
 
-def test_no_place_to_wait_gives_the_other_priority_when_it_can_wait():
+def test_rover_inside_the_zone_gets_it():
+    """b stands on the lane (on a's way, no place to wait before it): it holds the zone although a
+    was first in order; a waits in the wide part; both arrive."""
     a_route = np.array([[10.0, -3.5], [36.0, -3.5], [40.0, 0.0], [110.0, 0.0]])
     b_route = np.array([[85.0, 0.0], [40.0, 0.0], [36.0, 3.5], [5.0, 3.5]])
-    ctl = TrafficController()
-    first = ctl.step([RoverPlan("a", (10.0, -3.5), a_route), RoverPlan("b", (85.0, 0.0), b_route)], narrow_east_of_40)
-    assert first.holders == ("b",)  # b is inside (on a's way): it holds
+    first = TrafficController().step([RoverPlan("a", (10.0, -3.5), a_route), RoverPlan("b", (85.0, 0.0), b_route)],
+                                     narrow_east_of_40)
+    assert first.holders == ("b",)
+    assert first.allowances["a"].hold_xy_m[1] == pytest.approx(-3.5)  # in the wide part
     res = simulate([SimRover("a", a_route), SimRover("b", b_route)], TrafficController(), narrow_east_of_40)
     assert set(res.arrived) == {"a", "b"}
     assert res.min_gap_m >= GAP_M
     assert res.wait_s["b"] == 0.0 and res.wait_s["a"] > 10.0
-    # a ending its route at x = 80, b 5 m beyond: b is not inside, and, slow, it would reach the zone
-    # after a, but it has no place to wait, so a yields
-    plan = TrafficController().step([RoverPlan("a", (10.0, -3.5), [*a_route[1:3], [80.0, 0.0]]),
+
+
+def test_waiter_nearer_than_the_hold_distance_stays_where_it_is():
+    """b, slow, stands 5 m beyond the end of a's route: off a's way (4.5 m) but nearer than a hold
+    point's 5.5 m: it holds where it is, a drives to its goal."""
+    a_route = np.array([[10.0, -3.5], [36.0, -3.5], [40.0, 0.0], [80.0, 0.0]])
+    b_route = np.array([[85.0, 0.0], [40.0, 0.0], [36.0, 3.5], [5.0, 3.5]])
+    plan = TrafficController().step([RoverPlan("a", (10.0, -3.5), a_route),
                                      RoverPlan("b", (85.0, 0.0), b_route, speed_m_s=0.02)], narrow_east_of_40)
-    assert plan.holders == ("b",)
-    a = plan.allowances["a"]
-    assert a.status == TrafficStatus.HOLD and "b has no place to wait" in a.waits[0].reason
-    assert a.hold_xy_m[1] == pytest.approx(-3.5)  # in the wide part
-    assert plan.allowances["b"].status == TrafficStatus.GO
+    assert plan.holders == ("a",)
+    b = plan.allowances["b"]
+    assert b.status == TrafficStatus.HOLD and b.s_allowed_m == 0.0 and b.yields_to == ("a",)
+    assert plan.allowances["a"].status == TrafficStatus.GO
 
 
 def test_reservation_does_not_flap_and_is_released():

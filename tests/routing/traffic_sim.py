@@ -63,8 +63,12 @@ def rest_of(route: np.ndarray, arc: np.ndarray, p: float) -> np.ndarray:
 
 def simulate(rovers: Sequence[SimRover], controller: TrafficController | None,
              half_width_at: Callable[[np.ndarray], np.ndarray] | None = None, *, dt_s: float = 0.25,
-             call_every: int = 1, t_max_s: float = 300.0) -> SimResult:
-    """Step the rovers until all arrive or ``t_max_s``; without a controller they just drive."""
+             call_every: int = 1, t_max_s: float = 300.0, route_noise_m: float = 0.0, seed: int = 0) -> SimResult:
+    """Step the rovers until all arrive or ``t_max_s``; without a controller they just drive.
+
+    With ``route_noise_m`` the route each call is given has its vertices (not the rover's position)
+    moved by up to that much (seeded), as routes planned again on a growing map move a little."""
+    rng = np.random.default_rng(seed)
     arcs = [_arc(r.route_m) for r in rovers]
     p = [0.0] * len(rovers)
     limit = [math.inf] * len(rovers)
@@ -83,8 +87,12 @@ def simulate(rovers: Sequence[SimRover], controller: TrafficController | None,
         if len(res.arrived) == len(rovers) or t >= t_max_s:
             return res
         if controller is not None and n % call_every == 0:
-            plans = [RoverPlan(r.rover_id, (float(xy[0]), float(xy[1])), rest_of(r.route_m, a, pk), r.half_width_m,
-                               r.speed_m_s) for r, a, pk, xy in zip(rovers, arcs, p, pos)]
+            rests = [rest_of(r.route_m, a, pk) for r, a, pk in zip(rovers, arcs, p)]
+            if route_noise_m > 0:
+                rests = [np.vstack([q[:1], q[1:] + rng.uniform(-route_noise_m, route_noise_m, q[1:].shape)])
+                         for q in rests]
+            plans = [RoverPlan(r.rover_id, (float(xy[0]), float(xy[1])), q, r.half_width_m, r.speed_m_s)
+                     for r, q, xy in zip(rovers, rests, pos)]
             t0 = time.perf_counter()
             plan = controller.step(plans, half_width_at)
             res.call_ms.append((time.perf_counter() - t0) * 1e3)
