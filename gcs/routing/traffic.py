@@ -18,14 +18,18 @@ Model
   seen in the previous calls (same pair, within ``match_m`` of its samples) keeps its holder
   (hysteresis) unless exactly one rover is inside it now.
 * **Hold points**: the other rover stops on its own route before the zone, at the farthest sample at
-  least ``clear + stop_m`` from the holder's whole remaining route (never on the holder's way; a
-  rover waiting at the exit of a one-lane stretch would block it); a waiter already nearer than
-  that, but not inside, holds where it stands (it is off the holder's way). In a ``follow`` zone the
-  point moves with the leader (whose remaining route starts where it is), ``clear + stop_m`` behind
-  it; a follower nearer than that already is only kept from closing in. A waiter *inside* the zone
-  has no place to wait before it: the zone is then its own, unless the holder is inside too
-  (both on a one-lane stretch, facing each other): it stops where it is with status ``NO_HOLD``
-  and the caller re-plans one of them.
+  least ``clear + stop_m`` from the holder's remaining route up to the zone's end (never on the way
+  the holder drives while it waits; a rover waiting at the exit of a one-lane stretch would block
+  it). Not from its *whole* route: two routes meeting twice in opposite orders (a crossing near b's
+  start, a one-lane stretch near a's) then deadlocked, each rover waiting before the other's zone.
+  A waiter never stops inside a zone the holder holds (its cut for that zone comes first), so where
+  it waits lies on the holder's later route only inside a zone it holds itself, which the holder
+  then waits for. A waiter already nearer than ``clear + stop_m``, but not inside, holds where it
+  stands (it is off the holder's way). In a ``follow`` zone the point moves with the leader (whose
+  remaining route starts where it is), ``clear + stop_m`` behind it; a follower nearer than that
+  already is only kept from closing in. A waiter *inside* the zone has no place to wait before it:
+  the zone is then its own, unless the holder is inside too (both on a one-lane stretch, facing
+  each other): it stops where it is with status ``NO_HOLD`` and the caller re-plans one of them.
 * **Distances to rovers**: every rover also stops before coming within ``clear`` of another rover's
   current position (the follower's hold point moves with the leader; nobody drives into a rover
   stopped on its way).
@@ -202,7 +206,7 @@ class TrafficPlan:
     holders : tuple of str
         The rover holding each zone.
     deadlocks : tuple of tuple of str
-        Cycles of rovers each waiting for the next (none of them can move for another).
+        Cycles of rovers each held for good by the next (:func:`_deadlocks`).
     """
 
     allowances: dict[str, Allowance]
@@ -255,6 +259,17 @@ def _cycles(edges: dict[str, set[str]]) -> tuple[tuple[str, ...], ...]:
     return tuple(sorted(found))
 
 
+def _deadlocks(allowances: dict[str, Allowance], step_m: float) -> tuple[tuple[str, ...], ...]:
+    """Cycles of rovers each held by the next for good: its binding wait is on a rover standing in its
+    way, or it has no place to wait, or it already stands at its hold point. (A cycle of zone waits
+    ahead is not one yet: each is released when the other has passed its zone.)"""
+    edges: dict[str, set[str]] = {}
+    for r, a in allowances.items():
+        stuck = a.status == TrafficStatus.NO_HOLD or a.s_allowed_m <= step_m
+        edges[r] = {w.other for w in a.waits if w.s_hold_m <= a.s_allowed_m + step_m and (stuck or w.kind == "rover")}
+    return _cycles(edges)
+
+
 class TrafficController:
     """Reservations of conflict zones between rovers, kept from call to call (the module docstring
     describes the model).
@@ -282,7 +297,6 @@ class TrafficController:
     def __init__(self, params: TrafficParams = TrafficParams()) -> None:
         self.params = params
         self._reservations: list[_Reservation] = []
-        self._matched: set[int] = set()  # the reservations seen in the current call
 
     def step(self, plans: Sequence[RoverPlan], half_width_at: HalfWidthFn | None = None) -> TrafficPlan:
         """How far each rover may go now (see the module docstring).
@@ -313,44 +327,45 @@ class TrafficController:
                  for z in pair_zones(p.rover_id, samples[p.rover_id], p.half_width_m, q.rover_id,
                                      samples[q.rover_id], q.half_width_m, gap_m=prm.gap_m, margin_m=prm.margin_m,
                                      half_width_at=half_width_at)]
-        holders = self._holders(zones, by_id, order)
+        holders, matched = self._holders(zones, by_id, order)
         cuts: dict[str, list[tuple[int, Wait, bool]]] = {r: [] for r in by_id}
         for z, h in zip(zones, holders):
             self._wait_at(z, h, samples, cuts)
-        self._remember(zones, holders)
+        self._remember(zones, holders, matched)
         self._rover_cuts(plans, samples, cuts)
         allowances = {r: self._allowance(r, samples[r], cuts[r]) for r in by_id}
-        edges = {r: {w.other for w in a.waits if a.status != TrafficStatus.GO} for r, a in allowances.items()}
-        return TrafficPlan(allowances, tuple(zones), tuple(holders), _cycles(edges))
+        return TrafficPlan(allowances, tuple(zones), tuple(holders), _deadlocks(allowances, prm.step_m))
 
     # ------------------------------------------------------------------ reservations
-    def _holders(self, zones: list[Zone], plans: dict[str, RoverPlan], order: dict[str, int]) -> list[str]:
-        out = []
-        self._matched = set()
+    def _holders(self, zones: list[Zone], plans: dict[str, RoverPlan],
+                 order: dict[str, int]) -> tuple[list[str], set[int]]:
+        """Each zone's holder, and the reservations (``id``) that matched a zone."""
+        out, matched = [], set()
         for z in zones:
             inside = [r for r in (z.a, z.b) if z.inside(r)]
             stored = self._match(z)
+            if stored is not None:
+                matched.add(id(stored))
             if len(inside) == 1:
                 out.append(inside[0])
             elif stored is not None:
                 out.append(stored.holder)
             else:
                 out.append(_first_holder(z, plans, order, self.params.tie_s))
-        return out
+        return out, matched
 
     def _match(self, zone: Zone) -> _Reservation | None:
         for res in self._reservations:
             if res.pair == (zone.a, zone.b):
                 d, _ = res.tree.query(zone.xy_m, distance_upper_bound=self.params.match_m)
                 if np.isfinite(d).any():
-                    self._matched.add(id(res))
                     return res
         return None
 
-    def _remember(self, zones: list[Zone], holders: list[str]) -> None:
+    def _remember(self, zones: list[Zone], holders: list[str], matched: set[int]) -> None:
         kept = []
         for res in self._reservations:
-            if id(res) not in self._matched:
+            if id(res) not in matched:
                 res.unseen += 1
                 if res.unseen < self.params.forget_calls:
                     kept.append(res)
@@ -362,7 +377,8 @@ class TrafficController:
         """Put the waiter's hold point for zone ``z`` into ``cuts``."""
         waiter = z.other(holder)
         where = f"{z.kind.value} zone at {z.start_m(waiter):.1f} m" + (" (one lane)" if z.narrow else "")
-        k = hold_point(samples[waiter], _start(z, waiter), samples[holder], z.clear_m + self.params.stop_m)
+        k = hold_point(samples[waiter], _start(z, waiter), samples[holder], z.clear_m + self.params.stop_m,
+                       other_end=(z.ia if holder == z.a else z.ib)[1])
         if k is None and not z.inside(waiter):
             k = 0  # nearer than clear + stop_m already, but clear of the holder's way: it stays there
         if k is not None:
@@ -384,8 +400,8 @@ class TrafficController:
                 k = position_cut(w, samples[q.rover_id].xy_m[0], clear)
                 if k < len(w.s_m) - 1:
                     s = float(w.s_m[k])
-                    cuts[p.rover_id].append((k, Wait(q.rover_id, "rover", s, f"keeps {clear:.1f} m from "
-                                                     f"{q.rover_id} standing ahead"), False))
+                    cuts[p.rover_id].append((k, Wait(q.rover_id, "rover", s, f"keeps {clear:.1f} m from where "
+                                                     f"{q.rover_id} stands"), False))
 
     def _allowance(self, rover: str, w: Samples, cuts: list[tuple[int, Wait, bool]]) -> Allowance:
         ordered = sorted(cuts, key=lambda c: c[0])

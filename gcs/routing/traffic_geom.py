@@ -225,18 +225,20 @@ def pair_zones(a: str, sa: Samples, hw_a: float, b: str, sb: Samples, hw_b: floa
     return out
 
 
-def hold_point(w: Samples, zone_start: int, other: Samples, clear_m: float) -> int | None:
+def hold_point(w: Samples, zone_start: int, other: Samples, clear_m: float, other_end: int | None = None) -> int | None:
     """The farthest sample of ``w`` at or before ``zone_start`` at least ``clear_m`` from every sample
-    of ``other`` (the holder's whole remaining route); None when there is none.
+    of ``other`` (the holder's remaining route, up to its sample ``other_end`` when given); None when
+    there is none.
 
     Examples
     --------
     >>> w = sample_route((0.0, 5.0), [[0.0, 0.0]], 1.0)          # heads south onto a road
     >>> road = sample_route((-10.0, 0.0), [[10.0, 0.0]], 1.0)
-    >>> hold_point(w, 4, road, 3.0), hold_point(w, 4, road, 6.0)
-    (2, None)
+    >>> hold_point(w, 4, road, 3.0), hold_point(w, 4, road, 6.0), hold_point(w, 4, road, 6.0, other_end=3)
+    (2, None, 4)
     """
-    d, _ = other.tree.query(w.xy_m[:zone_start + 1])
+    tree = other.tree if other_end is None else cKDTree(other.xy_m[:other_end + 1])
+    d, _ = tree.query(w.xy_m[:zone_start + 1])
     ok = np.flatnonzero(d >= clear_m)
     return int(ok[-1]) if len(ok) else None
 

@@ -216,6 +216,28 @@ def test_waiter_nearer_than_the_hold_distance_stays_where_it_is():
     assert plan.allowances["a"].status == TrafficStatus.GO
 
 
+def test_routes_meeting_twice_in_opposite_orders_do_not_deadlock():
+    """b's route crosses a's near b's start (a's leg x = 100, at y = 25) and again near a's start
+    (x = 10), and between the two it keeps 5 m outside a's route (a lane of its own: no zone, but
+    nearer than a hold point's 5.5 m). a holds the crossing near its start, b the other. Hold points
+    clear of the holder's *whole* route would put each rover before its first zone, waiting for the
+    other (the deadlock bench/traffic.py found on two-lane roads); clear of the holder's route up to
+    the zone's end, neither waits."""
+    a = SimRover("a", np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 50.0]]))
+    b = SimRover("b", np.array([[94.0, 25.0], [105.0, 25.0], [105.0, 0.0], [103.54, -3.54], [100.0, -5.0],
+                                [10.0, -5.0], [10.0, 30.0]]))
+    res = simulate([a, b], TrafficController(), lambda xy: np.full(len(xy), 3.0))
+    first = res.plans[0][1]
+    # b reaches a's road after 11 + 25 + 2 x 3.829 (the corner) + 90 m, its zone 1 m on (y = -4)
+    assert [(z.s_a[0], z.s_b[0], z.kind.value) for z in first.zones] == [
+        (6.0, pytest.approx(134.66, abs=0.01), "crossing"), (121.0, 2.0, "crossing")]
+    assert first.holders == ("a", "b")
+    assert set(res.arrived) == {"a", "b"}
+    assert res.min_gap_m >= GAP_M
+    assert res.wait_s == {"a": 0.0, "b": 0.0}
+    assert not any(p.deadlocks for _, p in res.plans)
+
+
 def test_reservation_does_not_flap_and_is_released():
     """a reaches the crossing first and gets it; b then comes nearer than a: a keeps it (hysteresis)."""
     ctl = TrafficController()
