@@ -20,8 +20,9 @@ Model
 * **Hold points**: the other rover stops on its own route before the zone, at the farthest sample at
   least ``clear + stop_m`` from the holder's remaining route up to the zone's end (never on the way
   the holder drives while it waits; a rover waiting at the exit of a one-lane stretch would block
-  it). Not from its *whole* route: two routes meeting twice in opposite orders (a crossing near b's
-  start, a one-lane stretch near a's) then deadlocked, each rover waiting before the other's zone.
+  it). Not from its *whole* route: two routes meeting twice in opposite orders, and 4.5-5.5 m apart
+  in between (two lanes: no zone, but no hold point either), then deadlocked, each rover waiting
+  before its first zone for the other.
   A waiter never stops inside a zone the holder holds (its cut for that zone comes first), so where
   it waits lies on the holder's later route only inside a zone it holds itself, which the holder
   then waits for. A waiter already nearer than ``clear + stop_m``, but not inside, holds where it
@@ -34,7 +35,7 @@ Model
   current position (the follower's hold point moves with the leader; nobody drives into a rover
   stopped on its way).
 * **Release**: routes are remaining routes, so a zone is gone once the holder's remaining route is
-  ``clear`` from the waiter's (the holder ``gap_m + margin_m`` past the zone's end); the next call
+  ``clear`` from the waiter's (the holder's body ``gap_m + margin_m`` off the waiter's way); the next call
   lets the waiter go. Reservations whose zone is not seen for ``forget_calls`` calls are dropped.
 
 API
