@@ -42,8 +42,8 @@ API
 ---
 ``TrafficController(params).step(plans, half_width_at) -> TrafficPlan``; ``plans`` is a sequence
 of :class:`RoverPlan` (position, route from it to the goal, half-width, speed), ``half_width_at`` a
-callable ``(M, 2) metres -> (M,)`` free half-widths (the routing raster's distance transform times
-its metres per pixel, for instance) or None. ``TrafficPlan.allowances[rover_id]`` says how far the
+callable ``(M, 2) metres -> (M,)`` free half-widths
+(:func:`gcs.routing.traffic_geom.raster_half_width`: the routing raster's distance transform) or None. ``TrafficPlan.allowances[rover_id]`` says how far the
 rover may go now (``s_allowed_m``, the route ``prefix_m`` to push, ending at the hold point) and why
 (``waits``: which rover it yields to, at which zone). Only :class:`TrafficController` has state (the
 reservations); the geometry is pure (:mod:`gcs.routing.traffic_geom`).

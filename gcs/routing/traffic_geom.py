@@ -11,11 +11,13 @@ import dataclasses
 import enum
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
-__all__ = ["Samples", "Zone", "ZoneKind", "hold_point", "pair_zones", "position_cut", "route_prefix", "sample_route"]
+__all__ = ["Samples", "Zone", "ZoneKind", "hold_point", "pair_zones", "position_cut", "raster_half_width", "route_prefix",
+           "sample_route"]
 
 FloatArr = npt.NDArray[np.float64]
 HalfWidthFn = Callable[[FloatArr], FloatArr]
@@ -274,3 +276,38 @@ def route_prefix(w: Samples, k: int) -> FloatArr:
     t = w.tangent[:k]  # direction of travel leaving each sample before k
     turn = np.r_[True, np.einsum("ij,ij->i", t[1:], t[:-1]) < 1 - 1e-9, True]
     return pts[turn]
+
+
+def raster_half_width(road: npt.NDArray[np.bool_], m_per_px: float,
+                      xy_to_px: Callable[[FloatArr], FloatArr]) -> HalfWidthFn:
+    """A ``half_width_at`` backed by a road raster: at each point, the distance (m) from its pixel to the
+    nearest pixel off the road (0 off the raster). On a road's centreline that is its free half-width;
+    off the centreline less, so a stretch is called one-lane more readily (informative only: every
+    zone is reserved either way).
+
+    Parameters
+    ----------
+    road : (H, W) bool array
+        The routable road (the routing raster).
+    m_per_px : float
+    xy_to_px : callable
+        ``(M, 2)`` metres in the routes' frame -> ``(M, 2)`` pixel ``(col, row)``.
+
+    Examples
+    --------
+    >>> road = np.zeros((20, 40), bool); road[7:13, :] = True      # 6 px = 3 m wide at 0.5 m/px
+    >>> hw = raster_half_width(road, 0.5, lambda xy: np.asarray(xy) / 0.5)
+    >>> [round(float(v), 1) for v in hw(np.array([[10.0, 5.0], [10.0, 3.0], [30.0, 5.0]]))]
+    [1.5, 0.0, 0.0]
+    """
+    dist = cv2.distanceTransform(np.pad(road, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] * m_per_px
+    h, w = dist.shape
+
+    def half_width_at(xy: FloatArr) -> FloatArr:
+        px = np.rint(np.asarray(xy_to_px(np.asarray(xy, float)), float).reshape(-1, 2)).astype(np.int64)
+        inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+        out = np.zeros(len(px))
+        out[inside] = dist[px[inside, 1], px[inside, 0]]
+        return out
+
+    return half_width_at

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from gcs.routing.traffic import RoverPlan, TrafficController, TrafficParams, TrafficStatus, ZoneKind
+from gcs.routing.traffic_geom import raster_half_width
 from tests.routing.traffic_sim import SimRover, simulate
 
 GAP_M = 3.0
@@ -73,6 +74,25 @@ def test_head_on_with_routes_moving_between_calls_does_not_flap(seed):
     first, last = held.index(True), len(held) - held[::-1].index(True)
     assert all(held[first:last])  # one wait, no go-and-stop
     assert all(h == "a" for _, p in res.plans for z, h in zip(p.zones, p.holders) if z.kind == ZoneKind.HEAD_ON)
+
+
+def test_half_width_from_the_routing_raster():
+    """The scene as a 0.25 m raster (12 m wide parts, a 3 m lane): its distance transform says the
+    lane is one lane, and the controller's answer is that of the analytic widths."""
+    res_m = 0.25
+    road = np.zeros((64, 481), bool)  # rows: y from -8 m, cols: x from 0
+    y = np.arange(64) * res_m - 8.0
+    x = np.arange(481) * res_m
+    wide = (np.abs(y) < 6.0)[:, None] & ((x < 40.0) | (x > 80.0))[None, :]
+    lane = (np.abs(y) < 1.5)[:, None] & np.ones(481, bool)[None, :]
+    road[wide | lane] = True
+    hw = raster_half_width(road, res_m, lambda xy: np.column_stack([xy[:, 0], xy[:, 1] + 8.0]) / res_m)
+    assert hw(np.array([[60.0, 0.0]]))[0] == pytest.approx(1.5, abs=0.25)
+    plans = [RoverPlan("a", tuple(EAST[0]), EAST), RoverPlan("b", tuple(WEST[0]), WEST)]
+    plan = TrafficController().step(plans, hw)
+    ref = TrafficController().step(plans, one_lane_between_wide)
+    assert [(z.kind, z.narrow) for z in plan.zones] == [(ZoneKind.HEAD_ON, True)]
+    assert plan.allowances["b"].hold_xy_m == ref.allowances["b"].hold_xy_m
 
 
 def test_holder_that_stops_keeps_the_zone():
