@@ -102,3 +102,47 @@ def test_fleet_settings_need_a_sysid_for_each_of_two_vehicles_of_one_kind_on_one
     assert [(r.name, r.sysid, r.goal_lonlat, r.mission) for r in s.rover_specs] == [
         ("rover", 2, (149.1, -35.3), "rover_route"), ("rover2", 3, (149.2, -35.3), "rover_route_rover2")]
     assert s.rover_url == "tcp:127.0.0.1:5800" and s.rover_goal_lonlat == (149.1, -35.3)
+
+
+@pytest.mark.slow
+async def test_two_rovers_crossing_one_junction_one_drives_the_other_stops_clear_of_its_way(tmp_path):
+    """Two routes cross at the middle junction of the grid, each rover 80 m from it: the first rover
+    holds the crossing (a tie goes to the first), the second is pushed only the part of its route that
+    ends clear of the first one's way (3 m between the rovers' bodies and more), and says why."""
+    rover1, rover2 = PeerVehicle(sysid=2, mav_type=10), PeerVehicle(sysid=3, mav_type=10)
+    p1, p2 = await rover1.serve_tcp(), await rover2.serve_tcp()
+    snap, _ = _grid_snapshot()
+    g = snap.georef
+    start1, goal1 = _lonlat(g, 20, 100), _lonlat(g, 180, 100)  # east along the middle street
+    start2, goal2 = _lonlat(g, 100, 20), _lonlat(g, 100, 180)  # south along the middle avenue
+    settings = Settings(out_dir=tmp_path / "out", copter_url=None, api_port=0, telemetry_interval_s=0.1,
+                        replan_min_interval_s=0.0, connect_timeout_s=10.0, rover_width_m=1.0,
+                        rovers=[{"link": f"tcp:127.0.0.1:{p1}", "goal": list(goal1), "start": list(start1)},
+                                {"link": f"tcp:127.0.0.1:{p2}", "goal": list(goal2), "start": list(start2)}])
+    daemon = Daemon(settings)
+    task = asyncio.create_task(daemon.run())
+    try:
+        await daemon.wait_started()
+        await daemon.store.wait_for(lambda s: all(n in s.vehicles and s.vehicles[n].connected
+                                                  for n in ("rover", "rover2")), timeout=30)
+        daemon.set_road_snapshot(snap)
+        state = await daemon.store.wait_for(
+            lambda s: all(n in s.tasks and s.tasks[n].status == "driving" for n in ("rover", "rover2"))
+            and (s.tasks["rover2"].reason or "").startswith("traffic"), timeout=30)
+        r1, r2 = state.missions["rover_route"].items, state.missions["rover_route_rover2"].items
+        end1 = [it for it in r1 if it.command == 16][-1]
+        assert g.lonlat_to_pixel(end1.y, end1.x) == pytest.approx((180, 100), abs=1.5)  # all the way
+        end2 = [it for it in r2 if it.command == 16][-1]
+        col, row = g.lonlat_to_pixel(end2.y, end2.x)
+        assert col == pytest.approx(100, abs=1.5)
+        # before the crossing, its body 3 m and more from the first rover's way (row 100, 1 m per pixel):
+        # centre distance >= 3 m + both half-widths
+        assert 100 - row >= 3.0 + 0.5 + 0.5 and row > 20 + 5  # and it does drive some way towards it
+        assert "rover" in state.tasks["rover2"].reason
+        assert daemon.traffic is not None and daemon.traffic.gates["rover2"].full is False
+    finally:
+        daemon.stop()
+        await asyncio.wait_for(task, 15)
+        await rover1.aclose()
+        await rover2.aclose()
+    assert not task.exception()
