@@ -123,6 +123,9 @@ class Settings:
         looks at them again, up to this many looks each, before it says nothing is left to survey.
     seed : int
         Randomness of the planners (``np.random.default_rng(seed)``).
+    plan_workers : int
+        Worker processes rover routes are planned in (0: in the daemon's own threads, where the
+        whole-raster planning holds frame processing and the event loop back).
     copters, rovers : tuple of CopterSpec / RoverSpec
         The fleet (:mod:`gcs.fleet`): several copters sharing the survey, several rovers each to its own
         goal. Given as JSON lists of ``{"link", ...}`` objects. The first of each is also ``copter_url``
@@ -170,6 +173,7 @@ class Settings:
     revisit_max: int = 2
     revisit_max_cut_off: int = 4
     seed: int = 0
+    plan_workers: int = 1
     copters: tuple[CopterSpec, ...] = ()
     rovers: tuple[RoverSpec, ...] = ()
 
@@ -240,6 +244,8 @@ class Settings:
                 raise SettingsError(name, f"must be >= 0, got {getattr(self, name)}")
         if self.flight_replans_max is not None and self.flight_replans_max < 0:
             raise SettingsError("flight_replans_max", f"must be >= 0 or null, got {self.flight_replans_max}")
+        if self.plan_workers < 0:
+            raise SettingsError("plan_workers", f"must be >= 0, got {self.plan_workers}")
         if self.outputs_every_frames < 1:
             raise SettingsError("outputs_every_frames", f"must be >= 1, got {self.outputs_every_frames}")
         if not 0 <= self.api_port <= 65535:

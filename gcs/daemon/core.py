@@ -226,6 +226,8 @@ class Daemon:
                 self.store.note("daemon stopped")
             self.run_journal.close()
             self.store.close()
+            if hasattr(self.stages, "close"):
+                self.stages.close()
 
     async def _resume(self) -> bool:
         """Read the journal back and hand each part its share; True if a resumed survey is under way

@@ -30,6 +30,10 @@ logger = logging.getLogger(__name__)
 IMAGE_SUFFIXES = WATCHED_EXTS
 
 
+#: The output files (a full re-render) are written at most every FILES_BUDGET times their last
+#: rendering time (and at most every ``outputs_files_interval_s``).
+FILES_BUDGET = 10.0
+
 #: A CAMERA_FEEDBACK announces a picture whose file may arrive this much later.
 FEEDBACK_GRACE_S = 20.0
 
@@ -187,6 +191,7 @@ class ImageryPipeline:
         loop = asyncio.get_running_loop()
         last = last_files = -math.inf
         files_stale = False
+        files_every = s.outputs_files_interval_s
         cheap = hasattr(self.stages, "road_snapshot")
         while not stopping.is_set():
             due = asyncio.ensure_future(self._outputs_due.wait())
@@ -209,9 +214,13 @@ class ImageryPipeline:
                 return
             self._outputs_due.clear()
             n = self._unwritten
-            if not cheap or idle or loop.time() - last_files >= s.outputs_files_interval_s:
+            if not cheap or idle or loop.time() - last_files >= files_every:
+                t0 = loop.time()
                 await self.write_outputs()
                 last_files, files_stale = loop.time(), False
+                # a full re-render grows with the map: it takes at most 1 / FILES_BUDGET of the time
+                # (it holds the frames back while it runs)
+                files_every = max(s.outputs_files_interval_s, FILES_BUDGET * (last_files - t0))
             else:
                 await self.take_snapshot()
                 files_stale = True

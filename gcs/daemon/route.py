@@ -401,8 +401,10 @@ class RoverRouter:
         snapshot = self.snapshot
         if snapshot is None or not all(math.isfinite(v) for v in here) or not nav:
             return nav[0].seq if nav else None
-        k, why = await asyncio.to_thread(resume_item, snapshot, here, tuple((it.y, it.x) for it in nav),
-                                         self.ctx.settings)
+        items = tuple((it.y, it.x) for it in nav)
+        fn = getattr(self.stages, "resume_item", None)
+        k, why = await (asyncio.to_thread(fn, snapshot, here, items) if fn is not None else
+                        asyncio.to_thread(resume_item, snapshot, here, items, self.ctx.settings))
         if k is None:
             self.uploaded_route = None
             self.publish(route_status="refused", route_reason=f"{self.name} not started: {why}")

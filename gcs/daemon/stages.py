@@ -75,6 +75,9 @@ class DefaultStages:
         import threading
 
         self._lock = threading.Lock()  # frame placement (worker thread) vs outputs (another worker thread)
+        self._pool = None  # the planning worker process (plan_route)
+        self._pool_lock = threading.Lock()
+        self._pool_failures = 0
         #: The journal's side of the frames (records, placements, restore on resume).
         self.frames = FrameRestore(self._pipeline, self._lock)
         self.frame_record, self.placements = self.frames.frame_record, self.frames.placements
@@ -344,7 +347,48 @@ class DefaultStages:
     # -- routing ---------------------------------------------------------------------------------
     def plan_route(self, snapshot, start_lonlat, goal_lonlat):
         """The rover route on the snapshot (:func:`gcs.daemon.route_plan.plan_rover_route`): on the
-        prior network first, the raster for new tracks, as items checked against the map."""
+        prior network first, the raster for new tracks, as items checked against the map.
+
+        Planned in a worker process (``plan_workers``): planning is whole-raster work in Python, and in
+        the daemon's own threads it would hold the frames and the event loop back (one interpreter
+        lock); a broken worker is replaced once, then planning stays here."""
         from gcs.daemon.route_plan import plan_rover_route
 
-        return plan_rover_route(snapshot, start_lonlat, goal_lonlat, self.settings)
+        return self._in_worker(plan_rover_route, snapshot, start_lonlat, goal_lonlat, self.settings)
+
+    def resume_item(self, snapshot, rover_lonlat, items_lonlat):
+        """The item a stopped rover drives to first (:func:`gcs.daemon.route_plan.resume_item`), in the
+        planning worker (see :meth:`plan_route`)."""
+        from gcs.daemon.route_plan import resume_item
+
+        return self._in_worker(resume_item, snapshot, rover_lonlat, items_lonlat, self.settings)
+
+    def _in_worker(self, fn, *args):
+        import concurrent.futures
+
+        if self.settings.plan_workers > 0 and self._pool_failures < 2:
+            try:
+                return self._plan_pool().submit(fn, *args).result()
+            except concurrent.futures.process.BrokenProcessPool as exc:
+                logger.warning("planning worker died (%s): %s", exc, "replaced" if self._pool_failures == 0
+                               else "planning in the daemon from now on")
+                self._pool_failures += 1
+                self.close()
+        return fn(*args)
+
+    def _plan_pool(self):
+        import concurrent.futures
+        import multiprocessing
+
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = concurrent.futures.ProcessPoolExecutor(
+                    max_workers=self.settings.plan_workers, mp_context=multiprocessing.get_context("spawn"))
+            return self._pool
+
+    def close(self) -> None:
+        """Stop the planning worker (the daemon does at its end)."""
+        with self._pool_lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)

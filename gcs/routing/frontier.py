@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -105,10 +106,38 @@ class Target:
     reason: str = ""
 
 
+#: The last few :func:`drivable_area` results, by the arrays they were computed from (a daemon plans
+#: several rovers' routes, and checks their pushes, on one road snapshot: one distance transform of
+#: the whole raster each, instead of one per plan and check).
+_DRIVABLE_MEMO: list[tuple[Any, ...]] = []
+_DRIVABLE_MEMO_SIZE = 4
+_DRIVABLE_LOCK = threading.Lock()
+
+
 def drivable_area(
     road: npt.NDArray[np.bool_], known: npt.NDArray[np.bool_] | None, vehicle_width_px: float
 ) -> npt.NDArray[np.bool_]:
-    """Known road pixels where the vehicle fits (unknown pixels count as road for clearance)."""
+    """Known road pixels where the vehicle fits (unknown pixels count as road for clearance).
+
+    Remembered for the same ``road`` and ``known`` array objects (unchanged: same number of set pixels)
+    and width; the result is read-only."""
+    key = (id(road), id(known), float(vehicle_width_px))
+    counts = (int(np.count_nonzero(road)), -1 if known is None else int(np.count_nonzero(known)))
+    with _DRIVABLE_LOCK:
+        for entry in _DRIVABLE_MEMO:
+            if entry[0] == key and entry[1] is road and entry[2] is known and entry[3] == counts:
+                return entry[4]
+    out = _drivable_area(road, known, vehicle_width_px)
+    out.flags.writeable = False
+    with _DRIVABLE_LOCK:
+        _DRIVABLE_MEMO.insert(0, (key, road, known, counts, out))
+        del _DRIVABLE_MEMO[_DRIVABLE_MEMO_SIZE:]
+    return out
+
+
+def _drivable_area(
+    road: npt.NDArray[np.bool_], known: npt.NDArray[np.bool_] | None, vehicle_width_px: float
+) -> npt.NDArray[np.bool_]:
     road = as_road_mask(road, name="road")
     if known is None:
         return drivable_mask(road, vehicle_width_px)

@@ -33,9 +33,9 @@ async def test_two_rovers_on_one_link_each_get_their_own_route_to_their_own_goal
     p1, p2 = await rover1.serve_tcp(), await rover2.serve_tcp()
     snap, _ = _grid_snapshot()
     g = snap.georef
-    # rover 1 crosses the grid one way, rover 2 the other
-    start1, goal1 = _lonlat(g, 20, 188), _lonlat(g, 180, 20)
-    start2, goal2 = _lonlat(g, 180, 188), _lonlat(g, 20, 20)
+    # rover 1 up the west avenue, rover 2 up the east one: 160 m apart, their ways never meet
+    start1, goal1 = _lonlat(g, 20, 188), _lonlat(g, 20, 20)
+    start2, goal2 = _lonlat(g, 180, 188), _lonlat(g, 180, 20)
     # the peers serve in this loop: the router's start (it connects to them) waits in a thread
     cm = start_router("--listen", "tcp:127.0.0.1:0", "--to", f"tcp:127.0.0.1:{p1}", "--to", f"tcp:127.0.0.1:{p2}")
     router = await asyncio.to_thread(cm.__enter__)
