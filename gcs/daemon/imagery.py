@@ -216,7 +216,7 @@ class ImageryPipeline:
             n = self._unwritten
             if not cheap or idle or loop.time() - last_files >= files_every:
                 t0 = loop.time()
-                await self.write_outputs()
+                await self.write_outputs(live=True)
                 last_files, files_stale = loop.time(), False
                 # a full re-render grows with the map: it takes at most 1 / FILES_BUDGET of the time
                 # (it holds the frames back while it runs)
@@ -264,11 +264,15 @@ class ImageryPipeline:
             changes["frames_geotag"] = p.frames_geotag + 1
         store.update_pipeline(**changes)
 
-    async def write_outputs(self) -> None:
+    async def write_outputs(self, live: bool = False) -> None:
         """Write ``mosaic.png`` / ``roads.*`` (published as artifacts), journal the placements,
-        and hand on the road snapshot."""
+        and hand on the road snapshot. ``live``: while the mission goes on, at the stages' live
+        resolution (``write_live_outputs``: a big map at full resolution takes minutes, and holds the
+        frames back meanwhile); the last write, at the stop, is at full resolution."""
+        fn = getattr(self.stages, "write_live_outputs", None) if live else None
         try:
-            files, road_km, snapshot = await asyncio.to_thread(self.stages.write_outputs, self.ctx.settings.out_dir)
+            files, road_km, snapshot = await asyncio.to_thread(fn or self.stages.write_outputs,
+                                                               self.ctx.settings.out_dir)
         except Exception as exc:
             logger.exception("outputs failed")
             self.ctx.error(f"outputs: {type(exc).__name__}: {exc}")

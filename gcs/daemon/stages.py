@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import logging
+import math
 import pathlib
 from typing import Any
 
@@ -17,6 +18,9 @@ from gcs.settings import Settings
 __all__ = ["DefaultStages"]
 
 logger = logging.getLogger(__name__)
+
+#: While the mission goes on the output mosaic is rendered within this many pixels (about 4000x3000).
+LIVE_OUTPUT_PX = 12e6
 
 #: Pitch (deg) of a survey copter where a leg starts or ends: a body-fixed camera's frame then lands
 #: alt * tan(pitch) off the aircraft (sitl and ArduPilot copters pitch 10-18 deg at 8 m/s legs).
@@ -278,16 +282,27 @@ class DefaultStages:
             raise ValueError(f"cannot decode {path}")
         return img
 
-    def write_outputs(self, out_dir):
-        """:func:`gcs.imagery.outputs.write_mosaic_outputs` plus a road snapshot for routing."""
+    def write_outputs(self, out_dir, *, max_px: float | None = None):
+        """:func:`gcs.imagery.outputs.write_mosaic_outputs` plus a road snapshot for routing; with
+        ``max_px`` the mosaic is rendered at the scale that keeps it within that many pixels."""
         from gcs.imagery.outputs import write_mosaic_outputs
 
         with self._lock:
-            return self._write_outputs_locked(out_dir, write_mosaic_outputs)
+            return self._write_outputs_locked(out_dir, write_mosaic_outputs, max_px)
 
-    def _write_outputs_locked(self, out_dir, write_mosaic_outputs):
+    def write_live_outputs(self, out_dir):
+        """:meth:`write_outputs` while the mission goes on: the mosaic within ``LIVE_OUTPUT_PX``
+        pixels (the files of a 1.4 km map at full resolution took over a minute, holding every
+        frame back; the last write, at the stop, is at full resolution)."""
+        return self.write_outputs(out_dir, max_px=LIVE_OUTPUT_PX)
+
+    def _write_outputs_locked(self, out_dir, write_mosaic_outputs, max_px=None):
         pipe = self._pipeline()
-        summary = write_mosaic_outputs(out_dir, pipe, self._load)
+        scale = 1.0
+        if max_px is not None and pipe.placed:
+            _, (w, h) = pipe.extent_px()
+            scale = min(1.0, math.sqrt(max_px / max(float(w) * float(h), 1.0)))
+        summary = write_mosaic_outputs(out_dir, pipe, self._load, scale=scale)
         files = {name: out_dir / name for name in ("mosaic.png", "roads.png", "roads.geojson")
                  if (out_dir / name).is_file()}
         roads = summary.get("roads") or {}
