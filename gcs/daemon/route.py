@@ -39,6 +39,9 @@ __all__ = ["HOLD_SETTLE_S", "STOPPED_M_S", "Replanner", "Rover", "RoverRouter"]
 
 logger = logging.getLogger(__name__)
 
+#: A route is planned again at most every PLAN_BUDGET times as long as its last plan took.
+PLAN_BUDGET = 3.0
+
 #: After HOLD, wait up to this long for the rover to stop before its new mission is uploaded.
 HOLD_SETTLE_S = 5.0
 STOPPED_M_S = 0.3
@@ -135,6 +138,7 @@ class RoverRouter:
         self.last_status: str | None = None
         self.uploaded_route: tuple[MissionItem, ...] | None = None
         self._request = asyncio.Event()
+        self._plan_s = 0.0  # how long the last plan took
         self._last_route_at = -math.inf
 
     @property
@@ -193,7 +197,10 @@ class RoverRouter:
 
     # -- the task --------------------------------------------------------------------------------
     async def run(self) -> None:
-        """The route task: plan and push on every request, at most every ``replan_min_interval_s``."""
+        """The route task: plan and push on every request, at most every ``replan_min_interval_s`` (and
+        every ``PLAN_BUDGET`` times the last planning's duration: on a big map with several rovers, plans
+        on every new snapshot would keep a core busy for maps that are stale by the time they are
+        driven; :meth:`replan_now` is not held back)."""
         s, stopping = self.ctx.settings, self.ctx.stop
         while not stopping.is_set():
             ev = asyncio.ensure_future(self._request.wait())
@@ -203,7 +210,8 @@ class RoverRouter:
             stop.cancel()
             if stopping.is_set():
                 return
-            wait = self._last_route_at + s.replan_min_interval_s - time.monotonic()
+            every = max(s.replan_min_interval_s, PLAN_BUDGET * self._plan_s)
+            wait = self._last_route_at + every - time.monotonic()
             if wait > 0 and await self.ctx.sleep(wait):
                 return
             self._request.clear()
@@ -220,7 +228,9 @@ class RoverRouter:
             self.publish(route_status="waiting", route_reason=why)
             return
         self.publish(route_status="planning", route_reason=None)
+        t0 = time.monotonic()
         plan = await asyncio.to_thread(self.stages.plan_route, snapshot, start, self.goal_lonlat)
+        self._plan_s = time.monotonic() - t0
         if self.publish.primary:
             store.update_pipeline(route_frames=snapshot.frames)
         geo = route_geojson(plan, goal_lonlat=self.goal_lonlat)
