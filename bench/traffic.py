@@ -158,8 +158,8 @@ def _group(roads: Roads, rng: np.random.Generator, mode: str, right: bool, k: in
             if len(polys) == k:
                 break
             ends = _ends(roads, rng, mode, a0, a1, ra[0])
-            rb = None if ends is None else roads.route(*ends)
-            if rb is None:
+            rb = None if ends is None or ends[0] == ends[1] else roads.route(*ends)
+            if rb is None or len(rb[0]) < 2:
                 continue
             pb = keep_right(*rb) if right else rb[0]
             if all(_off(p, pb[[0, -1]]) >= 6.0 and _off(pb, p[[0, -1]]) >= 6.0 for p in polys):
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{mode}: {len(sel)} groups, {sum(bool(r['zones']) for r in sel)} with zones, {len(conflict)} within "
               f"3 m uncontrolled; controlled: min gap {min(r['gap_m'] for r in sel):.2f} m, all arrived in "
               f"{sum(r['arrived'] == args.rovers for r in sel)}, wait {sum(r['wait_s'] for r in sel):.0f} s in all "
-              f"(max {max(r['wait_s'] for r in sel):.0f}), no-hold in {sum(r['no_hold'] > 0 for r in sel)} pairs, "
+              f"(max {max(r['wait_s'] for r in sel):.0f}), no-hold in {sum(r['no_hold'] > 0 for r in sel)} groups, "
               f"deadlock in {sum(r['deadlock'] > 0 for r in sel)}; ms/call median "
               f"{statistics.median([r['ms_med'] for r in sel]):.1f}, max {max(r['ms_max'] for r in sel):.1f}")
     return 0
