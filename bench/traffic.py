@@ -15,8 +15,9 @@ at 1.5-2.5 m/s are stepped in time (tests/routing/traffic_sim.py), the controlle
 ``--call-s`` with the live positions, the free half-width from the nearest centreline's width.
 
 Printed per group: the zones of the first call (kinds, one-lane ones), the least body gap driven
-without the controller and with it, how many arrived, the total wait, calls ending in ``no-hold``
-or with a deadlock, and the controller's time per call (ms, median and max).
+without the controller and with it, how many arrived, the total wait, calls ending in ``no-hold``,
+deadlocks untied (``broken``) and calls with one left, and the controller's time per call (ms,
+median and max).
 
     python bench/traffic.py --seed 1 --pairs 15 [--rovers 2] [--keep-right]
 """
@@ -175,7 +176,7 @@ def run_group(roads: Roads, rng: np.random.Generator, mode: str, args) -> dict:
     speeds = rng.uniform(1.5, 2.5, len(polys))
     lengths = [float(np.hypot(*np.diff(p, axis=0).T).sum()) for p in polys]
     rovers = [SimRover(chr(ord("a") + i), p, HALF_WIDTH_M, float(v)) for i, (p, v) in enumerate(zip(polys, speeds))]
-    t_max = 1.5 * max(ln / v for ln, v in zip(lengths, speeds)) + 120
+    t_max = sum(ln / v for ln, v in zip(lengths, speeds)) + 120  # room for one after the other
     free = simulate(rovers, None, dt_s=args.dt, t_max_s=t_max)
     every = max(1, round(args.call_s / args.dt))
     res = simulate(rovers, TrafficController(), roads.half_width_at, dt_s=args.dt, call_every=every, t_max_s=t_max)
@@ -184,7 +185,8 @@ def run_group(roads: Roads, rng: np.random.Generator, mode: str, args) -> dict:
     return {"mode": mode, "len_m": "/".join(f"{ln:.0f}" for ln in lengths), "zones": dict(zones),
             "free_gap_m": free.min_gap_m, "gap_m": res.min_gap_m, "arrived": len(res.arrived),
             "wait_s": sum(res.wait_s.values()), "no_hold": no_hold,
-            "deadlock": sum(bool(p.deadlocks) for _, p in res.plans), "calls": len(res.call_ms),
+            "deadlock": sum(bool(p.deadlocks) for _, p in res.plans),
+            "broken": sum(len(p.broken) for _, p in res.plans), "calls": len(res.call_ms),
             "ms_med": statistics.median(res.call_ms), "ms_max": max(res.call_ms)}
 
 
@@ -205,11 +207,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.rovers} rovers a group; keep-right {args.keep_right}; dt {args.dt} s, controller every "
           f"{args.call_s} s")
     print(f"{'mode':8} {'lengths m':>15} {'zones (first call)':34} {'gap free':>8} {'gap':>6} {'arr':>3} "
-          f"{'wait s':>7} {'nohold':>6} {'dlock':>5} {'calls':>5} {'ms med':>6} {'ms max':>6}")
+          f"{'wait s':>7} {'nohold':>6} {'broken':>6} {'dlock':>5} {'calls':>5} {'ms med':>6} {'ms max':>6}")
     for r in rows:
         z = ", ".join(f"{k} x{v}" for k, v in sorted(r["zones"].items())) or "-"
         print(f"{r['mode']:8} {r['len_m']:>15} {z:34} {r['free_gap_m']:8.1f} {r['gap_m']:6.2f} "
-              f"{r['arrived']:>3} {r['wait_s']:7.1f} {r['no_hold']:>6} {r['deadlock']:>5} {r['calls']:>5} "
+              f"{r['arrived']:>3} {r['wait_s']:7.1f} {r['no_hold']:>6} {r['broken']:>6} {r['deadlock']:>5} "
+              f"{r['calls']:>5} "
               f"{r['ms_med']:6.1f} {r['ms_max']:6.1f}")
     for mode in MODES:
         sel = [r for r in rows if r["mode"] == mode]
@@ -218,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
               f"3 m uncontrolled; controlled: min gap {min(r['gap_m'] for r in sel):.2f} m, all arrived in "
               f"{sum(r['arrived'] == args.rovers for r in sel)}, wait {sum(r['wait_s'] for r in sel):.0f} s in all "
               f"(max {max(r['wait_s'] for r in sel):.0f}), no-hold in {sum(r['no_hold'] > 0 for r in sel)} groups, "
-              f"deadlock in {sum(r['deadlock'] > 0 for r in sel)}; ms/call median "
+              f"deadlocks untied {sum(r['broken'] for r in sel)}, left in {sum(r['deadlock'] > 0 for r in sel)}; "
+              f"ms/call median "
               f"{statistics.median([r['ms_med'] for r in sel]):.1f}, max {max(r['ms_max'] for r in sel):.1f}")
     return 0
 

@@ -34,18 +34,23 @@ Model
 * **Distances to rovers**: every rover also stops before coming within ``clear`` of another rover's
   current position (the follower's hold point moves with the leader; nobody drives into a rover
   stopped on its way).
+* **Deadlocks**: rovers each held for good by the next in a cycle (a rover standing in its way, no
+  place to wait, or already standing at its hold point) are untied where possible: a zone one of
+  them waits at, whose holder (the next) is not inside it, goes to the waiter (the first such in the
+  caller's order), and the call is worked out again (``TrafficPlan.broken``); cycles left (everyone
+  inside: a face-off on a one-lane stretch) are ``TrafficPlan.deadlocks``.
 * **Release**: routes are remaining routes, so a zone is gone once the holder's remaining route is
-  ``clear`` from the waiter's (the holder's body ``gap_m + margin_m`` off the waiter's way); the next call
-  lets the waiter go. Reservations whose zone is not seen for ``forget_calls`` calls are dropped.
+  ``clear`` from the waiter's (the holder's body ``gap_m + margin_m`` off the waiter's way); the next
+  call lets the waiter go. Reservations whose zone is not seen for ``forget_calls`` calls are dropped.
 
 API
 ---
 ``TrafficController(params).step(plans, half_width_at) -> TrafficPlan``; ``plans`` is a sequence
 of :class:`RoverPlan` (position, route from it to the goal, half-width, speed), ``half_width_at`` a
-callable ``(M, 2) metres -> (M,)`` free half-widths
-(:func:`gcs.routing.traffic_geom.raster_half_width`: the routing raster's distance transform) or None. ``TrafficPlan.allowances[rover_id]`` says how far the
-rover may go now (``s_allowed_m``, the route ``prefix_m`` to push, ending at the hold point) and why
-(``waits``: which rover it yields to, at which zone). Only :class:`TrafficController` has state (the
+callable ``(M, 2) metres -> (M,)`` free half-widths (:func:`gcs.routing.traffic_geom.raster_half_width`:
+the routing raster's distance transform) or None. ``TrafficPlan.allowances[rover_id]`` says how far
+the rover may go now (``s_allowed_m``, the route ``prefix_m`` to push, ending at the hold point) and
+why (``waits``: which rover it yields to, at which zone). Only :class:`TrafficController` has state (the
 reservations); the geometry is pure (:mod:`gcs.routing.traffic_geom`).
 """
 
@@ -55,6 +60,7 @@ import dataclasses
 import enum
 import logging
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -207,13 +213,39 @@ class TrafficPlan:
     holders : tuple of str
         The rover holding each zone.
     deadlocks : tuple of tuple of str
-        Cycles of rovers each held for good by the next (:func:`_deadlocks`).
+        Cycles of rovers each held for good by the next (:func:`_deadlocks`) left after breaking.
+    broken : tuple of tuple of str
+        Cycles broken in this call: a zone in it whose holder was not inside it went to the rover
+        waiting for it (the first such in the caller's order).
     """
 
     allowances: dict[str, Allowance]
     zones: tuple[Zone, ...]
     holders: tuple[str, ...]
     deadlocks: tuple[tuple[str, ...], ...] = ()
+    broken: tuple[tuple[str, ...], ...] = ()
+
+
+class _Cut(NamedTuple):
+    k: int  # the sample the rover may reach
+    wait: Wait
+    no_hold: bool
+    zone: int  # the zone's number, -1 for keeping clear of a rover
+
+
+def _breaker(cycles: tuple[tuple[str, ...], ...], zones: list[Zone], holders: list[str],
+             cuts: dict[str, list[_Cut]], allowances: dict[str, Allowance], order: dict[str, int]) -> int | None:
+    """The zone whose holder to change to break the first cycle that can be broken: one a rover of the
+    cycle waits at now, held by the next rover of the cycle, who is not inside it (the waiter first in
+    the caller's order); None when none can be."""
+    for cyc in cycles:
+        nxt = dict(zip(cyc, cyc[1:] + cyc[:1]))
+        flips = [(order[w], c.zone) for w in cyc for c in cuts[w]
+                 if c.zone >= 0 and holders[c.zone] == nxt[w] and not zones[c.zone].inside(nxt[w])
+                 and c.wait.s_hold_m <= allowances[w].s_allowed_m + 1e-9]
+        if flips:
+            return min(flips)[1]
+    return None
 
 
 @dataclasses.dataclass
@@ -329,13 +361,23 @@ class TrafficController:
                                      samples[q.rover_id], q.half_width_m, gap_m=prm.gap_m, margin_m=prm.margin_m,
                                      half_width_at=half_width_at)]
         holders, matched = self._holders(zones, by_id, order)
-        cuts: dict[str, list[tuple[int, Wait, bool]]] = {r: [] for r in by_id}
-        for z, h in zip(zones, holders):
-            self._wait_at(z, h, samples, cuts)
+        broken: list[tuple[str, ...]] = []
+        while True:
+            cuts: dict[str, list[_Cut]] = {r: [] for r in by_id}
+            for k, (z, h) in enumerate(zip(zones, holders)):
+                self._wait_at(k, z, h, samples, cuts)
+            self._rover_cuts(plans, samples, cuts)
+            allowances = {r: self._allowance(r, samples[r], cuts[r]) for r in by_id}
+            cycles = _deadlocks(allowances, prm.step_m)
+            flip = _breaker(cycles, zones, holders, cuts, allowances, order)
+            if flip is None or len(broken) >= len(zones):
+                break
+            broken.append(next(c for c in cycles if holders[flip] in c))
+            logger.info("traffic: deadlock %s: the %s zone of %s and %s goes to %s", broken[-1], zones[flip].kind.value,
+                        zones[flip].a, zones[flip].b, zones[flip].other(holders[flip]))
+            holders[flip] = zones[flip].other(holders[flip])
         self._remember(zones, holders, matched)
-        self._rover_cuts(plans, samples, cuts)
-        allowances = {r: self._allowance(r, samples[r], cuts[r]) for r in by_id}
-        return TrafficPlan(allowances, tuple(zones), tuple(holders), _deadlocks(allowances, prm.step_m))
+        return TrafficPlan(allowances, tuple(zones), tuple(holders), cycles, tuple(broken))
 
     # ------------------------------------------------------------------ reservations
     def _holders(self, zones: list[Zone], plans: dict[str, RoverPlan],
@@ -373,9 +415,9 @@ class TrafficController:
         self._reservations = [_Reservation((z.a, z.b), cKDTree(z.xy_m), h) for z, h in zip(zones, holders)] + kept
 
     # ------------------------------------------------------------------ cuts
-    def _wait_at(self, z: Zone, holder: str, samples: dict[str, Samples],
-                 cuts: dict[str, list[tuple[int, Wait, bool]]]) -> None:
-        """Put the waiter's hold point for zone ``z`` into ``cuts``."""
+    def _wait_at(self, k_zone: int, z: Zone, holder: str, samples: dict[str, Samples],
+                 cuts: dict[str, list[_Cut]]) -> None:
+        """Put the waiter's hold point for zone ``z`` (number ``k_zone``) into ``cuts``."""
         waiter = z.other(holder)
         where = f"{z.kind.value} zone at {z.start_m(waiter):.1f} m" + (" (one lane)" if z.narrow else "")
         k = hold_point(samples[waiter], _start(z, waiter), samples[holder], z.clear_m + self.params.stop_m,
@@ -384,13 +426,14 @@ class TrafficController:
             k = 0  # nearer than clear + stop_m already, but clear of the holder's way: it stays there
         if k is not None:
             s = float(samples[waiter].s_m[k])
-            cuts[waiter].append((k, Wait(holder, z.kind.value, s, f"waits for {holder} at the {where}"), False))
+            cuts[waiter].append(_Cut(k, Wait(holder, z.kind.value, s, f"waits for {holder} at the {where}"),
+                                     False, k_zone))
         elif z.kind != ZoneKind.FOLLOW:  # (close behind the leader, the distance to rovers keeps it back)
-            cuts[waiter].append((0, Wait(holder, z.kind.value, 0.0, f"no place to wait for {holder} before the "
-                                         f"{where}: stopped"), True))
+            cuts[waiter].append(_Cut(0, Wait(holder, z.kind.value, 0.0, f"no place to wait for {holder} before the "
+                                             f"{where}: stopped"), True, k_zone))
 
     def _rover_cuts(self, plans: Sequence[RoverPlan], samples: dict[str, Samples],
-                    cuts: dict[str, list[tuple[int, Wait, bool]]]) -> None:
+                    cuts: dict[str, list[_Cut]]) -> None:
         prm = self.params
         for p in plans:
             w = samples[p.rover_id]
@@ -401,16 +444,16 @@ class TrafficController:
                 k = position_cut(w, samples[q.rover_id].xy_m[0], clear)
                 if k < len(w.s_m) - 1:
                     s = float(w.s_m[k])
-                    cuts[p.rover_id].append((k, Wait(q.rover_id, "rover", s, f"keeps {clear:.1f} m from where "
-                                                     f"{q.rover_id} stands"), False))
+                    cuts[p.rover_id].append(_Cut(k, Wait(q.rover_id, "rover", s, f"keeps {clear:.1f} m from where "
+                                                         f"{q.rover_id} stands"), False, -1))
 
-    def _allowance(self, rover: str, w: Samples, cuts: list[tuple[int, Wait, bool]]) -> Allowance:
-        ordered = sorted(cuts, key=lambda c: c[0])
-        k = ordered[0][0] if ordered else len(w.s_m) - 1
-        status = (TrafficStatus.NO_HOLD if any(c[2] for c in cuts) else
+    def _allowance(self, rover: str, w: Samples, cuts: list[_Cut]) -> Allowance:
+        ordered = sorted(cuts, key=lambda c: c.k)
+        k = ordered[0].k if ordered else len(w.s_m) - 1
+        status = (TrafficStatus.NO_HOLD if any(c.no_hold for c in cuts) else
                   TrafficStatus.HOLD if k < len(w.s_m) - 1 else TrafficStatus.GO)
         return Allowance(rover, status, float(w.s_m[k]), w.length_m, route_prefix(w, k),
-                         tuple(c[1] for c in ordered))
+                         tuple(c.wait for c in ordered))
 
 
 def _start(z: Zone, rover: str) -> int:

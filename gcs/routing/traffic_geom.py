@@ -16,8 +16,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
-__all__ = ["Samples", "Zone", "ZoneKind", "hold_point", "pair_zones", "position_cut", "raster_half_width", "route_prefix",
-           "sample_route"]
+__all__ = ["Samples", "Zone", "ZoneKind", "hold_point", "pair_zones", "position_cut", "raster_half_width",
+           "route_prefix", "sample_route"]
 
 FloatArr = npt.NDArray[np.float64]
 HalfWidthFn = Callable[[FloatArr], FloatArr]
@@ -227,7 +227,8 @@ def pair_zones(a: str, sa: Samples, hw_a: float, b: str, sb: Samples, hw_b: floa
     return out
 
 
-def hold_point(w: Samples, zone_start: int, other: Samples, clear_m: float, other_end: int | None = None) -> int | None:
+def hold_point(w: Samples, zone_start: int, other: Samples, clear_m: float,
+               other_end: int | None = None) -> int | None:
     """The farthest sample of ``w`` at or before ``zone_start`` at least ``clear_m`` from every sample
     of ``other`` (the holder's remaining route, up to its sample ``other_end`` when given); None when
     there is none.

@@ -282,6 +282,30 @@ def test_three_rovers_on_a_one_lane_road():
     assert res.min_gap_m >= GAP_M
 
 
+def side_roads_onto_a_lane(xy: np.ndarray) -> np.ndarray:
+    return np.where(np.abs(np.asarray(xy, float)[:, 1]) < 3.0, 1.5, 3.0)  # the lane is y = 0
+
+
+@pytest.mark.slow
+def test_three_rovers_waiting_in_a_circle_are_untied():
+    """a (slow) drives east along a one-lane road; b and d come down side roads onto its east end
+    and turn west along it. a holds the lane against b (a stands on b's way), d reaches its stretch
+    before a (d holds it), b reaches the merge before d (b holds it): a waits for d, d for b, b for a.
+    Once all three stand, the zone a waits at goes to a (its holder d was not inside it)."""
+    a = SimRover("a", np.array([[0.0, 0.0], [150.0, 0.0]]), speed_m_s=1.0)
+    b = SimRover("b", np.array([[110.0, 30.0], [100.0, 0.0], [-50.0, 0.0]]))
+    d = SimRover("d", np.array([[110.0, -31.0], [100.0, 0.0], [20.0, 0.0]]))
+    res = simulate([a, b, d], TrafficController(), side_roads_onto_a_lane, t_max_s=600.0)
+    first = res.plans[0][1]
+    assert [(z.a, z.b, z.kind) for z in first.zones] == [("a", "b", ZoneKind.HEAD_ON), ("a", "d", ZoneKind.HEAD_ON),
+                                                         ("b", "d", ZoneKind.FOLLOW)]
+    assert first.holders == ("a", "d", "b")
+    assert [p.broken for _, p in res.plans if p.broken] == [(("a", "d", "b"),)]
+    assert not any(p.deadlocks for _, p in res.plans)
+    assert set(res.arrived) == {"a", "b", "d"}
+    assert res.min_gap_m >= GAP_M
+
+
 def test_params_are_checked():
     with pytest.raises(ValueError, match="step_m"):
         TrafficParams(step_m=0.0)
