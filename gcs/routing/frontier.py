@@ -106,12 +106,22 @@ class Target:
     reason: str = ""
 
 
-#: The last few :func:`drivable_area` results, by the arrays they were computed from (a daemon plans
-#: several rovers' routes, and checks their pushes, on one road snapshot: one distance transform of
-#: the whole raster each, instead of one per plan and check).
+#: The last few :func:`drivable_area` results, by the content of the masks they were computed from (a
+#: daemon plans several rovers' routes, and checks their pushes, on one road snapshot, each in a
+#: worker process that receives its own copy: one distance transform of the whole raster per snapshot
+#: and width, instead of one per plan and check).
 _DRIVABLE_MEMO: list[tuple[Any, ...]] = []
 _DRIVABLE_MEMO_SIZE = 4
 _DRIVABLE_LOCK = threading.Lock()
+
+
+def _digest(mask: npt.NDArray[np.bool_] | None) -> bytes | None:
+    import hashlib
+
+    if mask is None:
+        return None
+    m = np.ascontiguousarray(mask, dtype=bool)
+    return hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest() + repr(m.shape).encode()
 
 
 def drivable_area(
@@ -119,18 +129,16 @@ def drivable_area(
 ) -> npt.NDArray[np.bool_]:
     """Known road pixels where the vehicle fits (unknown pixels count as road for clearance).
 
-    Remembered for the same ``road`` and ``known`` array objects (unchanged: same number of set pixels)
-    and width; the result is read-only."""
-    key = (id(road), id(known), float(vehicle_width_px))
-    counts = (int(np.count_nonzero(road)), -1 if known is None else int(np.count_nonzero(known)))
+    Remembered for masks of the same content and the same width; the result is read-only."""
+    key = (_digest(road), _digest(known), float(vehicle_width_px))
     with _DRIVABLE_LOCK:
-        for entry in _DRIVABLE_MEMO:
-            if entry[0] == key and entry[1] is road and entry[2] is known and entry[3] == counts:
-                return entry[4]
+        for k, out in _DRIVABLE_MEMO:
+            if k == key:
+                return out
     out = _drivable_area(road, known, vehicle_width_px)
     out.flags.writeable = False
     with _DRIVABLE_LOCK:
-        _DRIVABLE_MEMO.insert(0, (key, road, known, counts, out))
+        _DRIVABLE_MEMO.insert(0, (key, out))
         del _DRIVABLE_MEMO[_DRIVABLE_MEMO_SIZE:]
     return out
 
