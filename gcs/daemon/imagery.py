@@ -34,6 +34,9 @@ IMAGE_SUFFIXES = WATCHED_EXTS
 #: rendering time (and at most every ``outputs_files_interval_s``).
 FILES_BUDGET = 10.0
 
+#: Road snapshots (routing) are taken at most every SNAPSHOT_BUDGET times their last duration.
+SNAPSHOT_BUDGET = 4.0
+
 #: A CAMERA_FEEDBACK announces a picture whose file may arrive this much later.
 FEEDBACK_GRACE_S = 20.0
 
@@ -192,6 +195,7 @@ class ImageryPipeline:
         last = last_files = -math.inf
         files_stale = False
         files_every = s.outputs_files_interval_s
+        last_snap, snap_every = -math.inf, 0.0
         cheap = hasattr(self.stages, "road_snapshot")
         while not stopping.is_set():
             due = asyncio.ensure_future(self._outputs_due.wait())
@@ -221,9 +225,18 @@ class ImageryPipeline:
                 # a full re-render grows with the map: it takes at most 1 / FILES_BUDGET of the time
                 # (it holds the frames back while it runs)
                 files_every = max(s.outputs_files_interval_s, FILES_BUDGET * (last_files - t0))
-            else:
+            elif loop.time() - last_snap >= snap_every:
+                t0 = loop.time()
                 await self.take_snapshot()
-                files_stale = True
+                last_snap, files_stale = loop.time(), True
+                # a snapshot of a big map takes seconds under the frames' lock: at most 1 / SNAPSHOT_BUDGET
+                snap_every = SNAPSHOT_BUDGET * (last_snap - t0)
+            else:  # not yet: wait for it (the frames placed meanwhile go into that snapshot)
+                if await self.ctx.sleep(last_snap + snap_every - loop.time()):
+                    await self.write_outputs()
+                    return
+                self._outputs_due.set()
+                continue
             self._unwritten -= n
             last = loop.time()
 

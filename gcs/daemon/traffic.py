@@ -9,9 +9,10 @@ position and remaining route, and asks a rover's router to plan and push again w
 changed: released, its hold point moved on (a leader went ahead) or back (a new conflict).
 
 Routes and positions are in one local metric frame (:class:`gcs.geo.crs.LocalFrame`); a rover's
-remaining route is its last pushed full route from the point nearest where it stands. The road's free
-half-width comes from the latest road snapshot (its distance transform), and says which stretches are
-too narrow for two.
+remaining route is its last pushed full route from the point nearest where it stands. Every zone is
+reserved whatever the road's width there (the controller shortens routes, it never moves them aside),
+so the road's free half-width, which only names a zone "narrow", is not computed (a distance transform
+of the whole map per snapshot, in the daemon's own process).
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ class FleetTraffic:
 
     def __init__(self, ctx: Context, rovers: Sequence[tuple[str, Callable[[], LonLat | None]]], *,
                  snapshot: Callable[[], RoadSnapshot | None], replan: Callable[[str], None],
-                 check_s: float = 1.0):
+                 check_s: float = 2.0):
         from gcs.routing.traffic import TrafficController, TrafficParams
 
         self.ctx = ctx
@@ -99,6 +100,8 @@ class FleetTraffic:
         self._frame: Any = None
         self._half: tuple[int, Any] | None = None  # (snapshot frames, half_width_at)
         self._lock = asyncio.Lock()
+        #: Also tell which zones are one-lane (a distance transform of the map per snapshot).
+        self.with_widths = False
 
     # -- geometry ----------------------------------------------------------------------------------
     def _xy(self, lonlat: Sequence[LonLat]) -> np.ndarray:
@@ -115,6 +118,9 @@ class FleetTraffic:
         return [(float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat))]
 
     def _half_width(self) -> Any:
+        """The road's free half-width along the routes (only when ``with_widths``: informative)."""
+        if not self.with_widths:
+            return None
         snap = self.snapshot()
         if snap is None or snap.georef is None or self._frame is None:
             return None
