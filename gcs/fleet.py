@@ -27,7 +27,7 @@ import pathlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["ALT_STEP_M", "CopterSpec", "RoverSpec", "mission_name", "parse_copters", "parse_rovers"]
+__all__ = ["ALT_STEP_M", "CopterSpec", "RoverSpec", "image_sources", "mission_name", "parse_copters", "parse_rovers"]
 
 #: Altitude between the survey heights of two copters: one band each (issue 22: no two copters in one
 #: band within 30 m of each other).
@@ -95,6 +95,19 @@ class RoverSpec:
     def mission(self) -> str:
         """The name of its route mission."""
         return mission_name("rover_route", self.name, "rover")
+
+
+def image_sources(settings: Any) -> dict[str, pathlib.Path]:
+    """Every copter's images folder by its frames' name prefix: "" for the first copter (or the
+    ``images_dir`` of a daemon without copters), ``"<name>/"`` for the others (a
+    :class:`gcs.settings.Settings`)."""
+    out = {}
+    for i, c in enumerate(settings.copter_specs):
+        if c.images_dir is not None:
+            out["" if i == 0 else f"{c.name}/"] = c.images_dir
+    if not out and settings.images_dir is not None:
+        out[""] = settings.images_dir
+    return out
 
 
 def mission_name(base: str, name: str, first: str) -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import types
 
 import cv2
@@ -96,3 +97,27 @@ def test_the_observer_keeps_the_rover_clock_and_positions() -> None:
     assert [round(t, 3) for t, _, _ in ob.samples] == [1.2, 1.4, 1.401]
     assert ob.samples[0][1:] == (149.0, -35.0)
     assert ob.ok and ob.clock_s == pytest.approx(1.401)
+
+
+def test_fleet_closest_approach_sets_vehicles_side_by_side_by_arrival_time_and_altitude_band():
+    from gcs.commands.demo_fleet import closest_approach, fleet_failures
+    from gcs.commands.demo_track import RoverObserver
+
+    a, b = RoverObserver("tcp:x:1"), RoverObserver("tcp:x:2")
+    # a drives north along lon 149.0, b stands 0.0002 deg (22.2 m) east of a's second position
+    for i, t in enumerate((10.0, 10.2, 10.4)):
+        a.samples.append((t, 149.0, -35.0 + 0.0001 * i))
+        a.arrived_s.append(100.0 + 0.2 * i)
+        a.alt_rel_m.append(60.0)
+    for i in range(3):
+        b.samples.append((5.0 + i, 149.0 + 0.000_27, -35.0 + 0.0001))  # 0.00027 deg of lon at -35 deg ~ 24.6 m
+        b.arrived_s.append(100.05 + 0.2 * i)
+        b.alt_rel_m.append(70.0)
+    d = closest_approach(a, b)
+    assert d == pytest.approx(0.000_27 * 111_320 * math.cos(math.radians(35.0)), rel=0.01)
+    assert closest_approach(a, b, band_m=5.0) is None  # 10 m apart in height: never in one band
+    b.arrived_s[:] = [200.0, 200.2, 200.4]  # never at the same time
+    assert closest_approach(a, b) is None
+    rovers = [{"name": "rover", "failures": []}, {"name": "rover2", "failures": ["the rover did not reach the goal"]}]
+    why = fleet_failures(rovers, {"min_rover_separation_m": 2.0, "min_copter_separation_same_band_m": 45.0})
+    assert why == ["rover2: the rover did not reach the goal", "two rovers came 2.0 m from each other (< 3 m)"]

@@ -157,7 +157,7 @@ class RoverObserver:
             if msg.lat != 0 or msg.lon != 0:  # 0, 0: ArduPilot's "no position yet"
                 self.samples.append((t, msg.lon / 1e7, msg.lat / 1e7))
                 self.arrived_s.append(time.monotonic())
-                self.alt_rel_m.append(msg.relative_alt / 1000.0)
+                self.alt_rel_m.append(getattr(msg, "relative_alt", 0) / 1000.0)
 
     async def _close(self) -> None:
         if self._task is not None:

@@ -19,9 +19,10 @@ from typing import Any, Protocol
 
 from gcs.daemon.context import Context
 from gcs.daemon.types import FrameOutcome, RoadSnapshot, Stages
+from gcs.fleet import image_sources
 from gcs.imagery.ingest import WATCHED_EXTS
 
-__all__ = ["FEEDBACK_GRACE_S", "IMAGE_SUFFIXES", "FrameJournal", "ImageryPipeline", "image_sources"]
+__all__ = ["FEEDBACK_GRACE_S", "IMAGE_SUFFIXES", "FrameJournal", "ImageryPipeline"]
 
 logger = logging.getLogger(__name__)
 
@@ -47,18 +48,6 @@ class FrameJournal(Protocol):
     async def record_frame(self, outcome: FrameOutcome) -> None: ...
 
     async def record_placements(self, placements: Callable[[], Any]) -> None: ...
-
-
-def image_sources(settings: Any) -> dict[str, Any]:
-    """Every copter's images folder by its frames' name prefix: "" for the first copter (or the
-    ``images_dir`` of a daemon without copters), ``"<name>/"`` for the others."""
-    out = {}
-    for i, c in enumerate(settings.copter_specs):
-        if c.images_dir is not None:
-            out["" if i == 0 else f"{c.name}/"] = c.images_dir
-    if not out and settings.images_dir is not None:
-        out[""] = settings.images_dir
-    return out
 
 
 class ImageryPipeline:

@@ -13,6 +13,7 @@ import numpy as np
 
 from gcs.daemon.restore import FrameRestore
 from gcs.daemon.types import FrameOutcome, RoadSnapshot, RoutePlan, SurveyJob
+from gcs.fleet import image_sources
 from gcs.settings import Settings
 
 __all__ = ["DefaultStages"]
@@ -73,7 +74,7 @@ class DefaultStages:
         self._graph = None  # (passability map, its RoadGraph in global px)
         self._pipe = None
         #: Images folder per frame-name prefix ("" for the first copter, "copter2/" ...).
-        self._images_dirs: dict[str, pathlib.Path] = {}
+        self._images_dirs: dict[str, pathlib.Path] = image_sources(settings)
         self._feedback: dict[str, Any] = {}  # a CAMERA_FEEDBACK book per copter (its own img_idx)
         self._watchers: dict[str, Any] = {}
         import threading
@@ -85,7 +86,6 @@ class DefaultStages:
         #: The journal's side of the frames (records, placements, restore on resume).
         self.frames = FrameRestore(self._pipeline, self._lock)
         self.frame_record, self.placements = self.frames.frame_record, self.frames.placements
-        self.restore_frames = self.frames.restore_frames
         #: Why road detection is off (None when it works); the daemon publishes it.
         self.road_error: str | None = None
         #: Ground altitude AMSL (the copter's home) for frames without a height above take-off;
@@ -263,6 +263,17 @@ class DefaultStages:
             else:
                 yield FrameOutcome(outcome.file, outcome.result.status, outcome.result.error,
                                    record=self.frame_record(outcome))
+
+    def restore_frames(self, rows, folder):
+        """Put the journal's frames back (:meth:`FrameRestore.restore_frames`), from ``folder`` (one
+        folder, or one per frame-name prefix), which the outputs then read the frames from too (they
+        may be written before the folder watchers start)."""
+        if isinstance(folder, pathlib.Path):
+            self._images_dirs.setdefault("", folder)
+        else:
+            for prefix, path in folder.items():
+                self._images_dirs.setdefault(prefix, path)
+        return self.frames.restore_frames(rows, folder)
 
     def image_latencies_s(self) -> list[float]:
         """Seconds from each image file's arrival to its outcome (placed in the road map, skipped or

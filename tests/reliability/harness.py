@@ -197,7 +197,6 @@ def reference_run(world: pathlib.Path, images: pathlib.Path, order: Sequence[str
     s = Settings.for_world(world, out_dir=out, images_dir=images, survey_alt_m=SURVEY_ALT_M)
     stages = DefaultStages(s)
     pipe = stages._pipeline()
-    stages._images_dir = images
     for name in order:
         pipe.process(name, (images / name).read_bytes())
     _, _, snap = stages.write_outputs(out)
