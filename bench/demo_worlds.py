@@ -166,7 +166,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout-s", type=float, default=600.0, help="per world, wall seconds (gcs demo's own default)")
     ap.add_argument("--out", type=pathlib.Path, default=None, help="keep every world's demo folder here")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="also write the rows as JSON")
+    ap.add_argument("--copters", default="1",
+                    help="copters: N, or several counts to compare on the same worlds (1,2,3); with more than "
+                         "one copter or rover the fleet sweep (bench/fleet_worlds.py) runs")
+    ap.add_argument("--rovers", type=int, default=1, help="rovers, each to its own goal")
     args = ap.parse_args(argv)
+    if args.copters != "1" or args.rovers > 1:  # the fleet: time until every rover is at its goal, per count
+        sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+        import fleet_worlds
+
+        fleet = ["--seeds", str(args.seeds), "--first-seed", str(args.first_seed), "--size-m", args.size_m,
+                 "--rovers", str(args.rovers), "--copters", args.copters, "--speedup", str(args.speedup),
+                 "--timeout-s", str(args.timeout_s)]
+        fleet += ["--out", str(args.out)] if args.out else []
+        fleet += ["--json", str(args.json)] if args.json else []
+        return fleet_worlds.main(fleet)
     out = args.out or pathlib.Path(tempfile.mkdtemp(prefix="demo_worlds_"))
     out.mkdir(parents=True, exist_ok=True)
     rows = []
