@@ -187,6 +187,16 @@ async def _start_vehicles(build: Callable[[int, int], tuple[list[str], list[str]
     raise RuntimeError(f"no free simulator ports: instances {sorted(taken)} were taken while starting")
 
 
+async def _stop_all(procs: list[asyncio.subprocess.Process]) -> None:
+    """Terminate the simulators and wait (up to 10 s each) for them to end."""
+    for proc in procs:
+        if proc.returncode is None:
+            proc.terminate()
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(proc.wait(), 10)
+
+
 def load_blockages(path: pathlib.Path) -> list[dict[str, Any]]:
     """The world's blockages (``blockages.geojson``, lon/lat) as ``{"id", "kind", "geometry"}`` (shapely).
 
@@ -360,12 +370,7 @@ async def _demo(args: argparse.Namespace) -> int:
             done.set()
             await watch
     finally:
-        for proc in procs:
-            if proc.returncode is None:
-                proc.terminate()
-        for proc in procs:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(proc.wait(), 10)
+        await _stop_all(procs)
     track = observer.track_lonlat if observer.samples else progress.track
     crossed = _check_blockages(world / "blockages.geojson", track)
     checks = {"track_source": (f"rover GLOBAL_POSITION_INT on SERIAL1 at {observer.rate_hz:g} Hz of its clock"
@@ -445,7 +450,8 @@ def _fleet_helpers() -> Any:
     """What the fleet demo (:mod:`gcs.commands.demo_fleet`) shares with this one."""
     import types
 
-    return types.SimpleNamespace(say=_say, run_checked=_run_checked, start_many=_start_many, port_free=_port_free,
+    return types.SimpleNamespace(say=_say, run_checked=_run_checked, start_many=_start_many, stop_all=_stop_all,
+                                 port_free=_port_free,
                                  observe=_observe, check_blockages=_check_blockages, CAMERA_PARAMS=CAMERA_PARAMS,
                                  GOAL_RADIUS_M=GOAL_RADIUS_M, OBSERVER_WAIT_S=OBSERVER_WAIT_S)
 

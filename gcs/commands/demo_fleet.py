@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import pathlib
 import sys
@@ -240,12 +239,7 @@ async def run_fleet(args: argparse.Namespace, h: Any) -> int:
             done.set()
             await asyncio.gather(*watches, return_exceptions=True)
     finally:
-        for proc in procs:
-            if proc.returncode is None:
-                proc.terminate()
-        for proc in procs:
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(proc.wait(), 10)
+        await h.stop_all(procs)
     per_rover = [_rover_checks(world, meta, n, o, goals[n], progress.reached[n], r.get("route") or {},
                                h.check_blockages, h.GOAL_RADIUS_M)
                  for n, o, r in zip(names_r, rover_obs, rovers)]

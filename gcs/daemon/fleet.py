@@ -72,22 +72,13 @@ def fleet_status(statuses: Sequence[str], last_settled: str | None) -> str:
 
 
 def pick_copter(positions: Sequence[LonLat | None], free: Sequence[bool], target: LonLat) -> int | None:
-    """The free copter nearest ``target`` (None when every copter is busy): it gets there first.
+    """The free copter nearest ``target`` (None when every copter is busy): it gets there first. A free
+    copter without a position is picked only when no other is free."""
+    from gcs.routing.push import distance_m
 
-    Distances are great-circle approximations (equirectangular), enough to rank copters a few km apart.
-    """
-    best, best_d = None, math.inf
-    for i, (pos, ok) in enumerate(zip(positions, free)):
-        if not ok:
-            continue
-        if pos is None:
-            d = 1e12  # no position: only if no other is free
-        else:
-            k = math.cos(math.radians(target[1]))
-            d = math.hypot((pos[0] - target[0]) * k, pos[1] - target[1])
-        if d < best_d:
-            best, best_d = i, d
-    return best
+    ranked = [(math.inf if pos is None else distance_m(pos, target), i)
+              for i, (pos, ok) in enumerate(zip(positions, free)) if ok]
+    return min(ranked)[1] if ranked else None
 
 
 class FleetSurvey:

@@ -441,12 +441,10 @@ class RoverRouter:
 
 
 def _polyline_m(lonlat: Sequence[tuple[float, float]]) -> float:
-    """Length (m) of a (lon, lat) polyline (equirectangular: metres over a route's extent)."""
-    if len(lonlat) < 2:
-        return 0.0
-    ll = [(math.radians(a), math.radians(b)) for a, b in lonlat]
-    k = math.cos(ll[0][1])
-    return sum(6_371_000.0 * math.hypot((b[0] - a[0]) * k, b[1] - a[1]) for a, b in zip(ll, ll[1:]))
+    """Length (m) of a (lon, lat) polyline."""
+    from gcs.routing.push import distance_m
+
+    return sum(distance_m(a, b) for a, b in zip(lonlat, lonlat[1:]))
 
 
 def _same_route(a: Sequence[MissionItem], b: Sequence[MissionItem]) -> bool:

@@ -66,8 +66,6 @@ class TrafficGate:
 
     full: bool = True
     hold_xy: tuple[float, float] | None = None
-    s_allowed_m: float = 0.0
-    reason: str | None = None
 
 
 class FleetTraffic:
@@ -99,7 +97,6 @@ class FleetTraffic:
         self.gates: dict[str, TrafficGate] = {name: TrafficGate() for name, _ in rovers}
         self._frame: Any = None
         self._half: tuple[int, Any] | None = None  # (snapshot frames, half_width_at)
-        self._lock = asyncio.Lock()
         #: Also tell which zones are one-lane (a distance transform of the map per snapshot).
         self.with_widths = False
 
@@ -166,7 +163,7 @@ class FleetTraffic:
             self.gates[name] = TrafficGate(full=True)
             return list(route_lonlat), None
         why = "; ".join(w.reason for w in a.waits[:1]) or f"yields to {', '.join(a.yields_to)}"
-        self.gates[name] = TrafficGate(full=False, hold_xy=a.hold_xy_m, s_allowed_m=float(a.s_allowed_m), reason=why)
+        self.gates[name] = TrafficGate(full=False, hold_xy=a.hold_xy_m)
         for cycle in plan.deadlocks:
             if name in cycle:
                 self.ctx.error(f"traffic: {' and '.join(cycle)} wait for each other")
