@@ -147,6 +147,14 @@ def _change_speed(ap: CommandTarget, chan: int, c: Cmd) -> int:
     return ACCEPTED if ap.sim.change_speed(c.p2) else FAILED
 
 
+def _set_reverse(ap: CommandTarget, chan: int, c: Cmd) -> int:
+    """MAV_CMD_DO_SET_REVERSE (Rover ``handle_command_int_packet``): param1 1 reverse, else forward."""
+    if ap.kind != modes.ROVER:
+        return UNSUPPORTED
+    ap.sim.set_reversed(c.p1 == 1)
+    return ACCEPTED
+
+
 def _mission_start(ap: CommandTarget, chan: int, c: Cmd) -> int:
     """MAV_CMD_MISSION_START (``handle_MAV_CMD_MISSION_START``): AUTO, and copter auto-arms."""
     s = ap.sim
@@ -266,7 +274,7 @@ def _accept(ap: CommandTarget, chan: int, c: Cmd) -> int:
 _TABLE = {
     11: None,
     176: _do_set_mode, 400: _arm_disarm, 22: _takeoff, 20: _mode_cmd(6, 11), 21: _mode_cmd(9, -1),
-    17: _mode_cmd(5, 5), 178: _change_speed, 300: _mission_start, 224: _set_mission_current,
+    17: _mode_cmd(5, 5), 178: _change_speed, 194: _set_reverse, 300: _mission_start, 224: _set_mission_current,
     511: _set_message_interval, 510: _get_message_interval, 512: _request_message,
     520: _request_capabilities, 410: _get_home, 179: _set_home, 246: _reboot, 206: _trigg_dist,
     203: _digicam, 2000: _image_start, 192: _reposition, 181: _accept, 183: _accept,

@@ -52,7 +52,7 @@ INT_TO_PLAIN_FRAME = {5: 0, 6: 3, 11: 10}
 
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME = 16, 17, 18, 19
 NAV_RTL, NAV_LAND, NAV_TAKEOFF, NAV_SPLINE_WAYPOINT, NAV_DELAY = 20, 21, 22, 82, 93
-DO_JUMP, DO_CHANGE_SPEED, DO_SET_CAM_TRIGG_DIST = 177, 178, 206
+DO_JUMP, DO_CHANGE_SPEED, DO_SET_REVERSE, DO_SET_CAM_TRIGG_DIST = 177, 178, 194, 206
 
 # Commands stored with a location (``AP_Mission::stored_in_location``); the frame must be global.
 LOCATION_CMDS = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 189, 191, 201, 84, 85, 94})
@@ -160,7 +160,7 @@ def _stored_params(item: Item) -> tuple[float, float, float, float]:
         176: (_u16(p1), 0, 0, 0), 177: (_u16(p1), float(int(p2)), 0, 0),
         178: (float(int(p1) & 0xFF), p2, p3, 0), 179: (_u16(p1), 0, 0, 0),
         181: (float(int(p1) & 0xFF), float(int(p2)), 0, 0), 183: (_u16(p1), _u16(p2), 0, 0),
-        184: (_u16(p1), _u16(p2), _u16(p3), p4), 189: (0, 0, 0, 0), 191: (0, 0, 0, 0),
+        184: (_u16(p1), _u16(p2), _u16(p3), p4), 189: (0, 0, 0, 0), 191: (0, 0, 0, 0), 194: (_u16(p1), 0, 0, 0),
         201: (_u16(p1), 0, 0, 0), 205: (p1, p2, p3, 0),
         206: (p1, 0, 1.0 if int(p3) == 1 else 0.0, 0), 207: (_u16(p1), 0, 0, 0),
         208: (_u16(p1), 0, 0, 0), 211: (float(int(p1) & 0xFF), float(int(p2) & 0xFF), 0, 0),

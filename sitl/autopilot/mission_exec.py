@@ -17,6 +17,7 @@ from __future__ import annotations
 from sitl.autopilot import modes
 from sitl.autopilot.mission import (
     DO_CHANGE_SPEED,
+    DO_SET_REVERSE,
     DO_JUMP,
     NAV_CMDS,
     NAV_DELAY,
@@ -156,6 +157,8 @@ class MissionExecutor:
     def _do_command(self, item: Item) -> None:
         if item.command == DO_CHANGE_SPEED:
             self.change_speed(item.param2)
+        elif item.command == DO_SET_REVERSE and self.kind == modes.ROVER:  # ModeAuto::do_set_reverse
+            self.set_reversed(item.param1 == 1)
         elif item.command == 179:  # DO_SET_HOME
             if item.param1 == 1 or (item.x == 0 and item.y == 0):
                 self.set_home_here()

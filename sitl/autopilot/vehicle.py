@@ -410,6 +410,10 @@ class VehicleSim(MissionExecutor, FlightControl, RoverDrive):
         self.speed_override_m_s = speed_m_s
         return True
 
+    def set_reversed(self, reverse: bool) -> None:
+        """DO_SET_REVERSE (Rover ``Mode::set_reversed``): drive backwards to the waypoints, or forwards."""
+        self.rnav.reversed = bool(reverse)
+
     def set_home_here(self) -> None:
         """Set home to the current location."""
         lat, lon, alt = self.location()

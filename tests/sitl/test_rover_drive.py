@@ -232,3 +232,52 @@ def test_rover_sent_through_a_building_stops_at_its_wall_and_says_so(town, tmp_p
     start_to_wall = distance_m(*ap.start, *ap.edge)
     assert all(distance_m(m.lat * 1e-7, m.lon * 1e-7, *ap.start) < start_to_wall for m in msgs
                if m.get_type() == "GLOBAL_POSITION_INT")  # never past the wall
+
+
+@pytest.mark.slow
+def test_rover_stuck_at_a_wall_backs_out_on_do_set_reverse_and_drives_forward_again(town, tmp_path):
+    """ArduPilot Rover's DO_SET_REVERSE (``ModeAuto::do_set_reverse``, ``AR_PosControl``: negative
+    speed) lets a rover that drove into a wall back away from it: the mission
+    DO_SET_REVERSE 1, the item behind it, DO_SET_REVERSE 0, the next item."""
+    ap = building_approach(town)
+    home = f"{ap.start[0]},{ap.start[1]},{CMAC[2]},{ap.heading_deg}"
+    with start_sitl("rover", speedup=10, extra=["--home", home, "--world", str(town)]) as sim:
+        conn = connect(sim.url)
+        wait_fix(conn)
+        _streams(conn, GPI, ATT)
+        assert set_mode(conn, GUIDED) == 0 and command(conn, 400, 1) == 0
+        conn.mav.set_position_target_global_int_send(0, conn.target_system, 1, 6, 4088, int(ap.target[0] * 1e7),
+                                                     int(ap.target[1] * 1e7), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        wait(conn, "STATUSTEXT", lambda m: m.text.startswith("Stuck:"), 60)
+        stuck = collect(conn, "GLOBAL_POSITION_INT", 1.0)[-1]
+        at = (stuck.lat * 1e-7, stuck.lon * 1e-7)
+        yaw0 = stuck.hdg / 100.0
+        # back 9 m along the way it came; then forward again, to 3 m short of the wall
+        h = math.radians(ap.heading_deg)
+        back = offset(*at, -9.0 * math.cos(h), -9.0 * math.sin(h))
+        on = offset(*at, -3.0 * math.cos(h), -3.0 * math.sin(h))
+        items = [item_int(conn, 0, 16, 0, lat=at[0], lon=at[1], alt=CMAC[2]),
+                 item_int(conn, 1, 194, 2, p1=1), item_int(conn, 2, 16, 3, lat=back[0], lon=back[1]),
+                 item_int(conn, 3, 194, 2, p1=0), item_int(conn, 4, 16, 3, lat=on[0], lon=on[1])]
+        assert upload(conn, items) == 0
+        assert set_mode(conn, AUTO) == 0
+        msgs = _record(conn, lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, 60)
+        after = _record(conn, lambda m: m.get_type() == "STATUSTEXT" and m.text == "Mission Complete", 60)
+    pos = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert distance_m(pos[-1].lat * 1e-7, pos[-1].lon * 1e-7, *back) < 3.1  # WP_RADIUS
+    # it backed: it moved against its heading, and its heading stayed within 20 deg of the wall's
+    moving = [m for m in pos if math.hypot(m.vx, m.vy) > 50]
+    assert moving
+    for m in moving:
+        course = math.degrees(math.atan2(m.vy, m.vx))
+        assert abs((course - m.hdg / 100.0 + 180.0) % 360.0 - 180.0) > 160.0
+        assert abs((m.hdg / 100.0 - yaw0 + 180.0) % 360.0 - 180.0) < 20.0
+    assert not [m for m in msgs + after if m.get_type() == "STATUSTEXT" and m.text.startswith("Stuck:")]
+    # then forward again (DO_SET_REVERSE 0): its course is its heading on the way to the last item
+    # (once it has braked from backing)
+    fwd = [m for m in after if m.get_type() == "GLOBAL_POSITION_INT" and math.hypot(m.vx, m.vy) > 50]
+    ahead = [abs((math.degrees(math.atan2(m.vy, m.vx)) - m.hdg / 100.0 + 180.0) % 360.0 - 180.0) < 20.0 for m in fwd]
+    assert ahead and ahead[-1] and sum(ahead) > len(ahead) / 2
+    assert ahead.index(True) + sum(ahead) == len(ahead)  # backwards while braking, then forwards only
+    end = [m for m in after if m.get_type() == "GLOBAL_POSITION_INT"][-1]
+    assert distance_m(end.lat * 1e-7, end.lon * 1e-7, *on) < 3.1

@@ -19,6 +19,10 @@ What ArduPilot does (Rover 4.5, ``libraries/AR_WPNav/AR_WPNav.cpp``):
 * reached: a fast waypoint once the target is half way through the turn; otherwise once
   the target has arrived and the vehicle is within WP_RADIUS or past the line through the
   destination square to the track.
+* reversed (DO_SET_REVERSE 1, as a mission item or a command): ``AR_PosControl`` asks for a
+  negative speed (``MIN(-abs_des_speed_min, forward part of the target velocity)``) and the turn
+  rate is the lateral acceleration over that signed speed, so the vehicle backs along the track;
+  a pivot aims its tail at the destination. ``AR_WPNav::init`` keeps the direction.
 * pivot turns (``AR_PivotTurn``, skid steering only): when a leg starts (not from a fast
   waypoint) with a heading error over WP_PIVOT_ANGLE, or the corner ahead turns more than
   WP_PIVOT_ANGLE (then the waypoint is not fast: the vehicle stops on it), the vehicle brakes
@@ -144,6 +148,7 @@ class WPNav:
     desired_speed: float = 0.0
     turn_rate: float = 0.0  # rad/s, after the steering limits
     crosstrack_m: float = 0.0
+    reversed: bool = False  # DO_SET_REVERSE 1: drive backwards (``AR_WPNav::set_reversed``)
 
     def is_active(self, now: float) -> bool:
         """``update`` ran in the last 100 ms."""
@@ -197,7 +202,8 @@ def set_desired_location(nav: WPNav, b: Body, dest: Vec, next_dest: Vec | None, 
     nav.reached = False
     if not nav.fast:
         nav.pivot_active = False
-        _pivot_check(nav, _bearing_deg(_pos(b), dest), b.yaw_deg, p, now, force=nav.pivot_at_next)
+        _pivot_check(nav, _bearing_deg(_pos(b), dest) + (180.0 if nav.reversed else 0.0), b.yaw_deg, p, now,
+                     force=nav.pivot_at_next)
     lim = Limits(nav.speed, lim.accel, lim.jerk)
     if nav.fast and nav.next is not None and not nav.next.finished:
         nav.this = nav.next
@@ -298,10 +304,14 @@ def _pos_control(nav: WPNav, b: Body, dt: float, p: NavParams) -> tuple[float, f
     yaw = math.radians(b.yaw_deg)
     fwd, right = (math.cos(yaw), math.sin(yaw)), (-math.sin(yaw), math.cos(yaw))
     turn_speed_min = math.sqrt(max(0.0, p.lat_accel_max * 0.5 * p.turn_radius_eff))
-    des = max(min(math.hypot(vn, ve), turn_speed_min), vn * fwd[0] + ve * fwd[1])
+    abs_min = min(math.hypot(vn, ve), turn_speed_min)
+    along = vn * fwd[0] + ve * fwd[1]
+    des = min(-abs_min, along) if nav.reversed else max(abs_min, along)  # reversed: negative speed
     speed = _speed_limited(nav, des, dt, p)
     lat = an * right[0] + ae * right[1]
-    return speed, lat / max(abs(speed), STEER_SPEED_MIN)
+    # get_turn_rate_from_lat_accel: lat / speed, |speed| at least 1 m/s, keeping its sign
+    steer_speed = speed if abs(speed) >= STEER_SPEED_MIN else math.copysign(STEER_SPEED_MIN, speed if speed else 1.0)
+    return speed, lat / steer_speed
 
 
 def nav_update(nav: WPNav, b: Body, dt: float, p: NavParams, now: float) -> tuple[float, float]:
@@ -320,7 +330,7 @@ def nav_update(nav: WPNav, b: Body, dt: float, p: NavParams, now: float) -> tupl
         speed = _speed_limited(nav, 0.0, dt, p)
         rate = 0.0
         if speed == 0.0:
-            heading = _bearing_deg(_pos(b), nav.destination)
+            heading = _bearing_deg(_pos(b), nav.destination) + (180.0 if nav.reversed else 0.0)
             err = math.radians(wrap_180(heading - b.yaw_deg))
             m = math.radians(p.pivot_rate) if p.pivot_rate > 0 else math.inf
             rate = min(m, max(-m, p.steer_ang_p * err))
