@@ -79,6 +79,11 @@ class Settings:
         The rover's width: its route keeps half of it from the edge of the passable road.
     rover_speed_m_s : float
         The rover's speed between items (its WP_SPEED): how far it cuts and swings round an item.
+    rover_stuck_s : float
+        A rover armed in AUTO on its route that stands this long (turning less than 5 deg) more than
+        3.5 m from its next item is stuck against something the map did not show: it backs out
+        along its own track (DO_SET_REVERSE), the place it touched is closed on the map, and the
+        route is planned again (``gcs.routing.stuck``). 0: not watched.
     route_corner_margin_m : float
         Items are placed so that every leg keeps this much more from the road's edge: room for
         the rover to round an item inside the corner (ArduPilot cuts corners; docs/routing.md).
@@ -153,6 +158,7 @@ class Settings:
     route_start_slack_m: float = 3.0
     rover_width_m: float = 1.0
     rover_speed_m_s: float = 2.0
+    rover_stuck_s: float = 5.0
     route_corner_margin_m: float = 0.5
     fly_survey: bool = True
     drive_rover: bool = True
@@ -239,7 +245,7 @@ class Settings:
             if not getattr(self, name) > 0:
                 raise SettingsError(name, f"must be > 0, got {getattr(self, name)}")
         for name in ("replan_min_interval_s", "retry_delay_s", "route_start_slack_m", "rover_width_m",
-                     "route_corner_margin_m"):
+                     "route_corner_margin_m", "rover_stuck_s"):
             if getattr(self, name) < 0:
                 raise SettingsError(name, f"must be >= 0, got {getattr(self, name)}")
         if self.flight_replans_max is not None and self.flight_replans_max < 0:

@@ -275,7 +275,7 @@ class _Progress:
         """Survey exhausted and the route no longer exact for ``grace_s`` seconds."""
         p = s.pipeline
         if (p.survey_status == "complete" and p.images_pending == 0
-                and p.route_status not in ("exact", "driving", "uploaded", "arrived")):
+                and p.route_status not in ("exact", "driving", "uploaded", "arrived", "backing")):
             self._stuck_since = self._stuck_since or now
             return now - self._stuck_since > grace_s
         self._stuck_since = None

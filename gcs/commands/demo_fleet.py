@@ -99,7 +99,7 @@ class FleetProgress:
         p = s.pipeline
         waiting = [n for n, ok in self.reached.items() if not ok]
         idle = all((s.tasks[n].status if n in s.tasks else "idle")
-                   not in ("exact", "driving", "uploaded", "arrived", "holding") for n in waiting)
+                   not in ("exact", "driving", "uploaded", "arrived", "holding", "backing") for n in waiting)
         if p.survey_status == "complete" and p.images_pending == 0 and idle:
             self._stuck_since = self._stuck_since or now
             if now - self._stuck_since > 45.0:

@@ -43,6 +43,7 @@ from gcs.daemon.imagery import ImageryPipeline
 from gcs.daemon.resume import SURVEY_UNDER_WAY, RunJournal, publish_mission
 from gcs.daemon.route import RoverRouter
 from gcs.daemon.stages import DefaultStages
+from gcs.daemon.stuck import StuckMonitor
 from gcs.daemon.survey import SurveyCoordinator
 from gcs.daemon.traffic import FleetTraffic
 from gcs.daemon.types import RoadSnapshot, Stages
@@ -215,8 +216,9 @@ class Daemon:
                     tg.create_task(self._guard("traffic", self.traffic.run))
                 for router in self.routers:
                     if router.goal_lonlat is not None:
-                        tg.create_task(self._guard("route" if router.name == "rover" else f"{router.name} route",
-                                                   router.run))
+                        label = "route" if router.name == "rover" else f"{router.name} route"
+                        tg.create_task(self._guard(label, router.run))
+                        tg.create_task(self._guard(f"{label} stuck watch", StuckMonitor(self.ctx, router).run))
                 tg.create_task(self._stopper())
                 self._started.set()
         except* _Stop:

@@ -138,6 +138,12 @@ class RoverRouter:
         self.last_status: str | None = None
         self.uploaded_route: tuple[MissionItem, ...] | None = None
         self._request = asyncio.Event()
+        #: Held while a route is planned and pushed, or the rover is backed out of a place it got
+        #: stuck in (:mod:`gcs.daemon.stuck`): one mission at a time goes to the rover.
+        self.push_lock = asyncio.Lock()
+        #: Places the rover touched (centre (lon, lat), radius m), closed on the map it is routed on.
+        self.closed: list[tuple[tuple[float, float], float]] = []
+        self._closed_snapshot: tuple[Any, int, Any] | None = None
         self._plan_s = 0.0  # how long the last plan took
         self._last_route_at = -math.inf
 
@@ -162,6 +168,26 @@ class RoverRouter:
         """The route the rover held and the last status, as the journal kept them (on resume)."""
         self.uploaded_route = uploaded_route
         self.last_status = last_status
+
+    def close_place(self, centre_lonlat: tuple[float, float], radius_m: float) -> None:
+        """Route round this place from now on (the rover touched something there)."""
+        self.closed.append((centre_lonlat, radius_m))
+
+    def planning_snapshot(self):
+        """The snapshot routes are planned on: the road map with the :attr:`closed` places taken out."""
+        snap = self.snapshot
+        if snap is None or not self.closed:
+            return snap
+        memo = self._closed_snapshot
+        if memo is not None and memo[0] is snap and memo[1] == len(self.closed):
+            return memo[2]
+        import dataclasses
+
+        from gcs.routing.stuck import close_discs
+
+        out = dataclasses.replace(snap, road=close_discs(snap.road, snap.georef, self.closed))
+        self._closed_snapshot = (snap, len(self.closed), out)
+        return out
 
     def rover_lonlat(self) -> tuple[float, float] | None:
         """Where the rover is (its last position, else ``rover_start_lonlat``)."""
@@ -216,12 +242,13 @@ class RoverRouter:
                 return
             self._request.clear()
             self._last_route_at = time.monotonic()
-            await self.plan_and_push()
+            async with self.push_lock:
+                await self.plan_and_push()
 
     async def plan_and_push(self) -> None:
         """Plan the route from the rover's position on the snapshot, publish it, push it if it passes."""
         s, store = self.ctx.settings, self.ctx.store
-        snapshot = self.snapshot
+        snapshot = await asyncio.to_thread(self.planning_snapshot)
         start = self.rover_lonlat()
         if snapshot is None or start is None:
             why = "no road map yet" if snapshot is None else "no rover position yet"
@@ -408,7 +435,7 @@ class RoverRouter:
 
         nav = [it for it in items[1:] if it.command == 16]
         here = (rover.state.lon_deg, rover.state.lat_deg)
-        snapshot = self.snapshot
+        snapshot = await asyncio.to_thread(self.planning_snapshot)
         if snapshot is None or not all(math.isfinite(v) for v in here) or not nav:
             return nav[0].seq if nav else None
         items = tuple((it.y, it.x) for it in nav)
