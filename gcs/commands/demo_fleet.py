@@ -24,6 +24,7 @@ import time
 from typing import Any
 
 from gcs.commands.demo_checks import exit_code, failures, road_fields
+from gcs.commands.demo_oracle import oracle_shortest_m
 from gcs.commands.demo_track import RoverObserver, haversine_m, time_figures
 
 __all__ = ["BAND_M", "COPTER_SEPARATION_M", "ROVER_SEPARATION_M", "closest_approach", "run_fleet"]
@@ -117,18 +118,20 @@ class FleetProgress:
 
 
 def _rover_checks(world: pathlib.Path, meta: dict[str, Any], name: str, obs: RoverObserver, goal, reached: bool,
-                  route: dict[str, Any], check_blockages: Any, radius_m: float) -> dict[str, Any]:
+                  spec: dict[str, Any], check_blockages: Any, radius_m: float) -> dict[str, Any]:
     """One rover's figures from the truth: blockages, road, time against its oracle."""
     track = obs.track_lonlat
+    route = spec.get("route") or {}
     crossed = check_blockages(world / "blockages.geojson", track)
     try:
         road = road_fields(world, track)
     except (OSError, ValueError, KeyError):
         road = {}
-    times = time_figures(obs.samples, obs.start_s, goal, radius_m, obs.cruise_m_s, route.get("grid_truth_m"))
+    shortest = oracle_shortest_m(world, spec.get("start"), spec.get("goal"), route)
+    times = time_figures(obs.samples, obs.start_s, goal, radius_m, obs.cruise_m_s, shortest)
     reasons = failures(reached, crossed, road.get("left_road"))
     return {"name": name, "reached_goal": reached, "blockages_crossed": crossed, **road, **times,
-            "true_shortest_m": route.get("grid_truth_m"), "track_samples": len(track), "failures": reasons,
+            "true_shortest_m": shortest, "track_samples": len(track), "failures": reasons,
             "track_lonlat": [[round(a, 8), round(b, 8)] for a, b in track]}
 
 
@@ -240,7 +243,7 @@ async def run_fleet(args: argparse.Namespace, h: Any) -> int:
             await asyncio.gather(*watches, return_exceptions=True)
     finally:
         await h.stop_all(procs)
-    per_rover = [_rover_checks(world, meta, n, o, goals[n], progress.reached[n], r.get("route") or {},
+    per_rover = [_rover_checks(world, meta, n, o, goals[n], progress.reached[n], r,
                                h.check_blockages, h.GOAL_RADIUS_M)
                  for n, o, r in zip(names_r, rover_obs, rovers)]
     fleet = fleet_figures(per_rover, rover_obs, copter_obs)

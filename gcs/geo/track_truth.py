@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["MAX_EXCURSION_M", "MAX_OFF_ROAD_SHARE", "ROAD_TOL_M", "SAMPLE_STEP_M", "RoadAdherence",
-           "TruthRaster", "distance_to_road_m", "load_truth", "resample_polyline", "road_adherence",
+           "TruthRaster", "distance_to_road_m", "load_truth", "resample_polyline", "road_adherence", "roads_beyond",
            "track_on_truth"]
 
 #: A sample farther than this from the true road surface is off the road.
@@ -198,10 +198,10 @@ def load_truth(world: pathlib.Path) -> TruthRaster:
     if img is None:
         raise OSError(f"cannot read {world / 'roads_truth.png'}")
     gsd = float(meta["gsd_m"])
-    return TruthRaster(distance_to_road_m(img > 0, gsd), georef, gsd, _roads_beyond(world, georef, gsd))
+    return TruthRaster(distance_to_road_m(img > 0, gsd), georef, gsd, roads_beyond(world, georef, gsd))
 
 
-def _roads_beyond(world: pathlib.Path, georef: Any, gsd_m: float) -> Any:
+def roads_beyond(world: pathlib.Path, georef: Any, gsd_m: float) -> Any:
     """The road surface the world's network has past its picture: ``prior_roads.geojson`` (the world's
     own centrelines, which run on past the ortho) at their widths, less the blockages; None without it."""
     import shapely
