@@ -28,6 +28,8 @@ SENSOR_PREARM_CHECK = 0x10000000
 ARM_TEXT_PREFIXES = ("PreArm:", "Arm:")
 #: STATUSTEXT starts of ArduPilot's mode-change refusals (Copter mode_change_failed, Rover).
 MODE_TEXT_PREFIXES = ("Mode change to", "Flight mode change failed", "No Mission", "Auto:")
+#: STATUSTEXT start of Rover's (and Copter's) crash check switching the vehicle to HOLD / disarming it.
+CRASH_TEXT_PREFIX = "Crash:"
 
 _COPTER_TYPES = {2, 3, 4, 13, 14, 15, 29, 35}
 _ROVER_TYPES = {10, 11}
@@ -84,6 +86,9 @@ class VehicleState:
     home_alt_msl_m: float = math.nan
     last_arm_text: str | None = None
     last_mode_text: str | None = None
+    #: How many "Crash: ..." texts the vehicle sent (``Rover::crash_check``), and the last one.
+    crash_count: int = 0
+    last_crash_text: str | None = None
     last_heartbeat_age_s: float = math.inf
     link_loss_pct: float = 0.0
 
@@ -173,6 +178,9 @@ class TelemetryTracker:
             self.fields["last_arm_text"] = text
         elif text.startswith(MODE_TEXT_PREFIXES):
             self.fields["last_mode_text"] = text
+        elif text.startswith(CRASH_TEXT_PREFIX):
+            self.fields["crash_count"] = self.fields.get("crash_count", 0) + 1
+            self.fields["last_crash_text"] = text
 
     def _battery_status(self, m: Message, now: float) -> None:
         if m.battery_remaining >= 0:

@@ -11,6 +11,10 @@ When :class:`gcs.routing.stuck.StuckWatch` says it is stuck, the monitor, holdin
 4. sets it forward again (COMMAND DO_SET_REVERSE 0: a mission replaced before its last item
    would leave it reversed) and asks the router for a new route from where it is.
 
+With FS_CRASH_CHECK set, the rover's own crash check ("Crash: Going to HOLD", then HOLD, or
+disarmed with 2) says it first: a new crash text while it drives a route starts the same rescue
+at once (re-armed if it was disarmed). A HOLD without one is the operator's, and left alone.
+
 Stuck again near the same place, it backs out twice as far, then three times; a fourth time
 the route is marked "stuck" and the operator is told (the rover holds).
 """
@@ -57,6 +61,7 @@ class StuckMonitor:
         self.track = TrackMemory(step_m=0.5, keep_m=max(30.0, 4 * ATTEMPTS * self.params.back_m))
         self.attempts: list[tuple[tuple[float, float], int]] = []  # (contact, attempt)
         self.backing = False
+        self._crashes_seen: int | None = None  # the vehicle's crash_count when last looked at
 
     async def run(self) -> None:
         if self.params.window_s <= 0:
@@ -95,8 +100,18 @@ class StuckMonitor:
         if not all(map(math.isfinite, here)):
             return
         self.track.add(here)
-        driving = (st.armed and st.mode == "AUTO" and self.router.uploaded_route is not None
-                   and self.router.publish.get("route_status") == "driving" and self.ctx.settings.drive_rover)
+        on_route = (self.router.uploaded_route is not None and self.ctx.settings.drive_rover
+                    and self.router.publish.get("route_status") == "driving")
+        if self._crashes_seen is None or not on_route:
+            self._crashes_seen = st.crash_count
+        elif st.crash_count > self._crashes_seen and st.mode != "AUTO":
+            # FS_CRASH_CHECK set: the rover's own crash check held (or disarmed) it against something
+            # (its HEARTBEAT may follow the text: until it shows the new mode, wait)
+            self._crashes_seen = st.crash_count
+            self.watch.reset()
+            await self.rescue(vehicle, here, st.heading_deg, self._target_m(st), why=st.last_crash_text)
+            return
+        driving = on_route and st.armed and st.mode == "AUTO"
         target_m = self._target_m(st) if driving else math.inf
         if self.watch.sample(time.monotonic(), here, st.heading_deg, driving, target_m):
             self.watch.reset()
@@ -110,14 +125,17 @@ class StuckMonitor:
         self.attempts.append((contact, n))
         return n
 
-    async def rescue(self, vehicle: Any, here: tuple[float, float], heading_deg: float, target_m: float) -> None:
-        """Back the rover out and have it routed round the place it touched (see the module)."""
+    async def rescue(self, vehicle: Any, here: tuple[float, float], heading_deg: float, target_m: float,
+                     why: str | None = None) -> None:
+        """Back the rover out and have it routed round the place it touched (see the module); ``why``:
+        the vehicle's own crash text, when its crash check stopped it."""
         p, r, store = self.params, self.router, self.ctx.store
         contact = contact_point(here, heading_deg if math.isfinite(heading_deg) else 0.0, p.ahead_m)
         attempt = self._attempt(contact)
         where = f"{here[1]:.6f}, {here[0]:.6f}"
-        why = (f"stuck at {where}: armed in AUTO, not moving for {p.window_s:g} s, "
-               f"{target_m:.0f} m from its next item")
+        far = f"{target_m:.0f} m from its next item" if math.isfinite(target_m) else "short of its next item"
+        why = (f"stuck at {where}: {why!r}, {far}" if why else
+               f"stuck at {where}: armed in AUTO, not moving for {p.window_s:g} s, {far}")
         if attempt > ATTEMPTS:
             r.publish(route_status="stuck", route_reason=f"{r.name} {why}; backed out {ATTEMPTS} times: "
                       "needs the operator")
@@ -157,6 +175,8 @@ class StuckMonitor:
         r.uploaded_route = None  # the next route is uploaded and started
         await vehicle.set_current(1)
         await vehicle.set_mode("AUTO", timeout=s.arm_timeout_s)
+        if not vehicle.state.armed:  # FS_CRASH_CHECK 2 disarmed it
+            await vehicle.arm_when_ready(timeout_s=s.arm_timeout_s, mode="AUTO")
         end, last_nav = back[-1], items[-2].seq
         from gcs.routing.push import distance_m
 

@@ -42,7 +42,10 @@ def _road_through(start_ll, heading_deg: float, length_m: float, back_m: float, 
 
 
 @pytest.mark.slow
-async def test_rover_stuck_at_a_wall_the_map_missed_backs_out_and_is_not_sent_into_it_again(tmp_path):
+@pytest.mark.parametrize("crash_check", [0, 1], ids=["seen-by-the-gcs", "rover-crash-check-holds"])
+async def test_rover_stuck_at_a_wall_the_map_missed_backs_out_and_is_not_sent_into_it_again(tmp_path, crash_check):
+    """FS_CRASH_CHECK 0 (ArduPilot's default): the daemon sees it stand in AUTO; 1: the rover's own crash
+    check says "Crash: Going to HOLD" and holds, and the daemon starts from that text."""
     town = tmp_path / "town"
     generate_world(town, seed=5, size_m=(200.0, 150.0), gsd_m=0.25, blockages=1)
     ap = building_approach(town)
@@ -55,11 +58,14 @@ async def test_rover_stuck_at_a_wall_the_map_missed_backs_out_and_is_not_sent_in
     e0, n0 = (float(v) for v in frame.to_xy(*start_ll))
     goal = tuple(float(v) for v in frame.to_lonlat(e0 + ahead * math.sin(h), n0 + ahead * math.cos(h)))
     home = f"{ap.start[0]:.7f},{ap.start[1]:.7f},584,{ap.heading_deg}"
+    parm = tmp_path / "rover.parm"
+    parm.write_text(f"FS_CRASH_CHECK {crash_check}\n")
     with start_sitl("rover", speedup=5.0, extra=["--gps-warmup", "0", f"--home={home}", "--sysid", "2",
-                                                 "--world", str(town)]) as rov:
+                                                 "--world", str(town), "--defaults", str(parm)]) as rov:
+        # with the crash check on, the daemon's own watch is slower than it (2 s of the rover's clock)
         settings = Settings(out_dir=tmp_path / "out", copter_url=None, rover_url=rov.url, rover_goal_lonlat=goal,
                             rover_start_lonlat=start_ll, api_port=0, telemetry_interval_s=0.1,
-                            replan_min_interval_s=0.0, rover_stuck_s=1.5)
+                            replan_min_interval_s=0.0, rover_stuck_s=30.0 if crash_check else 1.5)
         daemon = Daemon(settings)
         task = asyncio.create_task(daemon.run())
         track = []
@@ -88,6 +94,10 @@ async def test_rover_stuck_at_a_wall_the_map_missed_backs_out_and_is_not_sent_in
     notes = list(state.notes)
     stuck = [n for n in notes if "stuck at" in n]
     assert stuck and "backing 4 m along its track" in stuck[0], notes[-8:]
+    if crash_check:
+        assert "'Crash: Going to HOLD'" in stuck[0]
+    else:
+        assert "armed in AUTO, not moving for 1.5 s" in stuck[0]
     # it was stopped by the wall: the closest it came is its footprint's radius from the wall
     closest = min(distance_m((lon, lat), wall_ll) for lon, lat in track)
     assert closest < 1.5
