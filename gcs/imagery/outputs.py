@@ -162,11 +162,15 @@ def image_entries(pipe: MosaicPipeline) -> list[dict[str, Any]]:
 def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[float, float, int, int],
                    georef: GeoReference, mosaic: npt.NDArray[np.uint8], scale: float, kw: dict[str, Any]) -> Any:
     if scale != 1.0:
-        # road evidence lives in global px: write it on the global grid and let the georef follow
+        # road evidence lives in global px: write it on the global grid (the canvas from x0, y0) and let
+        # the georef follow: road raster px + (x0, y0) = global px -> scaled mosaic px -> CRS. (Without
+        # the shift, every road output of a live, scaled write sat (x0, y0) global px off: 100-400 m.)
         g2m = pipe.global_to_mosaic(scale=scale)
-        georef = GeoReference.from_matrix(georef.epsg, georef.matrix @ g2m, residual_rms_m=georef.residual_rms_m,
-                                          n_points=georef.n_points, model=georef.model)
         x0, y0 = -g2m[0, 2] / scale, -g2m[1, 2] / scale
+        shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
+        georef = GeoReference.from_matrix(georef.epsg, georef.matrix @ g2m @ shift,
+                                          residual_rms_m=georef.residual_rms_m, n_points=georef.n_points,
+                                          model=georef.model)
         w, h = round(mosaic.shape[1] / scale), round(mosaic.shape[0] / scale)
         mosaic = cv2.resize(mosaic, (w, h), interpolation=cv2.INTER_LINEAR)
         canvas = (x0, y0, w, h)

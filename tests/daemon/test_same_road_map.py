@@ -67,3 +67,55 @@ def test_daemon_and_gcs_mosaic_make_the_same_road_map(world_survey, tmp_path) ->
     ga = json.loads((cli_out / "georef.json").read_text())
     gb = json.loads((settings.out_dir / "georef.json").read_text())
     assert np.allclose(ga["px_to_crs"], gb["px_to_crs"])
+
+
+async def _ingest(settings: Settings, images: pathlib.Path) -> DefaultStages:
+    stages = DefaultStages(settings)
+    stop = asyncio.Event()
+    n_files, seen = len(list(images.glob("*.jpg"))), 0
+    async for _outcome in stages.watch_images(images, stop):
+        seen += 1
+        if seen == n_files:
+            stop.set()
+    return stages
+
+
+def _features(path: pathlib.Path, kind: str) -> list[np.ndarray]:
+    fc = json.loads(path.read_text())
+    return [np.asarray(f["geometry"]["coordinates"], float) for f in fc["features"]
+            if f["properties"].get("kind") == kind and f["geometry"]["type"] == "LineString"]
+
+
+@pytest.mark.slow
+def test_live_outputs_at_a_reduced_scale_put_the_roads_where_the_full_ones_do(world_survey, tmp_path) -> None:
+    """The daemon's live outputs render a big map smaller (``write_live_outputs``); its roads (stretches,
+    centrelines, roads.tif) must still be georeferenced where they are: they sat 100-400 m off before."""
+    import shapely
+    from pyproj import Transformer
+
+    world, images = world_survey
+    settings = Settings.for_world(world, out_dir=tmp_path / "full", images_dir=images, copter_url=None,
+                                  rover_url=None, poll_interval_s=0.05)
+    stages = asyncio.run(_ingest(settings, images))
+    full, small = tmp_path / "full", tmp_path / "small"
+    small.mkdir()
+    stages.write_outputs(full)
+    w, h = (cv2.imread(str(full / "mosaic.png"), cv2.IMREAD_GRAYSCALE).shape[::-1])
+    stages.write_outputs(small, max_px=w * h / 6.0)
+    ws, hs = cv2.imread(str(small / "mosaic.png"), cv2.IMREAD_GRAYSCALE).shape[::-1]
+    assert ws < 0.5 * w and hs < 0.5 * h  # really written smaller
+    epsg = json.loads((world / "world.json").read_text())["epsg"]
+    tr = Transformer.from_crs(4326, epsg, always_xy=True)
+
+    def xy(c: np.ndarray) -> np.ndarray:
+        return np.column_stack(tr.transform(c[:, 0], c[:, 1]))
+
+    a, b = _features(full / "roads.geojson", "stretch"), _features(small / "roads.geojson", "stretch")
+    assert len(a) == len(b) > 20
+    off = [np.hypot(*(xy(p) - xy(q)).T).max() for p, q in zip(a, b)]
+    assert max(off) < 1.0, f"stretches up to {max(off):.1f} m apart"
+    # the centrelines traced on the smaller raster lie on the full one's
+    lines = shapely.union_all([shapely.LineString(xy(c)) for c in _features(full / "roads.geojson", "centreline")])
+    pts = np.vstack([xy(c) for c in _features(small / "roads.geojson", "centreline")])
+    d = shapely.distance(lines, shapely.points(pts))
+    assert np.percentile(d, 90) < 2.0, np.percentile(d, [50, 90, 100])
