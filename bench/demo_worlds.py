@@ -5,8 +5,8 @@ Per world it prints: reached goal, blockages crossed (rover track vs ``blockages
 the track against the true passable roads (``roads_truth.png``, the full road surface; the track
 sampled every 1 m): the share of it more than 3 m off the road surface, the largest excursion (m)
 and whether it left the road as ``gcs demo`` judges it (:mod:`gcs.geo.track_truth`); driven
-length vs the true shortest passable route (the summary's ``true_shortest_m``: on the true roads and on
-the world's roads past its picture, :mod:`gcs.commands.demo_oracle`); time to
+length vs the true shortest passable route (``world.json`` ``rover_route.grid_truth_m``, on the world's
+picture, to which the demo fences the rover); time to
 goal on the rover's clock vs an oracle driving that route at the rover's cruise speed (from the
 demo's summary, :mod:`gcs.commands.demo_track`); wall time, and images ingested vs written by the
 camera. Then the totals, with the median and the worst world of each figure.
@@ -79,7 +79,6 @@ def run_world(seed: int, size: str, out: pathlib.Path, speedup: float, timeout_s
     p = summary.get("pipeline", {})
     crossed = summary.get("blockages_crossed") or []
     tm = track_metrics(wdir / "world", summary.get("track_lonlat") or [])
-    # the oracle's route (past the picture too, gcs.commands.demo_oracle); older summaries: the world's
     best = summary.get("true_shortest_m") or (meta.get("rover_route") or {}).get("grid_truth_m")
     written = len(list((wdir / "images").glob("*.jpg")))
     row.update(reached=bool(summary.get("reached_goal")), crossed=len(crossed),

@@ -60,6 +60,10 @@ class Settings:
         Prior road network (GeoJSON / OSM) the survey is planned over.
     rover_goal_lonlat : (lon, lat) or None
         Where the rover must go.
+    operating_area_lonlat : [[lon, lat], ...] or None
+        The area of operations (a polygon): rover routes stay inside it (less the rover's half-width),
+        as inside a fence; a goal outside it is unreachable. None: anywhere on the map. ``gcs demo``
+        sets it to its world's picture, the only ground its camera can see.
     rover_start_lonlat : (lon, lat) or None
         Rover start if it has no position yet (else its reported position is used).
     survey_alt_m, survey_speed_m_s : float
@@ -147,6 +151,7 @@ class Settings:
     prior_roads: pathlib.Path | None = None
     rover_goal_lonlat: tuple[float, float] | None = None
     rover_start_lonlat: tuple[float, float] | None = None
+    operating_area_lonlat: tuple[tuple[float, float], ...] | None = None
     survey_alt_m: float = 60.0
     survey_speed_m_s: float = 8.0
     camera: str = "sitl"
@@ -322,6 +327,9 @@ class Settings:
         prior = wdir / "prior_roads.geojson"
         if prior.is_file():
             values["prior_roads"] = prior
+        area = _picture_outline(meta)
+        if area is not None:
+            values["operating_area_lonlat"] = area
         values.update(overrides)
         return cls.from_mapping(values, source=source)
 
@@ -390,6 +398,13 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
         if not isinstance(value, str) or not value:
             raise SettingsError(name, f"expected a non-empty string, got {value!r}")
         return value
+    if typing.get_origin(base) is tuple and typing.get_args(base)[-1] is Ellipsis and typing.get_args(base)[0] is not str:
+        # a polygon: [[lon, lat], ...], at least three corners
+        pts = [_coerce(f"{name}[{i}]", v, typing.get_args(base)[0]) for i, v in enumerate(value)] \
+            if isinstance(value, (list, tuple)) else None
+        if pts is None or len(pts) < 3:
+            raise SettingsError(name, f"expected a polygon [[lon, lat], ...] of at least 3 corners, got {value!r}")
+        return tuple(pts)
     if typing.get_origin(base) is tuple and typing.get_args(base)[-1] is Ellipsis:
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) and v for v in value):
             raise SettingsError(name, f"expected a list of non-empty strings, got {value!r}")
@@ -400,6 +415,33 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
             raise SettingsError(name, f"expected [lon, lat], got {value!r}")
         return (float(value[0]), float(value[1]))
     return value
+
+
+#: ``for_world``: the operating area is the world's picture less this margin (m).
+PICTURE_MARGIN_M = 2.0
+
+
+def _picture_outline(meta: dict[str, Any]) -> list[list[float]] | None:
+    """The outline (lon, lat) of a world's picture (``ortho_px_to_crs``, ``size_px``), ``PICTURE_MARGIN_M``
+    inside its edge; None where world.json does not say."""
+    import numpy as np
+
+    try:
+        m = np.asarray(meta["ortho_px_to_crs"], float)
+        w, h = (float(v) for v in meta["size_px"])
+        epsg = int(meta["epsg"])
+        gsd = float(meta["gsd_m"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    from gcs.geo.crs import transformer
+
+    k = PICTURE_MARGIN_M / gsd
+    cols = np.array([k, w - k, w - k, k]) - 0.5
+    rows = np.array([k, k, h - k, h - k]) - 0.5
+    e = m[0, 0] * cols + m[0, 1] * rows + m[0, 2]
+    n = m[1, 0] * cols + m[1, 1] * rows + m[1, 2]
+    lon, lat = transformer(epsg, 4326).transform(e, n)
+    return [[float(a), float(b)] for a, b in zip(lon, lat)]
 
 
 def load_settings(path: str | os.PathLike[str], **overrides: Any) -> Settings:

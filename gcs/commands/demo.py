@@ -29,7 +29,6 @@ import time
 from typing import Any, Callable
 
 from gcs.commands.demo_checks import exit_code, failures, road_fields, road_line, summary_text, time_line
-from gcs.commands.demo_oracle import oracle_shortest_m
 from gcs.commands.demo_track import RoverObserver, haversine_m, time_figures
 
 #: How long the track observer waits for the rover's first message (it boots once the daemon connects).
@@ -376,7 +375,7 @@ async def _demo(args: argparse.Namespace) -> int:
     crossed = _check_blockages(world / "blockages.geojson", track)
     checks = {"track_source": (f"rover GLOBAL_POSITION_INT on SERIAL1 at {observer.rate_hz:g} Hz of its clock"
                                if observer.samples else "daemon status snapshots every 0.2 wall s"),
-              **_check_road(world, track), **_times(world, observer, meta, goal)}
+              **_check_road(world, track), **_times(observer, meta, goal)}
     reasons = failures(progress.reached, crossed, checks.get("left_road"))
     _report(out / "gcs", progress, crossed, track, observer, {**checks, "failures": reasons})
     return exit_code(reasons)
@@ -402,10 +401,10 @@ def _check_road(world: pathlib.Path, track: list[tuple[float, float]]) -> dict[s
     return fields
 
 
-def _times(world: pathlib.Path, observer: RoverObserver, meta: dict[str, Any], goal: tuple[float, float]) -> dict[str, Any]:
-    """Time to goal on the rover's clock vs the oracle's (the true shortest route at cruise speed, past the
-    picture too: :func:`gcs.commands.demo_oracle.oracle_shortest_m`)."""
-    shortest = oracle_shortest_m(world, meta.get("rover_start"), meta.get("rover_goal"), meta.get("rover_route"))
+def _times(observer: RoverObserver, meta: dict[str, Any], goal: tuple[float, float]) -> dict[str, Any]:
+    """Time to goal on the rover's clock vs the oracle's (the true shortest route at cruise speed, on the
+    world's picture: the operating area the rover is fenced to, ``Settings.for_world``)."""
+    shortest = (meta.get("rover_route") or {}).get("grid_truth_m")
     fields = {"time_source": "rover GLOBAL_POSITION_INT.time_boot_ms (simulated s)",
               "mission_start_rover_s": observer.start_s, "cruise_speed_m_s": observer.cruise_m_s,
               "true_shortest_m": shortest,

@@ -24,7 +24,6 @@ import time
 from typing import Any
 
 from gcs.commands.demo_checks import exit_code, failures, road_fields
-from gcs.commands.demo_oracle import oracle_shortest_m
 from gcs.commands.demo_track import RoverObserver, haversine_m, time_figures
 
 __all__ = ["BAND_M", "COPTER_SEPARATION_M", "ROVER_SEPARATION_M", "closest_approach", "run_fleet"]
@@ -127,7 +126,7 @@ def _rover_checks(world: pathlib.Path, meta: dict[str, Any], name: str, obs: Rov
         road = road_fields(world, track)
     except (OSError, ValueError, KeyError):
         road = {}
-    shortest = oracle_shortest_m(world, spec.get("start"), spec.get("goal"), route)
+    shortest = route.get("grid_truth_m")
     times = time_figures(obs.samples, obs.start_s, goal, radius_m, obs.cruise_m_s, shortest)
     reasons = failures(reached, crossed, road.get("left_road"))
     return {"name": name, "reached_goal": reached, "blockages_crossed": crossed, **road, **times,

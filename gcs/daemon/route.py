@@ -174,18 +174,22 @@ class RoverRouter:
         self.closed.append((centre_lonlat, radius_m))
 
     def planning_snapshot(self):
-        """The snapshot routes are planned on: the road map with the :attr:`closed` places taken out."""
+        """The snapshot routes are planned on: the road map inside the operating area
+        (``operating_area_lonlat``, :mod:`gcs.routing.area`), with the :attr:`closed` places taken out."""
         snap = self.snapshot
-        if snap is None or not self.closed:
+        area = self.ctx.settings.operating_area_lonlat
+        if snap is None or (not self.closed and area is None):
             return snap
         memo = self._closed_snapshot
         if memo is not None and memo[0] is snap and memo[1] == len(self.closed):
             return memo[2]
         import dataclasses
 
+        from gcs.routing.area import keep_inside
         from gcs.routing.stuck import close_discs
 
-        out = dataclasses.replace(snap, road=close_discs(snap.road, snap.georef, self.closed))
+        road = close_discs(keep_inside(snap.road, snap.georef, area), snap.georef, self.closed)
+        out = dataclasses.replace(snap, road=road)
         self._closed_snapshot = (snap, len(self.closed), out)
         return out
 
