@@ -68,6 +68,9 @@ def register(sub: Any) -> None:
     p.add_argument("--images", type=pathlib.Path, action="append",
                    help="folder the geotagged images arrive in; with several copters once per copter, in the "
                         "order of --copter (given once: DIR/copter, DIR/copter2, ...)")
+    p.add_argument("--area", type=pathlib.Path, metavar="GEOJSON",
+                   help="area of operations: a GeoJSON Polygon (or a Feature / FeatureCollection holding one); "
+                        "rover routes stay inside it (default: anywhere; --world: the world's picture)")
     p.add_argument("--out", type=pathlib.Path, help="output folder (default gcs_out)")
     p.add_argument("--altitude-m", type=float, help="survey height above home (default 60)")
     p.add_argument("--speed-ms", type=float, help="survey ground speed (default 8)")
@@ -82,6 +85,32 @@ def register(sub: Any) -> None:
     p.add_argument("--no-fly", action="store_true", help="upload the survey but do not start it")
     p.add_argument("--no-drive", action="store_true", help="upload rover routes but do not start them")
     p.set_defaults(func=run)
+
+
+def read_area(path: pathlib.Path) -> list[list[float]]:
+    """The outer ring (lon, lat) of the one Polygon in a GeoJSON file (raises ValueError naming the file)."""
+    import json
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"--area {path}: cannot read: {exc.strerror or exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--area {path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
+    geoms = []
+    if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
+        geoms = [f.get("geometry") for f in doc.get("features") or [] if isinstance(f, dict)]
+    elif isinstance(doc, dict) and doc.get("type") == "Feature":
+        geoms = [doc.get("geometry")]
+    elif isinstance(doc, dict):
+        geoms = [doc]
+    polys = [g for g in geoms if isinstance(g, dict) and g.get("type") == "Polygon"]
+    if len(polys) != 1:
+        raise ValueError(f"--area {path}: expected one GeoJSON Polygon, found {len(polys)}")
+    rings = polys[0].get("coordinates") or []
+    if not rings or not isinstance(rings[0], list) or len(rings[0]) < 3:
+        raise ValueError(f"--area {path}: the Polygon has no outer ring of at least 3 corners")
+    return [list(pt[:2]) if isinstance(pt, list) else pt for pt in rings[0]]
 
 
 def _link(text: str) -> tuple[str, int | None]:
@@ -152,6 +181,8 @@ def _settings(args: argparse.Namespace):
         value = getattr(args, key)
         if value is not None:
             overrides[name] = value
+    if args.area is not None:
+        overrides["operating_area_lonlat"] = read_area(args.area)
     if args.no_fly:
         overrides["fly_survey"] = False
     if args.no_drive:

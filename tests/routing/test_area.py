@@ -77,3 +77,27 @@ def test_the_daemon_routes_on_the_map_inside_its_area(tmp_path):
     road = d.router.planning_snapshot().road
     assert road[:, :119].sum() == snap.road[:, :119].sum() and not road[:, 121:].any()
     assert snap.road[:, 121:].any()
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ('{"type": "Point", "coordinates": [149.0, -35.0]}', ["area.geojson", "expected one GeoJSON Polygon, found 0"]),
+    ('{"type": "Polygon", "coordinates": [[[149.0, -35.0], [149.1, -35.0]]]}', ["area.geojson", "at least 3 corners"]),
+    ('{"type": "Polygon", "coordinates": ', ["area.geojson", "invalid JSON at line 1"]),
+])
+def test_gcs_run_area_reads_a_geojson_polygon_and_refuses_a_bad_one(tmp_path, capsys, text, words):
+    from gcs.cli import build_parser, main
+    from gcs.commands.run import _settings as run_settings
+
+    good = tmp_path / "good.geojson"
+    good.write_text(json.dumps({"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {},
+                    "geometry": {"type": "Polygon", "coordinates": [[[149.0, -35.0], [149.1, -35.0], [149.1, -35.1],
+                                                                      [149.0, -35.0]]]}}]}))
+    args = build_parser().parse_args(["run", "--rover", "tcp:127.0.0.1:5770", "--goal=-35.05,149.05",
+                                      "--area", str(good)])
+    assert run_settings(args).operating_area_lonlat[1] == (149.1, -35.0)
+    bad = tmp_path / "area.geojson"
+    bad.write_text(text)
+    assert main(["run", "--rover", "tcp:127.0.0.1:5770", "--goal=-35.05,149.05", "--area", str(bad)]) == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err, err
