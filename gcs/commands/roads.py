@@ -17,8 +17,10 @@ a 0/255 mask of the same size.
 Modes: 'default' (per-pixel features + a small trained classifier), 'kmeans'
 (the thesis chain made repeatable: seeded k-means++ on a pixel subsample, the
 cluster(s) under the seeds, clean/erode x2/spur/open/thicken x2/dilate x3,
-8-connected components from the seeds) and 'thesis' (the original: random
-k-means start on all pixels).
+8-connected components from the seeds), 'thesis' (the original: random
+k-means start on all pixels) and 'learned' (a small encoder-decoder CNN,
+trained on real aerial tiles and generated worlds, run with onnxruntime; give
+--gsd-m when the image's ground sample distance is known).
 
 Exit status: 0 road found, 1 no road at the seed (an empty mask is still
 written), 2 bad input.
@@ -43,11 +45,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--seed", type=_seed, action="append", required=True, metavar="X,Y",
                    help="known road pixel (column,row); repeat for several")
     p.add_argument("--out", type=pathlib.Path, required=True, metavar="MASK.png", help="output mask (0/255)")
-    p.add_argument("--mode", choices=("default", "kmeans", "thesis"), default="default")
+    p.add_argument("--mode", choices=("default", "kmeans", "thesis", "learned"), default="default")
     p.add_argument("--k", type=int, default=4, help="k-means clusters (kmeans/thesis modes; default 4)")
     p.add_argument("--rng-seed", type=int, default=0, help="random seed of the k-means start (default 0)")
-    p.add_argument("--gsd-m", type=float, default=None, help="ground sample distance of the image (m/px), default mode")
+    p.add_argument("--gsd-m", type=float, default=None, help="ground sample distance of the image (m/px), default and learned modes")
     p.add_argument("--model", type=pathlib.Path, default=None, help="classifier .npz (default: packaged model_v1)")
+    p.add_argument("--net", type=pathlib.Path, default=None, metavar="ONNX",
+                   help="learned mode's network (default: packaged roadnet_v1.onnx)")
     p.add_argument("--overlay", type=pathlib.Path, default=None, metavar="PNG", help="also write the roads over the image")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run)
@@ -61,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs.roads.classifier import load_model
     from gcs.roads.detect import DetectParams, detect_roads
     from gcs.roads.kmeans import KMeansParams
+    from gcs.roads.learned import load_roadnet
 
     img = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     if img is None:
@@ -69,11 +74,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         params = DetectParams(mode=args.mode, kmeans=KMeansParams(k=args.k), gsd_m=args.gsd_m)
         model = load_model(args.model) if args.mode == "default" else None
+        net = load_roadnet(args.net) if args.mode == "learned" else None
     except ValueError as exc:
         print(f"gcs roads: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    res = detect_roads(img, args.seed, params=params, rng=args.rng_seed, model=model)
+    res = detect_roads(img, args.seed, params=params, rng=args.rng_seed, model=model, net=net)
     ms = (time.perf_counter() - t0) * 1e3
     mask = res.mask.astype(np.uint8) * 255
     from gcs.atomic import atomic_write_image

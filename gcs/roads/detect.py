@@ -1,6 +1,6 @@
 """Per-frame road detector: pixels -> road mask connected to known road pixels.
 
-Three modes (:class:`DetectParams.mode`):
+Four modes (:class:`DetectParams.mode`):
 
 ``"thesis"``
     The original method (thesis §3.2, Appendix C): k-means on RGB with k random
@@ -16,6 +16,9 @@ Three modes (:class:`DetectParams.mode`):
     Per-pixel features and the small MLP of :mod:`gcs.roads.classifier`, the
     prior road network as a log-odds bias, light morphology, the same
     connected-component selection.
+``"learned"``
+    The small encoder-decoder CNN of :mod:`gcs.roads.learned` (onnxruntime) for the
+    road probability, then the default mode's prior bias, morphology and selection.
 
 :class:`RoadDetector` carries the k-means centres across frames;
 :func:`detect_roads` is the one-image convenience.
@@ -34,13 +37,14 @@ import numpy.typing as npt
 
 from gcs.roads.classifier import RoadModel, compute_features, load_model
 from gcs.roads.kmeans import KMeansParams, KMeansTracker
+from gcs.roads.learned import RoadNet, load_roadnet
 from gcs.roads.morphology import MorphParams, apply_chain
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["MODES", "DetectParams", "RoadDetector", "RoadResult", "RoadStatus", "as_bgr", "detect_roads"]
 
-MODES = ("default", "kmeans", "thesis")
+MODES = ("default", "kmeans", "thesis", "learned")
 
 
 class RoadStatus(str, enum.Enum):
@@ -59,7 +63,7 @@ class DetectParams:
     Attributes
     ----------
     mode : str
-        ``"default"`` | ``"kmeans"`` | ``"thesis"``.
+        ``"default"`` | ``"kmeans"`` | ``"thesis"`` | ``"learned"``.
     kmeans : KMeansParams
         Used by ``"kmeans"`` (``"thesis"`` overrides init/subsample/refit, see
         :meth:`effective_kmeans`).
@@ -87,7 +91,7 @@ class DetectParams:
         ``"default"``: lower probability through which road pixels connect to the seeds
         (hysteresis); ``None`` uses the model's.
     gsd_m : float or None
-        ``"default"``: ground sample distance of the frames (m/px), which sets the
+        ``"default"``, ``"learned"``: ground sample distance of the frames (m/px), which sets the
         working scale; ``None`` scales the longer side to the model's ``work_px``.
     min_image_std : float
         A frame whose colour standard deviation is below this (black, blank, uniform)
@@ -125,7 +129,7 @@ class DetectParams:
         """The morphology chain the mode really uses."""
         if self.morph is not None:
             return self.morph
-        if self.mode == "default":
+        if self.mode in ("default", "learned"):
             return MorphParams(clean=1, erode=0, spur=0, open=1, thicken=0, dilate=0, fill_holes_px=80)
         return MorphParams()
 
@@ -243,15 +247,19 @@ class RoadDetector:
         Seed of the k-means initialisation.
     model : RoadModel, optional
         ``"default"`` mode's classifier (the packaged ``model_v1.npz`` if omitted).
+    net : RoadNet, optional
+        ``"learned"`` mode's network (the packaged ``roadnet_v1.onnx`` if omitted).
     """
 
     def __init__(
-        self, params: DetectParams | None = None, *, rng: np.random.Generator | int = 0, model: RoadModel | None = None
+        self, params: DetectParams | None = None, *, rng: np.random.Generator | int = 0, model: RoadModel | None = None,
+        net: RoadNet | None = None,
     ) -> None:
         self.params = params or DetectParams()
         self._tracker = KMeansTracker(self.params.effective_kmeans(), rng=rng)
         self._morph = self.params.effective_morph()
         self._model = model if model is not None or self.params.mode != "default" else load_model()
+        self._net = net if net is not None or self.params.mode != "learned" else load_roadnet()
 
     @property
     def tracker(self) -> KMeansTracker:
@@ -301,6 +309,8 @@ class RoadDetector:
                               message="image is uniform (no structure): no road at the seed")
         if self.params.mode == "default":
             return self._detect_default(img, seeds, prior_mask)
+        if self.params.mode == "learned":
+            return self._detect_learned(img, seeds, prior_mask)
         return self._detect_kmeans(img, seeds, prior_mask)
 
     # -- k-means modes --------------------------------------------------------------------
@@ -351,9 +361,24 @@ class RoadDetector:
     ) -> RoadResult:
         assert self._model is not None
         m = self._model
-        h, w = img.shape[:2]
         feats = compute_features(img, seeds, m.feature_params, gsd_m=self.params.gsd_m, prior_mask=prior)
-        logit = m.logits(feats)
+        return self._select_prob(img.shape[:2], m.logits(feats), seeds, prior, m.threshold, m.link_threshold)
+
+    def _detect_learned(
+        self, img: npt.NDArray[np.uint8], seeds: list[tuple[int, int]], prior: npt.NDArray[np.bool_] | None
+    ) -> RoadResult:
+        assert self._net is not None
+        out = self._net.probability(img, self.params.gsd_m)
+        p = np.clip(out.prob, 1e-6, 1 - 1e-6)
+        logit = np.log(p / (1 - p)).astype(np.float32)
+        return self._select_prob(img.shape[:2], logit, seeds, prior, self._net.threshold, self._net.threshold)
+
+    def _select_prob(
+        self, shape: tuple[int, int], logit: npt.NDArray[np.float32], seeds: list[tuple[int, int]],
+        prior: npt.NDArray[np.bool_] | None, model_thr: float, model_link: float,
+    ) -> RoadResult:
+        """Prior bias, hysteresis threshold, morphology and the seeds' components, at the logit's scale."""
+        h, w = shape
         hs, ws = logit.shape
         s = ws / w
         prior_s = None
@@ -361,8 +386,8 @@ class RoadDetector:
             prior_s = cv2.resize(prior.astype(np.uint8), (ws, hs), interpolation=cv2.INTER_NEAREST).astype(bool)
             logit = logit + np.float32(self.params.prior_weight) * prior_s
         prob_s = 1.0 / (1.0 + np.exp(-np.clip(logit, -30.0, 30.0)))
-        thr = m.threshold if self.params.threshold is None else self.params.threshold
-        lo = m.link_threshold if self.params.link_threshold is None else self.params.link_threshold
+        thr = model_thr if self.params.threshold is None else self.params.threshold
+        lo = model_link if self.params.link_threshold is None else self.params.link_threshold
         binary = apply_chain(prob_s >= min(lo, thr), self._morph)
         seeds_s = [(min(ws - 1, int(x * s)), min(hs - 1, int(y * s))) for x, y in seeds]
         keep = select_components(
@@ -400,6 +425,7 @@ def detect_roads(
     rng: np.random.Generator | int = 0,
     prior_mask: npt.NDArray[np.bool_] | None = None,
     model: RoadModel | None = None,
+    net: RoadNet | None = None,
 ) -> RoadResult:
     """Detect the roads of a single image (a fresh :class:`RoadDetector`).
 
@@ -410,4 +436,4 @@ def detect_roads(
     >>> r.status.value, bool(r.mask[20, 5]), bool(r.mask[5, 5])
     ('ok', True, False)
     """
-    return RoadDetector(params, rng=rng, model=model).detect(image_bgr, seeds_px, prior_mask=prior_mask)
+    return RoadDetector(params, rng=rng, model=model, net=net).detect(image_bgr, seeds_px, prior_mask=prior_mask)
