@@ -20,7 +20,7 @@ flipped, colour-jittered, hazed, shadowed, blurred, and now and then turned to f
 
 Usage (how ``roadnet_v1.onnx`` was made)::
 
-    python tools/train_roadnet.py --data ../shared/data --minutes 40 --out gcs/roads/roadnet_v1.onnx
+    python tools/train_roadnet.py --data ../shared/data --minutes 50 --out gcs/roads/roadnet_v1.onnx   # 1350 steps here
 """
 
 from __future__ import annotations
