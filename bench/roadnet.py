@@ -33,7 +33,7 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from gcs.roads.datasets import (DEEPGLOBE_HOLDOUT, LabelledImage, eth_cil_ids, eth_cil_split, load_deepglobe,
+from gcs.roads.datasets import (DEEPGLOBE_HOLDOUT, SOURCE_GSD_M, LabelledImage, eth_cil_ids, eth_cil_split, load_deepglobe,
                                 load_eth_cil, load_roads_train, roads_train_pairs, roads_train_split)
 from gcs.roads.detect import DetectParams, RoadDetector
 from gcs.roads.learned import RoadNet
@@ -41,9 +41,7 @@ from gcs.roads.metrics import Scores, score_masks, seed_from_mask
 
 SHARED = REPO.parent / "shared" / "data"
 
-#: Nominal GSD (m/px) per held-out source (as tools/train_roadnet.py assumes them).
-GSD_M = {"dubai_hitl": 0.5, "roadnet_ottawa": 0.21, "massachusetts": 1.0, "spacenet": 0.3,
-         "deepglobe": 0.5, "eth": 0.3}
+
 
 
 def held_out_sets() -> list[tuple[str, list[LabelledImage]]]:
@@ -99,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, data in sets:
         label = f"{name} ({len(data)})"
         print(f"{label} ...", file=sys.stderr)
-        for gsd, tag in ((GSD_M.get(name), "GSD given"), (None, "no GSD")):
+        for gsd, tag in ((SOURCE_GSD_M.get(name), "GSD given"), (None, "no GSD")):
             add(f"learned whole mask, {tag}", label, [score_masks(net.mask(d.image_bgr, gsd), d.mask) for d in data])
             modes = ("learned",) if args.quick else ("learned", "default", "thesis")
             for mode in modes:

@@ -39,13 +39,9 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from gcs.roads.datasets import (DEEPGLOBE_HOLDOUT, LabelledImage, deepglobe_ids, eth_cil_ids, eth_cil_split,
+from gcs.roads.datasets import (DEEPGLOBE_HOLDOUT, SOURCE_GSD_M, LabelledImage, deepglobe_ids, eth_cil_ids, eth_cil_split,
                                 load_deepglobe, load_eth_cil, load_roads_train, roads_train_pairs,
                                 roads_train_split)
-
-#: Nominal GSD (m/px) of each source (Dubai's is not stated: judged from its road widths).
-SOURCE_GSD_M = {"dubai_hitl": 0.5, "roadnet_ottawa": 0.21, "massachusetts": 1.0, "spacenet": 0.3,
-                "deepglobe": 0.5, "eth": 0.3, "world": 0.1}
 
 #: Share of the crops drawn from each group.
 GROUP_WEIGHT = {"dubai_hitl": 0.24, "roadnet_ottawa": 0.12, "massachusetts": 0.12, "deepglobe": 0.08,

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["DEEPGLOBE_HOLDOUT", "ROADS_TRAIN_HOLDOUT", "LabelledImage", "RealPair", "deepglobe_ids", "eth_cil_ids",
+__all__ = ["DEEPGLOBE_HOLDOUT", "ROADS_TRAIN_HOLDOUT", "SOURCE_GSD_M", "LabelledImage", "RealPair", "deepglobe_ids", "eth_cil_ids",
            "eth_cil_split", "load_deepglobe", "load_eth_cil", "load_roads_train", "roads_train_pairs",
            "roads_train_split"]
 
@@ -32,6 +32,10 @@ ROADS_TRAIN_HOLDOUT: dict[str, tuple[str, ...]] = {
     "spacenet": ("",),  # one tile: a source never trained on
     "deepglobe": ("6383",),
 }
+
+#: Nominal GSD (m/px) of each source (Dubai's is not stated: judged from its road widths; "world": sitl worlds).
+SOURCE_GSD_M: dict[str, float] = {"dubai_hitl": 0.5, "roadnet_ottawa": 0.21, "massachusetts": 1.0, "spacenet": 0.3,
+                                  "deepglobe": 0.5, "eth": 0.3, "world": 0.1}
 
 #: Held-out ``roads_deepglobe`` pair ids (the other one is for training).
 DEEPGLOBE_HOLDOUT: tuple[str, ...] = ("343",)
