@@ -34,15 +34,23 @@ def _stretch_centres(pipe, georef, code: int) -> tuple[tuple[float, float], ...]
     pm = getattr(pipe.road_mapper, "passability", None)
     if pm is None or pm.model is None:
         return ()
-    codes = pm.reported_codes()
+    _, lonlat = _first_layer_centres(pipe, georef, pm.reported_codes() == code)
+    return lonlat
+
+
+def _first_layer_centres(pipe, georef, keep=None) -> tuple[list[int], tuple[tuple[float, float], ...]]:
+    """Ids and centres (lon, lat) of the first-layer prior stretches (``keep``: a mask over them)."""
+    pm = pipe.road_mapper.passability
     first = [s for s in pm.stretches if s.layer == 0]
+    if keep is not None:
+        first = [s for s, k in zip(first, keep) if k]
+    if not first:
+        return [], ()
     g2m = pipe.global_to_mosaic()
     x0, y0 = -g2m[0, 2], -g2m[1, 2]
-    pts = np.array([s.centre_px for s, c in zip(first, codes) if c == code]).reshape(-1, 2)
-    if not len(pts):
-        return ()
+    pts = np.array([s.centre_px for s in first]).reshape(-1, 2)
     lon, lat = georef.pixel_to_lonlat(pts[:, 0] - x0, pts[:, 1] - y0)
-    return tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
+    return [s.id for s in first], tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
 
 
 class _LockedPipe:
@@ -336,6 +344,37 @@ class DefaultStages:
             if pm is None:
                 raise LookupError("no road map with the prior network yet")
             pm.set_override(int(stretch_id), state)
+
+    def deciding_stretches(self, start_lonlat, goal_lonlat, blocked_lonlat, doubt_lonlat):
+        """The doubtful stretches an operator's verdict would open the rover's way on, and that way's
+        length (:func:`gcs.survey.replan.deciding_stretches`, going round the blocked ones as the
+        replans do), with each one's stretch id for ``POST /stretches/{id}`` (None where no stretch
+        of the map lies within 2 m of it)."""
+        from gcs.survey.replan import ReplanParams, deciding_stretches
+
+        found = deciding_stretches(self._road_network(), current_lonlat=tuple(start_lonlat),
+                                   goal_lonlat=tuple(goal_lonlat), blocked_lonlat=tuple(blocked_lonlat),
+                                   doubt_lonlat=tuple(doubt_lonlat), replan=ReplanParams(blocked_radius_m=3.0))
+        return found, self._stretch_ids_at(found.lonlat)
+
+    def _stretch_ids_at(self, lonlat, tol_m: float = 2.0) -> tuple[int | None, ...]:
+        if not lonlat:
+            return ()
+        with self._lock:
+            pipe = self._pipe
+            if pipe is None or getattr(pipe.road_mapper, "passability", None) is None or not pipe.placed:
+                return (None,) * len(lonlat)
+            ids, centres = _first_layer_centres(pipe, pipe.fit_georef().georef)
+        if not ids:
+            return (None,) * len(lonlat)
+        from gcs.geo.crs import LocalFrame
+
+        frame = LocalFrame.around(*lonlat[0])
+        c = np.column_stack(frame.to_xy(*np.asarray(centres, float).T))
+        q = np.column_stack(frame.to_xy(*np.asarray(lonlat, float).reshape(-1, 2).T))
+        d = np.hypot(c[None, :, 0] - q[:, None, 0], c[None, :, 1] - q[:, None, 1])
+        k = d.argmin(1)
+        return tuple(int(ids[j]) if d[i, j] <= tol_m else None for i, j in enumerate(k))
 
     def road_snapshot(self) -> RoadSnapshot | None:
         """The road map for routing now, without writing any file (cheap next to :meth:`write_outputs`)."""

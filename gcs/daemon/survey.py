@@ -58,6 +58,23 @@ def _why_nothing_left(job: SurveyJob, avoided: Sequence[Any]) -> str:
     return ""
 
 
+def _deciding_note(deciding: tuple[Any, tuple] | None) -> str:
+    """What an operator could decide when the survey has nothing left to fly (for the note)."""
+    if deciding is None:
+        return ""
+    found, ids = deciding
+    if not found.lonlat:
+        return "; no way round the blocked stretches is left, even over those still unknown"
+    where = ", ".join((f"stretch {i}" if i is not None else "a stretch") + f" at ({lat:.6f}, {lon:.6f})"
+                      for i, (lon, lat) in zip(ids, found.lonlat))
+    n = len(found.lonlat)
+    ask = next((f" (POST /stretches/{i}?state=passable)" for i in ids if i is not None), "")
+    return (f"; the way round the blocked stretches ({found.length_m:.0f} m on the prior network) runs over "
+            f"{n} stretch{'es' if n > 1 else ''} still unknown after every look: {where}. An operator who can "
+            f"see from the picture that {'they are' if n > 1 else 'it is'} passable can say so{ask} and the "
+            f"rover goes on")
+
+
 def look_radius_m(job) -> float:
     """How close a planned replan flies to each stretch it looks at again: it keeps the road points
     within ``revisit_radius_m`` of the stretch and flies within its cover radius of each kept point."""
@@ -146,6 +163,7 @@ class SurveyCoordinator:
         # every flight replan, as written to OUT/replans.json
         self.replan_log: list[dict] = [] if replan_log is None else replan_log
         self._replanned_for: Any = None
+        self._blocked_now: tuple[LonLat, ...] = ()  # the map's blocked stretches at the last replan request
         #: False from a survey start until the copter is seen in the air (True after a resume: unknown).
         self._airborne = True
         self._started_at = 0.0
@@ -239,12 +257,16 @@ class SurveyCoordinator:
                                                                   revisit, blocked, again, goal)
         if told:
             store.note(told)
+        deciding = None
+        if not job.items and blocked and (job.summary or {}).get("connected") is False:
+            deciding = await asyncio.to_thread(self.deciding, start, goal or s.rover_goal_lonlat, blocked)
         if revisit or blocked:
-            await asyncio.to_thread(self.log_replan, start, revisit, blocked, job)
+            await asyncio.to_thread(self.log_replan, start, revisit, blocked, job, deciding)
         if not job.items:
             self.publish(survey_status="complete")
             store.note(("nothing left to survey between the rover and the goal" if self.name == "copter" else
-                        f"{self.name}: nothing left to survey") + _why_nothing_left(job, blocked))
+                        f"{self.name}: nothing left to survey") + _why_nothing_left(job, blocked)
+                       + _deciding_note(deciding))
             return
         if revisit:
             from gcs.survey.mission import survey_waypoints
@@ -354,17 +376,36 @@ class SurveyCoordinator:
         return job2, revisit2, blocked2, (f"going round them leaves the rover no road to the goal: looking again "
                                           f"at {len(again)} of them (up to {s.revisit_max_cut_off} looks each)")
 
-    def log_replan(self, start, revisit, avoided, job: SurveyJob) -> None:
+    def deciding(self, start, goal, avoided) -> tuple[Any, tuple] | None:
+        """Nothing left to fly and the rover cut off: the stretches in ``avoided`` that are not blocked
+        (still unknown after every look) and that the shortest way round the blocked ones runs over
+        (:meth:`gcs.daemon.stages.DefaultStages.deciding_stretches`: a ``Deciding`` and its stretch
+        ids), for the operator to judge; None when the stages cannot tell."""
+        fn = getattr(self.stages, "deciding_stretches", None)
+        if fn is None or goal is None:
+            return None
+        known = set(self._blocked_now)
+        try:
+            return fn(start, goal, [ll for ll in avoided if ll in known], [ll for ll in avoided if ll not in known])
+        except Exception:  # noqa: BLE001 - advice for the operator: its failure must not stop the survey task
+            logger.exception("the deciding stretches could not be found")
+            return None
+
+    def log_replan(self, start, revisit, avoided, job: SurveyJob, deciding=None) -> None:
         """Append this flight replan to ``OUT/replans.json`` (what it was asked to look at and go
-        round, and what it planned), for the operator and for after-action review."""
+        round, what it planned and, when nothing was left to fly, the stretches an operator's verdict
+        would open the way on), for the operator and for after-action review."""
         import json
 
         from gcs.atomic import atomic_write_text
 
         rnd = lambda pts: [[round(float(a), 7), round(float(b), 7)] for a, b in pts]
-        self.replan_log.append({"t": round(time.time(), 1), "start_lonlat": rnd([start])[0],
-                                 "look_at_lonlat": rnd(revisit), "go_round_lonlat": rnd(avoided),
-                                 "items": len(job.items), "plan": job.summary or {}})
+        entry = {"t": round(time.time(), 1), "start_lonlat": rnd([start])[0], "look_at_lonlat": rnd(revisit),
+                 "go_round_lonlat": rnd(avoided), "items": len(job.items), "plan": job.summary or {}}
+        if deciding is not None:
+            found, ids = deciding
+            entry["deciding"] = {"lonlat": rnd(found.lonlat), "stretch_ids": list(ids), "length_m": found.length_m}
+        self.replan_log.append(entry)
         try:
             atomic_write_text(self.ctx.settings.out_dir / "replans.json",
                               json.dumps({"replans": self.replan_log}, default=str))
@@ -382,6 +423,7 @@ class SurveyCoordinator:
         if self.publish.get("survey_status") in ("planning", "uploading", "waiting for copter"):
             return  # a survey is being set up already
         self._replanned_for = key
+        self._blocked_now = tuple(snapshot.blocked_lonlat)
         p = store.snapshot.pipeline
         limit = s.flight_replans_max
         if limit is not None and p.replans >= limit:

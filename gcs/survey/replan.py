@@ -39,7 +39,8 @@ from gcs.survey.corridor import build_corridor
 from gcs.survey.planner import SurveyParams, SurveyPlan, plan_from_corridor
 from gcs.survey.roadnet import RoadNetwork
 
-__all__ = ["ReplanParams", "blocked_edge_mask", "project_geometry", "replan_survey"]
+__all__ = ["Deciding", "ReplanParams", "blocked_edge_mask", "deciding_stretches", "project_geometry",
+           "replan_survey"]
 
 logger = logging.getLogger(__name__)
 
@@ -152,3 +153,59 @@ def replan_survey(
     logger.info("replan: %d blocked edges removed, %d mapped points left out, connected=%s",
                 blocked_n, excluded, corridor.connected)
     return plan_from_corridor(corridor, geometry, params=params, excluded_points=excluded, blocked_edges=blocked_n)
+
+
+@dataclasses.dataclass(frozen=True)
+class Deciding:
+    """The stretches an operator's verdict would open the way on (see :func:`deciding_stretches`).
+
+    Attributes
+    ----------
+    lonlat : tuple of (lon, lat)
+        The doubtful stretches (in the order given) that the shortest way round the blocked ones
+        passes over: confirmed passable, they give the rover that way; empty when no way is left
+        even through every doubtful stretch (the blockages alone cut the rover off).
+    length_m : float or None
+        That way's length on the prior network (None: no way).
+    """
+
+    lonlat: tuple[tuple[float, float], ...] = ()
+    length_m: float | None = None
+
+
+def deciding_stretches(
+    network: RoadNetwork,
+    *,
+    current_lonlat: tuple[float, float],
+    goal_lonlat: tuple[float, float],
+    blocked_lonlat: Sequence[tuple[float, float]] = (),
+    doubt_lonlat: Sequence[tuple[float, float]] = (),
+    replan: ReplanParams = ReplanParams(),
+) -> Deciding:
+    """Which doubtful stretches stand between the rover and its goal once the survey has nothing left to fly.
+
+    The daemon goes round stretches still unknown after every look (a canopy over the road, a
+    driveway's grey touching it: the evidence leans one way, not far enough), and when that cuts
+    the rover off it stops rather than drive over what it cannot see. A person looking at the
+    picture can often tell; this names what to look at: the shortest way on the prior network
+    round the ``blocked_lonlat`` stretches only, and the ``doubt_lonlat`` ones on it (within
+    ``replan.blocked_radius_m`` of its road, as the replan takes them out).
+    """
+    import shapely
+
+    if not len(doubt_lonlat):
+        return Deciding()
+    net = network.subdivided(replan.piece_m)
+    if len(blocked_lonlat):
+        blocked_xy = project_geometry(network, shapely.MultiPoint([tuple(p) for p in blocked_lonlat]))
+        net = net.without_edges(blocked_edge_mask(net, blocked_xy, replan.blocked_radius_m))
+    cparams = dataclasses.replace(SurveyParams().corridor, require_path=False, main_network_fallback=False)
+    corridor = build_corridor(net, network.to_xy(*current_lonlat), network.to_xy(*goal_lonlat), params=cparams)
+    if not corridor.connected or len(corridor.path_xy_m) < 2:
+        return Deciding()
+    path = shapely.LineString(corridor.path_xy_m)
+    ll = np.asarray(doubt_lonlat, float).reshape(-1, 2)
+    pts = network.to_xy(ll[:, 0], ll[:, 1]).reshape(-1, 2)
+    near = np.asarray(shapely.dwithin(path, shapely.points(pts), replan.blocked_radius_m), bool)
+    on = tuple((float(a), float(b)) for (a, b), k in zip(doubt_lonlat, near) if k)
+    return Deciding(on, round(float(corridor.path_length_m), 1)) if on else Deciding()

@@ -140,3 +140,39 @@ def test_a_rover_cut_off_by_stretches_gone_round_looks_at_them_again(tmp_path) -
     assert job.items and job.summary["connected"] is True
     assert set(revisit) == {x1, x2} and blocked == () and "looking again at 2 of them" in told
     assert d.survey.count_looks(revisit, survey_waypoints(job.items), 27.0) == 2  # the flight passes over both
+
+
+def test_a_rover_cut_off_is_told_which_doubtful_stretch_would_open_its_way(tmp_path) -> None:
+    """Nothing left to fly and the rover cut off: the note and replans.json name the stretch still
+    unknown after every look that the way round the blocked one runs over, and how an operator who
+    can see it is passable says so (planned with the real stages over a street grid)."""
+    import json
+
+    from gcs.daemon.stages import DefaultStages
+    from gcs.daemon.survey import _deciding_note
+    from gcs.daemon.types import SurveyJob
+    from gcs.geo.crs import LocalFrame
+    from tests.daemon.test_daemon_pipeline import ORIGIN_LONLAT, _prior_roads
+
+    frame = LocalFrame.around(*ORIGIN_LONLAT)
+    to_ll = _prior_roads(tmp_path / "prior.geojson", frame)
+    goal = to_ll(400, 300)
+    settings = Settings(out_dir=tmp_path / "out", prior_roads=tmp_path / "prior.geojson", survey_alt_m=60.0,
+                        copter_url="tcp:127.0.0.1:1", rover_url=None, rover_goal_lonlat=goal)
+    d = Daemon(settings, stages=DefaultStages(settings))
+    rover, south, north = to_ll(0, 100), to_ll(0, 40), to_ll(0, 160)  # blocked south of it, doubtful north
+    d.survey.request_flight_replan(rover, RoadSnapshot(np.zeros((4, 4), bool), None, 10, blocked_lonlat=(south,)))
+    deciding = d.survey.deciding(rover, goal, (south, north))
+    found, ids = deciding
+    assert found.lonlat == (north,) and ids == (None,)  # no road map yet: no stretch id to give
+    assert abs(found.length_m - 600.0) < 6.0  # north 100 m, east 400 m, north 100 m on the grid
+    assert d.survey.deciding(rover, goal, (south,))[0].lonlat == ()  # only the blocked one gone round: nothing to decide
+    (tmp_path / "out").mkdir()
+    d.survey.log_replan(rover, (), (south, north), SurveyJob(items=(), summary={"connected": False}), deciding)
+    entry = json.loads((tmp_path / "out" / "replans.json").read_text())["replans"][-1]
+    assert entry["deciding"]["stretch_ids"] == [None] and entry["deciding"]["length_m"] == found.length_m
+    assert entry["deciding"]["lonlat"] == [[round(north[0], 7), round(north[1], 7)]]
+    note = _deciding_note((found, (156,)))
+    assert "runs over 1 stretch still unknown after every look: stretch 156 at" in note
+    assert "POST /stretches/156?state=passable" in note and f"({found.length_m:.0f} m on the prior network)" in note
+    assert "even over those still unknown" in _deciding_note((type(found)(), ()))

@@ -119,3 +119,22 @@ def test_live_outputs_at_a_reduced_scale_put_the_roads_where_the_full_ones_do(wo
     pts = np.vstack([xy(c) for c in _features(small / "roads.geojson", "centreline")])
     d = shapely.distance(lines, shapely.points(pts))
     assert np.percentile(d, 90) < 2.0, np.percentile(d, [50, 90, 100])
+
+
+@pytest.mark.slow
+def test_a_stretch_named_to_the_operator_is_the_one_roads_geojson_shows_there(world_survey, tmp_path) -> None:
+    """The deciding stretches are named by the ids ``POST /stretches/{id}`` takes: the id found at a
+    stretch's middle is the one ``roads.geojson`` gives that stretch; none where no stretch lies."""
+    world, images = world_survey
+    settings = Settings.for_world(world, out_dir=tmp_path, images_dir=images, copter_url=None,
+                                  rover_url=None, poll_interval_s=0.05)
+    stages = asyncio.run(_ingest(settings, images))
+    stages.write_outputs(tmp_path)
+    fc = json.loads((tmp_path / "roads.geojson").read_text())
+    feats = [f for f in fc["features"] if f["properties"].get("kind") == "stretch"][::7]
+    assert len(feats) > 5
+    mids = [tuple(np.asarray(f["geometry"]["coordinates"], float).mean(0)) for f in feats]
+    ids = stages._stretch_ids_at(mids)
+    assert list(ids) == [f["properties"]["stretch"] for f in feats]
+    far = (mids[0][0] + 0.01, mids[0][1])  # 900 m east: no stretch of this 200 m world
+    assert stages._stretch_ids_at([far]) == (None,)

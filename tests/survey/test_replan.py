@@ -138,3 +138,32 @@ def test_a_revisit_point_covered_only_by_the_leg_from_the_rover_is_flown_over(la
     path = shapely.LineString(np.asarray(ladder.to_xy(wp[:, 0], wp[:, 1])).reshape(-1, 2))  # as flown
     for ll in (look, far):
         assert path.distance(shapely.Point(ladder.to_xy(*ll))) <= geo.cover_radius_m
+
+
+def test_the_deciding_stretches_are_the_doubtful_ones_on_the_way_round_the_blocked_ones(ladder):
+    """Nothing left to fly: of the stretches still unknown after every look, the ones the shortest way
+    round the blocked stretches runs over are named, with that way's length; none when the blockages
+    alone cut the rover off, or when the doubtful ones lie off that way."""
+    from pyproj import Geod
+
+    from gcs.survey.replan import Deciding, ReplanParams, deciding_stretches
+
+    start, goal = (LON0 + 0.001, LAT0), (LON0 + 0.012, LAT0)
+    blocked = [(LON0 + 0.009, LAT0)]  # on the bottom road, east of the rover
+    on_way = (LON0, LAT0 + 0.002)  # the west rung: the way round climbs it (the ladder's roads meet at their ends)
+    off_way = (LON0 + 0.006, LAT0 + 0.002)  # the middle rung, not on that way
+    found = deciding_stretches(ladder, current_lonlat=start, goal_lonlat=goal, blocked_lonlat=blocked,
+                               doubt_lonlat=[off_way, on_way], replan=ReplanParams(blocked_radius_m=3.0))
+    assert found.lonlat == (on_way,)
+    g = Geod(ellps="WGS84")
+    legs = [(start, (LON0, LAT0)), ((LON0, LAT0), (LON0, LAT0 + 0.004)),
+            ((LON0, LAT0 + 0.004), (LON0 + 0.012, LAT0 + 0.004)), ((LON0 + 0.012, LAT0 + 0.004), goal)]
+    expected = sum(g.inv(a[0], a[1], b[0], b[1])[2] for a, b in legs)
+    assert found.length_m == pytest.approx(expected, rel=0.01)
+    # the east rung blocked too: no way is left, even over the doubtful stretches
+    walls = blocked + [(LON0 + 0.012, LAT0 + 0.001)]
+    assert deciding_stretches(ladder, current_lonlat=start, goal_lonlat=goal, blocked_lonlat=walls,
+                              doubt_lonlat=[on_way, off_way], replan=ReplanParams(blocked_radius_m=3.0)) == Deciding()
+    # nothing doubtful on the way: nothing to decide
+    assert deciding_stretches(ladder, current_lonlat=start, goal_lonlat=goal, blocked_lonlat=blocked,
+                              doubt_lonlat=[off_way], replan=ReplanParams(blocked_radius_m=3.0)) == Deciding()
