@@ -4,6 +4,7 @@ Usage::
 
     python bench/mosaic.py [--frames-per-line 18] [--lines 3] [--gps-noise-m 2] [--seed 0] [--no-stitcher]
     python bench/mosaic.py --real                      # the real flights (../shared/data), no baselines
+    python bench/mosaic.py --banked                    # a fixed-wing's banked turns, no attitude (mosaic_banked.py)
     python bench/mosaic.py --live --no-thesis --no-stitcher   # latency arrival -> placed + road-mapped
     python bench/mosaic.py --gps-lag-s 2 --no-thesis --no-stitcher  # a camera GPS 2 s behind its exposures
 
@@ -381,6 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-stitcher", action="store_true")
     ap.add_argument("--no-thesis", action="store_true")
     ap.add_argument("--real", action="store_true", help="the real flights of ../shared/data instead")
+    ap.add_argument("--banked", action="store_true",
+                    help="a fixed-wing survey with banked turns, frames without attitude (bench/mosaic_banked.py)")
     ap.add_argument("--live", action="store_true", help="also the live latency at --speedup")
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--speed-ms", type=float, default=8.0)
@@ -389,6 +392,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.real:
         cv2.setNumThreads(1)
         return real_table()
+    if args.banked:
+        from mosaic_banked import banked_table
+
+        cv2.setNumThreads(1)
+        return banked_table(args.seed, synth.strip_xmp)
     if args.world == "tiles" and not TILES.is_dir():
         print(f"bench/mosaic.py: needs {TILES}", file=sys.stderr)
         return 2

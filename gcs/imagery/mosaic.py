@@ -44,7 +44,7 @@ from gcs.imagery.adjust import AdjustResult
 from gcs.imagery.adjuster import AdjustJob, LiveAdjuster, adjusted_homographies
 from gcs.imagery.features import detect
 from gcs.imagery.framestore import Frame, FrameResult, PlacedFrame
-from gcs.imagery.geometry import local_similarity, wrap_deg
+from gcs.imagery.geometry import fit_tilt, local_similarity, wrap_deg
 from gcs.imagery.gps_lag import exposure_positions
 from gcs.imagery.nadir import apply_h, nadir_homography, nadir_to_global
 from gcs.imagery.params import AdjustParams, MosaicParams
@@ -185,7 +185,7 @@ class Mosaicker:
         feats = detect(gray, self.params.features)
         nadir_pts = apply_h(hyps[0].H_nadir, feats.pts_px) if len(feats) else np.zeros((0, 2))
         h, w = frame.image_bgr.shape[:2]
-        q = Registrar.query(feats, nadir_pts, (w, h), hyps[0].en_m)
+        q = Registrar.query(feats, nadir_pts, (w, h), hyps[0].en_m, frame.camera.K)
         reg, pred, err = None, hyps[0], None
         if self.frames:
             try:
@@ -389,8 +389,18 @@ class Mosaicker:
         if registered:
             self._prefer_image_yaw = res.yaw_source != "exif"
             c_raw = apply_h(pred.H_pred_raw, [[frame.camera.cx_px, frame.camera.cy_px]])[0]
+            nadir = np.asarray(res.centre_global_px)
+            if not pred.attitude_known and self.params.untagged_max_tilt_deg > 0:
+                # a banked frame's centre lies far off the ground under the camera, its scale is the oblique
+                # view's: the GPS offset and the height learnt from it take the camera's own (fit_tilt; within
+                # untagged_banked_deg of nadir the fitted tilt is mostly noise, the image centre the better guess)
+                tilt = fit_tilt(res.H_img_to_global, frame.camera.K, size[0], size[1],
+                                max_tilt_deg=self.params.untagged_max_tilt_deg)
+                if tilt.shape <= self.params.max_shape_dev and tilt.tilt_deg >= self.params.untagged_banked_deg:
+                    nadir = np.asarray(tilt.nadir_px)
+                    scale, _ = local_similarity(tilt.S, size[0] / 2.0, size[1] / 2.0)
             a = self.params.bias_alpha
-            self._bias_px = (1 - a) * self._bias_px + a * (np.asarray(res.centre_global_px) - c_raw)
+            self._bias_px = (1 - a) * self._bias_px + a * (nadir - c_raw)
             f_px = math.sqrt(frame.camera.fx_px * frame.camera.fy_px)
             self.prior.observe_agl(frame.tag, scale * self.res_m_px * f_px)
         yaw = (rot + 360.0) % 360.0

@@ -62,7 +62,12 @@ class MosaicParams:
     MAGSAC homography, at least ``ungated_min_inliers``; scale within
     ``ungated_max_scale_ratio`` of the neighbour's. ``untagged_shape_dev`` is
     the perspective allowed (shape misfit against a similarity) for a frame
-    without attitude, whose tilt the homography takes up. After a frame is
+    without attitude, whose tilt the homography takes up. A frame those limits
+    reject is still accepted when a camera tilt of at most
+    ``untagged_max_tilt_deg`` (a banked turn) leaves a similarity within
+    ``max_shape_dev`` that passes them at the ground under the camera (0:
+    never); from a frame so tilted by ``untagged_banked_deg`` or more, the
+    running GPS offset and the learnt height take that nadir point and scale. After a frame is
     registered, up to ``max_extra_links`` overlapping frames (at least
     ``min_link_overlap`` of its footprint) it was not linked to are matched
     within ``link_gate_m`` of its placement (loop closure across flight lines).
@@ -85,6 +90,8 @@ class MosaicParams:
     max_rot_dev_deg: float = 20.0
     max_shape_dev: float = 0.06
     untagged_shape_dev: float = 0.15
+    untagged_max_tilt_deg: float = 40.0
+    untagged_banked_deg: float = 20.0
     ungated: bool = True
     ungated_neighbours: int = 3
     ungated_features: int = 1500

@@ -34,7 +34,7 @@ import numpy.typing as npt
 
 from gcs.imagery.features import Features, match_guided, match_ratio
 from gcs.imagery.framestore import Link, PlacedFrame
-from gcs.imagery.geometry import distinct_points, fit_model, local_similarity, shape_dev, wrap_deg
+from gcs.imagery.geometry import distinct_points, fit_model, fit_tilt, local_similarity, shape_dev, wrap_deg
 from gcs.imagery.nadir import apply_h
 from gcs.imagery.params import MosaicParams
 from gcs.imagery.predict import Prediction
@@ -88,6 +88,7 @@ class _Query:
     nadir_pts: Mat
     size: tuple[int, int]
     en_m: tuple[float, float]
+    K: Mat | None = None  # its camera matrix (the tilt of a frame without attitude is fitted with it)
 
 
 class Registrar:
@@ -119,9 +120,32 @@ class Registrar:
         return min(max(self.params.fine_thresh_px, 3.0 * self.noise_px), 3.0 * self.params.fine_thresh_px)
 
     @staticmethod
-    def query(feats: Features, nadir_pts: Mat, size: tuple[int, int], en_m: tuple[float, float]) -> _Query:
+    def query(feats: Features, nadir_pts: Mat, size: tuple[int, int], en_m: tuple[float, float],
+              K: Mat | None = None) -> _Query:
         """Bundle a new frame's features for :meth:`guided` / :meth:`ungated`."""
-        return _Query(feats, nadir_pts, size, en_m)
+        return _Query(feats, nadir_pts, size, en_m, None if K is None else np.asarray(K, float))
+
+    def _views(self, H: Mat, pred: Prediction, q: _Query) -> list[tuple[Mat, float, float, Mat]]:
+        """How a registered homography may be judged, in turn: ``(H_sim, shape, shape_limit, centre_px)``.
+
+        First ``H`` itself, its shape off a similarity (``max_shape_dev``; ``untagged_shape_dev``
+        for a frame without attitude, whose tilt it still holds) and the image centre. Then, for a
+        frame without attitude, the split of ``H`` into a camera tilt of at most
+        ``untagged_max_tilt_deg`` (a banked turn) and a similarity
+        (:func:`gcs.imagery.geometry.fit_tilt`) when the similarity fits within ``max_shape_dev``:
+        that similarity (its scale is the height's, not the oblique centre's) and the ground under
+        the camera, where its GPS is, rather than the oblique image centre (58 m off it at 30 deg of
+        bank from 100 m). The frame passes when either passes: frames judged as before still are."""
+        p = self.params
+        w, h = q.size
+        raw = (H, shape_dev(H, w, h), p.max_shape_dev if pred.attitude_known else p.untagged_shape_dev,
+               apply_h(H, [[w / 2.0, h / 2.0]])[0])
+        if pred.attitude_known or q.K is None or p.untagged_max_tilt_deg <= 0:
+            return [raw]
+        tilt = fit_tilt(H, q.K, w, h, max_tilt_deg=p.untagged_max_tilt_deg)
+        if tilt.shape > p.max_shape_dev or tilt.tilt_deg > p.untagged_max_tilt_deg:
+            return [raw]
+        return [raw, (tilt.S, tilt.shape, p.max_shape_dev, np.array(tilt.nadir_px))]
 
     # -- neighbours -------------------------------------------------------------------
     def by_overlap(self, bbox: Box) -> list[int]:
@@ -238,16 +262,32 @@ class Registrar:
         n_in = int(inl_f.sum())
         if h_f is None or n_in < p.min_inliers:
             raise RegFailed(f"guided match: {n_in} inliers of {len(qg)} (need {p.min_inliers})", n_in, len(qg), names)
-        self._sanity(h_f, pred, q.size, n_in, len(qg), names)
+        self._sanity(h_f, pred, q, n_in, len(qg), names)
         return Registration(h_f, n_in, len(qg), names, self._links(qg, nbk, tix, inl_f), "guided")
 
-    def _sanity(self, H: Mat, pred: Prediction, size: tuple[int, int], n_in: int, n_m: int, names: tuple[str, ...]) -> None:
+    def _sanity(self, H: Mat, pred: Prediction, q: _Query, n_in: int, n_m: int, names: tuple[str, ...]) -> None:
+        first: tuple[list[str], float, bool] | None = None
+        for view in self._views(H, pred, q):
+            problems, r_reg, rot_only = self._problems(view, pred, q)
+            if not problems:
+                return
+            first = first or (problems, r_reg, rot_only)
+        assert first is not None
+        problems, r_reg, rot_only = first
+        raise RegFailed("homography rejected: " + "; ".join(problems), n_in, n_m, names,
+                        (r_reg + 360.0) % 360.0 if rot_only and len(problems) == 1 else None)
+
+    def _problems(self, view: tuple[Mat, float, float, Mat], pred: Prediction,
+                  q: _Query) -> tuple[list[str], float, bool]:
+        """What is wrong with one view of a guided registration against the prediction (shift, scale,
+        rotation, shape), its rotation, and whether the rotation alone is."""
         p = self.params
-        w, h = size
+        w, h = q.size
         cx, cy = w / 2.0, h / 2.0
-        c_reg, c_pred = apply_h(H, [[cx, cy]])[0], apply_h(pred.H_pred, [[cx, cy]])[0]
+        h_sim, dev, dev_limit, c_reg = view
+        c_pred = apply_h(pred.H_pred, [[cx, cy]])[0]
         shift_m = float(np.linalg.norm(c_reg - c_pred)) * self.res_m_px
-        s_reg, r_reg = local_similarity(H, cx, cy)
+        s_reg, r_reg = local_similarity(h_sim, cx, cy)
         s_pred, r_pred = local_similarity(pred.H_pred, cx, cy)
         dr = wrap_deg(r_reg - r_pred)
         problems = []
@@ -260,12 +300,9 @@ class Registrar:
             problems.append(f"rotation {dr:.1f} deg off the yaw")
         else:
             rot_only = False
-        dev = shape_dev(H, w, h)
-        if dev > (p.max_shape_dev if pred.attitude_known else p.untagged_shape_dev):
+        if dev > dev_limit:
             problems.append(f"shape {dev:.3f} off a similarity (skew/perspective)")
-        if problems:
-            raise RegFailed("homography rejected: " + "; ".join(problems), n_in, n_m, names,
-                            (r_reg + 360.0) % 360.0 if rot_only and len(problems) == 1 else None)
+        return problems, r_reg, rot_only
 
     # -- loop closure -----------------------------------------------------------------
     def extra_links(self, H: Mat, q: _Query, linked: set[int]) -> list[Link]:
@@ -350,11 +387,22 @@ class Registrar:
 
     def _sanity_ungated(self, H: Mat, pred: Prediction, q: _Query, nb: PlacedFrame, n_in: int, n_m: int,
                         names: tuple[str, ...]) -> None:
+        first: list[str] | None = None
+        for view in self._views(H, pred, q):
+            problems = self._problems_ungated(H, view, pred, q, nb)
+            if not problems:
+                return
+            first = first or problems
+        raise RegFailed(f"ungated match with {nb.name} rejected: " + "; ".join(first or []), n_in, n_m, names)
+
+    def _problems_ungated(self, H: Mat, view: tuple[Mat, float, float, Mat], pred: Prediction, q: _Query,
+                          nb: PlacedFrame) -> list[str]:
         p = self.params
         w, h = q.size
         cx, cy = w / 2.0, h / 2.0
         a = H[:2, :2] - np.outer(H[:2, 2], H[2, :2])  # Jacobian at the origin, sign of the orientation
-        s_reg, _ = local_similarity(H, cx, cy)
+        h_sim, dev, dev_limit, c_reg = view
+        s_reg, _ = local_similarity(h_sim, cx, cy)
         nw, nh = nb.size_px
         s_nb, _ = local_similarity(nb.result.H_img_to_global, nw / 2.0, nh / 2.0)
         problems = []
@@ -364,13 +412,11 @@ class Registrar:
         ratio = (s_reg * math.sqrt(w * h)) / (s_nb * math.sqrt(nw * nh)) if s_nb > 0 else float("inf")
         if not (1.0 / p.ungated_max_scale_ratio <= ratio <= p.ungated_max_scale_ratio):
             problems.append(f"scale {ratio:.2f}x the neighbour's")
-        dev = shape_dev(H, w, h)
-        if dev > (p.max_shape_dev if pred.attitude_known else p.untagged_shape_dev):
+        if dev > dev_limit:
             problems.append(f"shape {dev:.3f} off a similarity (skew/perspective)")
-        c_reg, c_pred = apply_h(H, [[cx, cy]])[0], apply_h(pred.H_pred, [[cx, cy]])[0]
+        c_pred = apply_h(pred.H_pred, [[cx, cy]])[0]
         shift_m = float(np.linalg.norm(c_reg - c_pred)) * self.res_m_px
         fp_m = math.sqrt(w * h) * s_reg * self.res_m_px
         if shift_m > p.max_shift_m + 0.75 * fp_m:
             problems.append(f"shift {shift_m:.1f} m from the geotag > {p.max_shift_m + 0.75 * fp_m:.0f} m")
-        if problems:
-            raise RegFailed(f"ungated match with {nb.name} rejected: " + "; ".join(problems), n_in, n_m, names)
+        return problems

@@ -79,3 +79,20 @@ def test_georef_fit_recovers_the_mesh_and_rejects_an_outlier() -> None:
 def test_georef_fit_needs_enough_points(model: str, n: int) -> None:
     with pytest.raises(ValueError, match="at least"):
         fit_georeference(np.zeros((n, 2)), np.zeros((n, 2)), epsg=32615, params=GeorefFitParams(model=model))
+
+
+def test_the_tilt_of_an_oblique_frame_is_recovered_and_a_skew_is_not_taken_for_one() -> None:
+    """fit_tilt splits a banked camera's homography into its tilt and a similarity; a distortion no
+    camera tilt makes (a shear) leaves a misfit instead."""
+    from gcs.imagery.geometry import fit_tilt
+    from gcs.imagery.nadir import nadir_homography
+
+    K = np.array([[466.8, 0.0, 319.5], [0.0, 466.8, 239.5], [0.0, 0.0, 1.0]])
+    c, s = np.cos(np.radians(70.0)), np.sin(np.radians(70.0))
+    S = np.array([[0.6 * c, -0.6 * s, 2000.0], [0.6 * s, 0.6 * c, 1500.0], [0.0, 0.0, 1.0]])
+    for roll, pitch in ((30.0, 0.0), (-24.0, 8.0), (3.0, -2.0)):
+        t = fit_tilt(S @ nadir_homography(K, roll, pitch), K, 640, 480)
+        assert abs(t.roll_deg - roll) < 0.05 and abs(t.pitch_deg - pitch) < 0.05 and t.shape < 1e-4
+        assert np.allclose(t.nadir_px, S[:2, :2] @ K[:2, 2] + S[:2, 2], atol=0.05)  # under the camera
+    shear = S @ np.array([[1.0, 0.35, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert fit_tilt(shear, K, 640, 480).shape > 0.06
