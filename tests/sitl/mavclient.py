@@ -211,6 +211,8 @@ def upload(conn: Any, items: list[Any], *, mission_type: int = 0, timeout: float
         msg = wait(conn, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
                    lambda m: getattr(m, "mission_type", 0) == mission_type, deadline - time.monotonic())
         if msg.get_type() == "MISSION_ACK":
+            if msg.type == 13:  # MAV_MISSION_INVALID_SEQUENCE: our late answer to a request it has re-sent;
+                continue        # ArduPilot says so and goes on waiting for the item it asked for
             return msg.type
         conn.mav.send(items[msg.seq])
     raise AssertionError("upload did not finish")
