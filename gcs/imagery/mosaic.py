@@ -333,13 +333,31 @@ class Mosaicker:
         if t.camera_attitude_deg is None:
             e, n = self.local.to_xy(t.lon_deg, t.lat_deg)
             hs, track = self.prior.headings(t, (float(e), float(n)), conv)
-            return [self._predict(frame, h.yaw_deg, h.source, track) for h in hs]
+            preds = [self._predict(frame, h.yaw_deg, h.source, track) for h in hs]
+            banked = self._banked(frame, (float(e), float(n)), track) if preds else None
+            return preds[:1] + [banked] + preds[1:] if banked is not None else preds
         first = self._predict(frame)
         last = self.prior.last_image_yaw_deg
         if not self.frames or last is None or abs(wrap_deg(last - first.yaw_deg)) < 10.0:
             return [first]
         alt = self._predict(frame, last, "previous frame")
         return [alt, first] if self._prefer_image_yaw else [first, alt]
+
+    def _banked(self, frame: Frame, en_m: tuple[float, float], track: float | None) -> Prediction | None:
+        """In a turn the GPS track shows, the heading hypothesis of the frame banked as a coordinated
+        turn banks it (:meth:`ImagePrior.bank_deg`): tried second, after the untilted best guess."""
+        if self.params.untagged_max_tilt_deg <= 0 or track is None:
+            return None
+        turn = self.prior.bank_deg(frame.tag, en_m)
+        if turn is None:
+            return None
+        bank, ahead = turn
+        off = self.prior.mount_offset_deg() or 0.0
+        d = math.radians(off)  # the camera's yaw off the track: the bank about the track splits into roll and pitch
+        h_tilt = nadir_homography(frame.camera.K, bank * math.cos(d), -bank * math.sin(d))
+        pred = self._predict(frame, (track + ahead + off) % 360.0, f"GPS track, banked {bank:.0f} deg in the turn",
+                             track)
+        return dataclasses.replace(pred, H_tilt=h_tilt)
 
     # -- registration -----------------------------------------------------------------
     def _register(self, frame: Frame, hyps: list[Prediction], q: object) -> tuple[Registration, Prediction]:

@@ -52,6 +52,7 @@ class PriorParams:
     max_track_gap_s: float = 30.0
     history: int = 15
     max_offset_spread_deg: float = 25.0
+    min_bank_deg: float = 15.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +83,9 @@ class Prediction:
     agl_m: float
     agl_source: str
     track_deg: float | None = None
+    #: Raw image -> the nadir image of a tilt predicted without attitude (a turn's bank from the GPS
+    #: track): the guided match gates and fits around ``H_pred @ H_tilt``; None: untilted.
+    H_tilt: Mat | None = None
 
 
 def circular_median_deg(values: list[float]) -> tuple[float, float]:
@@ -121,6 +125,7 @@ class Prior:
         self.last_agl_m: float | None = None
         self.last_image_yaw_deg: float | None = None
         self._last_pos: tuple[float, float, float | None] | None = None  # (E, N, time) of the previous frame
+        self._last_chord: tuple[float, float] | None = None  # grid bearing and time span of the step before it
 
     # -- height -----------------------------------------------------------------------
     def agl(self, tag: GeoTag) -> tuple[float, str]:
@@ -172,6 +177,31 @@ class Prior:
             return None, ""
         return math.degrees(math.atan2(de, dn)) % 360.0, "GPS track"
 
+    def _chord(self, tag: GeoTag, en_m: tuple[float, float]) -> tuple[float, float, float] | None:
+        """The step from the previous frame's fix to this one: (grid bearing deg, length m, seconds)."""
+        if self._last_pos is None or tag.time_s is None or self._last_pos[2] is None:
+            return None
+        e0, n0, t0 = self._last_pos
+        de, dn, dt = en_m[0] - e0, en_m[1] - n0, tag.time_s - t0
+        if math.hypot(de, dn) < self.params.min_track_baseline_m or not 0.0 < dt <= self.params.max_track_gap_s:
+            return None
+        return math.degrees(math.atan2(de, dn)) % 360.0, math.hypot(de, dn), dt
+
+    def bank_deg(self, tag: GeoTag, en_m: tuple[float, float]) -> tuple[float, float] | None:
+        """The bank of a coordinated turn the GPS track shows here, ``atan(v·ω / g)`` (positive: a
+        right turn), and the turn's heading change from the last step's bearing to the frame (deg);
+        None on a straight line (under ``min_bank_deg``) or without two timed steps."""
+        now = self._chord(tag, en_m)
+        if now is None or self._last_chord is None:
+            return None
+        bearing, length, dt = now
+        prev, dt_prev = self._last_chord
+        omega = math.radians(wrap_deg(bearing - prev)) / (0.5 * (dt + dt_prev))  # rad/s between the steps' middles
+        bank = math.degrees(math.atan(length / dt * omega / 9.80665))
+        if abs(bank) < self.params.min_bank_deg:
+            return None
+        return max(-45.0, min(45.0, bank)), math.degrees(omega) * 0.5 * dt  # the heading runs on half a step
+
     def mount_offset_deg(self) -> float | None:
         """Learned image-yaw minus track angle, when the registered frames agree on it."""
         if len(self._offsets) < 3:
@@ -206,6 +236,8 @@ class Prior:
     def observe_frame(self, tag: GeoTag, en_m: tuple[float, float], *, image_yaw_deg: float | None,
                       track_deg: float | None) -> None:
         """After a frame is placed: remember its position, and its measured yaw when registered."""
+        chord = self._chord(tag, en_m)
+        self._last_chord = None if chord is None else (chord[0], chord[2])
         self._last_pos = (en_m[0], en_m[1], tag.time_s)
         if image_yaw_deg is None:
             return

@@ -233,7 +233,9 @@ class Registrar:
     def guided(self, pred: Prediction, q: _Query) -> Registration:
         """Register around the prediction (see the module docstring); raises :class:`RegFailed`."""
         p = self.params
-        bbox = footprint_bbox(pred.H_pred, *q.size)
+        h_tilt = pred.H_tilt
+        h_exp = pred.H_pred if h_tilt is None else pred.H_pred @ h_tilt  # where the frame's pixels should land
+        bbox = footprint_bbox(h_exp, *q.size)
         gate_px = p.gate_m / self.res_m_px * (1.0 if pred.attitude_known else 2.0)
         nbrs = self.by_overlap((bbox[0] - gate_px, bbox[1] - gate_px, bbox[2] + gate_px, bbox[3] + gate_px))
         names = self._names(nbrs)
@@ -241,7 +243,8 @@ class Registrar:
             raise RegFailed("no placed frame overlaps the predicted footprint", 0, 0, names)
         if len(q.feats) < p.min_inliers:
             raise RegFailed(f"only {len(q.feats)} features detected (blank, blurred or water?)", 0, 0, names)
-        q_pred = apply_h(pred.H_pred, q.nadir_pts)
+        q_pred = apply_h(h_exp, q.nadir_pts)
+        src = q.nadir_pts if h_tilt is None else apply_h(h_tilt, q.nadir_pts)  # the coarse similarity's side
         h_c, inl, qi, dst = None, np.zeros(0, bool), np.zeros(0, np.intp), np.zeros((0, 2))
         need = max(8, p.min_inliers // 2)
         # the strongest features against the best-overlapping neighbour; then all of them; then the next neighbour;
@@ -249,12 +252,14 @@ class Registrar:
         gates = (gate_px,) if pred.attitude_known else (0.5 * gate_px, gate_px)
         for g, k, n_query in [(g, k, n) for g in gates for k in nbrs[:2] for n in (p.coarse_features, None)]:
             qi, dst = self._coarse(self.frames[k], q_pred, q.feats.desc, bbox, g, n_query)
-            h_c, inl = fit_model(q.nadir_pts[qi], dst, p.coarse_thresh_px, p.model)
+            h_c, inl = fit_model(src[qi], dst, p.coarse_thresh_px, p.model)
             if h_c is not None and distinct_points(dst[inl]) >= need:
                 break
         if h_c is None or distinct_points(dst[inl]) < need:
             raise RegFailed(f"coarse match: {int(inl.sum())} inliers of {len(qi)} ratio-test matches",
                             int(inl.sum()), len(qi), names)
+        if h_tilt is not None:
+            h_c = h_c @ h_tilt
         # without attitude the frame's tilt is still in it: let a homography take it up
         model = p.model if pred.attitude_known else "homography"
         h_f, inl_f, (qg, nbk, tix), nbrs = self._refine(q, h_c, model, nbrs)

@@ -76,10 +76,9 @@ def test_frames_of_a_banked_turn_register_by_features_and_land_where_they_are(fl
     turn = rolls > BANKED_DEG
     assert turn.sum() >= 5  # the turn's frames are in the flight
     reg = np.array([pl.result.status == "registered" for pl in pipe.placed])
-    assert reg[~turn].all(), [pl.file for pl, ok in zip(pipe.placed, reg) if not ok]
-    # the turn's frames register but for the two in its middle, 34 deg of heading from their neighbours
-    # and looking at ground only the turn itself saw (they keep their GPS place: see docs/imagery.md)
-    assert reg[turn].sum() >= turn.sum() - 2, [pl.file for pl, ok in zip(pipe.placed, reg) if not ok]
+    # every one, the turn's too: 34 deg of heading between them, the middle ones looking at ground only
+    # the turn itself saw (they register around the bank the GPS track's turn predicts)
+    assert reg.all(), [pl.file for pl, ok in zip(pipe.placed, reg) if not ok]
     rolls, err = _errors_m(pipe, seq, float(meta["gsd_m"]), only=reg)
     turn = rolls > BANKED_DEG
     # level frames within a metre or two; the turn's centres (46 m off the aircraft) within a few, their

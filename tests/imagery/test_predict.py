@@ -75,3 +75,28 @@ def test_gps_track_and_image_direction_are_read_from_exif() -> None:
     tag = parse_geotag(out.getvalue())
     assert tag.track_deg == pytest.approx(123.45) and tag.img_direction_deg == pytest.approx(270.1)
     assert tag.camera_attitude_deg is None and tag.alt_rel_m is None
+
+
+def test_the_bank_of_a_coordinated_turn_comes_from_the_gps_track() -> None:
+    """Fixes every 1.25 s round a 25.4 m circle at 12 m/s: a coordinated turn banks atan(v^2 / (g r)) =
+    30 deg, positive turning right (clockwise seen from above); on a straight line, no bank."""
+    import math
+
+    v, r, dt = 12.0, 25.4, 1.25
+    for sign in (1.0, -1.0):  # clockwise (a right turn), then anticlockwise
+        p = Prior()
+        banks = []
+        for k in range(6):
+            a = sign * v * k * dt / r  # the angle round the centre, from north
+            en = (r * math.sin(a), r * math.cos(a))
+            banks.append(p.bank_deg(_tag(time_s=100.0 + k * dt), en))
+            p.observe_frame(_tag(time_s=100.0 + k * dt), en, image_yaw_deg=None, track_deg=None)
+        assert banks[0] is None and banks[1] is None  # two timed steps are needed
+        expected = math.degrees(math.atan(v * v / (9.80665 * r)))
+        for bank, ahead in banks[2:]:  # the chord of an arc is a little shorter than the arc
+            assert sign * bank == pytest.approx(expected, abs=1.5) and sign * ahead == pytest.approx(
+                math.degrees(v * dt / r) / 2, abs=0.5)
+    p = Prior()
+    for k in range(4):
+        p.observe_frame(_tag(time_s=100.0 + k * dt), (v * k * dt, 0.0), image_yaw_deg=None, track_deg=None)
+    assert p.bank_deg(_tag(time_s=100.0 + 4 * dt), (v * 4 * dt, 0.0)) is None
