@@ -48,7 +48,7 @@ from gcs.imagery.geometry import fit_tilt, local_similarity, wrap_deg
 from gcs.imagery.gps_lag import exposure_positions
 from gcs.imagery.nadir import apply_h, nadir_homography, nadir_to_global
 from gcs.imagery.params import AdjustParams, MosaicParams
-from gcs.imagery.predict import Prediction, Prior, PriorParams
+from gcs.imagery.predict import Prediction, Prior, PriorParams, banked_heading
 from gcs.imagery.register import RegFailed, Registrar, Registration
 from gcs.imagery.window import TravellingWindow
 
@@ -344,20 +344,10 @@ class Mosaicker:
         return [alt, first] if self._prefer_image_yaw else [first, alt]
 
     def _banked(self, frame: Frame, en_m: tuple[float, float], track: float | None) -> Prediction | None:
-        """In a turn the GPS track shows, the heading hypothesis of the frame banked as a coordinated
-        turn banks it (:meth:`ImagePrior.bank_deg`): tried second, after the untilted best guess."""
-        if self.params.untagged_max_tilt_deg <= 0 or track is None:
-            return None
-        turn = self.prior.bank_deg(frame.tag, en_m)
-        if turn is None:
-            return None
-        bank, ahead = turn
-        off = self.prior.mount_offset_deg() or 0.0
-        d = math.radians(off)  # the camera's yaw off the track: the bank about the track splits into roll and pitch
-        h_tilt = nadir_homography(frame.camera.K, bank * math.cos(d), -bank * math.sin(d))
-        pred = self._predict(frame, (track + ahead + off) % 360.0, f"GPS track, banked {bank:.0f} deg in the turn",
-                             track)
-        return dataclasses.replace(pred, H_tilt=h_tilt)
+        """In a turn the GPS track shows, the frame banked as the turn banks it (:func:`banked_heading`)."""
+        b = banked_heading(self.prior, frame.tag, en_m, track, frame.camera.K) \
+            if self.params.untagged_max_tilt_deg > 0 else None
+        return None if b is None else dataclasses.replace(self._predict(frame, b[0], b[1], track), H_tilt=b[2])
 
     # -- registration -----------------------------------------------------------------
     def _register(self, frame: Frame, hyps: list[Prediction], q: object) -> tuple[Registration, Prediction]:
@@ -408,15 +398,13 @@ class Mosaicker:
             self._prefer_image_yaw = res.yaw_source != "exif"
             c_raw = apply_h(pred.H_pred_raw, [[frame.camera.cx_px, frame.camera.cy_px]])[0]
             nadir = np.asarray(res.centre_global_px)
-            if not pred.attitude_known and self.params.untagged_max_tilt_deg > 0:
-                # a banked frame's centre lies far off the ground under the camera, its scale is the oblique
-                # view's: the GPS offset and the height learnt from it take the camera's own (fit_tilt; within
-                # untagged_banked_deg of nadir the fitted tilt is mostly noise, the image centre the better guess)
-                tilt = fit_tilt(res.H_img_to_global, frame.camera.K, size[0], size[1],
-                                max_tilt_deg=self.params.untagged_max_tilt_deg)
-                if tilt.shape <= self.params.max_shape_dev and tilt.tilt_deg >= self.params.untagged_banked_deg:
-                    nadir = np.asarray(tilt.nadir_px)
-                    scale, _ = local_similarity(tilt.S, size[0] / 2.0, size[1] / 2.0)
+            pp = self.params
+            tilt = None if pred.attitude_known or pp.untagged_max_tilt_deg <= 0 else fit_tilt(
+                res.H_img_to_global, frame.camera.K, size[0], size[1], max_tilt_deg=pp.untagged_max_tilt_deg)
+            if tilt is not None and tilt.shape <= pp.max_shape_dev and tilt.tilt_deg >= pp.untagged_banked_deg:
+                # a banked frame's centre lies far off the ground under the camera, its scale is the oblique view's:
+                # the GPS offset and the learnt height take the camera's own (nearer nadir the fit is mostly noise)
+                nadir, (scale, _) = np.asarray(tilt.nadir_px), local_similarity(tilt.S, size[0] / 2.0, size[1] / 2.0)
             a = self.params.bias_alpha
             self._bias_px = (1 - a) * self._bias_px + a * (nadir - c_raw)
             f_px = math.sqrt(frame.camera.fx_px * frame.camera.fy_px)

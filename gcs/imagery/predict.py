@@ -36,8 +36,9 @@ import numpy.typing as npt
 
 from gcs.imagery.exif import GeoTag
 from gcs.imagery.geometry import wrap_deg
+from gcs.imagery.nadir import nadir_homography
 
-__all__ = ["HeadingHyp", "Prediction", "Prior", "PriorParams", "circular_median_deg"]
+__all__ = ["HeadingHyp", "Prediction", "Prior", "PriorParams", "banked_heading", "circular_median_deg"]
 
 Mat = npt.NDArray[np.float64]
 
@@ -244,3 +245,21 @@ class Prior:
         self.last_image_yaw_deg = image_yaw_deg % 360.0
         if track_deg is not None:
             self._offsets.append(wrap_deg(image_yaw_deg - track_deg) % 360.0)
+
+
+def banked_heading(prior: Prior, tag: GeoTag, en_m: tuple[float, float], track_deg: float | None,
+                   K: npt.ArrayLike) -> tuple[float, str, Mat] | None:
+    """The heading hypothesis of a frame without attitude in a turn the GPS track shows: its grid yaw,
+    source and the raw -> nadir homography of the bank (:meth:`Prior.bank_deg`), or None on a
+    straight line. Tried second, after the untilted best guess; the bank about the track splits
+    into the camera's roll and pitch by its learnt mounting offset."""
+    if track_deg is None:
+        return None
+    turn = prior.bank_deg(tag, en_m)
+    if turn is None:
+        return None
+    bank, ahead = turn
+    off = prior.mount_offset_deg() or 0.0
+    d = math.radians(off)
+    h_tilt = nadir_homography(K, bank * math.cos(d), -bank * math.sin(d))
+    return (track_deg + ahead + off) % 360.0, f"GPS track, banked {bank:.0f} deg in the turn", h_tilt
