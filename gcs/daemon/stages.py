@@ -348,13 +348,14 @@ class DefaultStages:
     def deciding_stretches(self, start_lonlat, goal_lonlat, blocked_lonlat, doubt_lonlat):
         """The doubtful stretches an operator's verdict would open the rover's way on, and that way's
         length (:func:`gcs.survey.replan.deciding_stretches`, going round the blocked ones as the
-        replans do), with each one's stretch id for ``POST /stretches/{id}`` (None where no stretch
+        replans do, within the area of operations), with each one's stretch id for ``POST /stretches/{id}`` (None where no stretch
         of the map lies within 2 m of it)."""
         from gcs.survey.replan import ReplanParams, deciding_stretches
 
         found = deciding_stretches(self._road_network(), current_lonlat=tuple(start_lonlat),
                                    goal_lonlat=tuple(goal_lonlat), blocked_lonlat=tuple(blocked_lonlat),
-                                   doubt_lonlat=tuple(doubt_lonlat), replan=ReplanParams(blocked_radius_m=3.0))
+                                   doubt_lonlat=tuple(doubt_lonlat), area_lonlat=self.settings.operating_area_lonlat,
+                                   replan=ReplanParams(blocked_radius_m=3.0))
         return found, self._stretch_ids_at(found.lonlat)
 
     def _stretch_ids_at(self, lonlat, tol_m: float = 2.0) -> tuple[int | None, ...]:

@@ -65,9 +65,10 @@ def _deciding_note(deciding: tuple[Any, tuple] | None) -> str:
     found, ids = deciding
     if not found.lonlat:
         return "; no way round the blocked stretches is left, even over those still unknown"
+    n, shown = len(found.lonlat), 5
     where = ", ".join((f"stretch {i}" if i is not None else "a stretch") + f" at ({lat:.6f}, {lon:.6f})"
-                      for i, (lon, lat) in zip(ids, found.lonlat))
-    n = len(found.lonlat)
+                      for i, (lon, lat) in list(zip(ids, found.lonlat))[:shown])
+    where += f" and {n - shown} more (replans.json)" if n > shown else ""
     ask = next((f" (POST /stretches/{i}?state=passable)" for i in ids if i is not None), "")
     return (f"; the way round the blocked stretches ({found.length_m:.0f} m on the prior network) runs over "
             f"{n} stretch{'es' if n > 1 else ''} still unknown after every look: {where}. An operator who can "

@@ -180,6 +180,7 @@ def deciding_stretches(
     goal_lonlat: tuple[float, float],
     blocked_lonlat: Sequence[tuple[float, float]] = (),
     doubt_lonlat: Sequence[tuple[float, float]] = (),
+    area_lonlat: Sequence[tuple[float, float]] | None = None,
     replan: ReplanParams = ReplanParams(),
 ) -> Deciding:
     """Which doubtful stretches stand between the rover and its goal once the survey has nothing left to fly.
@@ -189,7 +190,9 @@ def deciding_stretches(
     the rover off it stops rather than drive over what it cannot see. A person looking at the
     picture can often tell; this names what to look at: the shortest way on the prior network
     round the ``blocked_lonlat`` stretches only, and the ``doubt_lonlat`` ones on it (within
-    ``replan.blocked_radius_m`` of its road, as the replan takes them out).
+    ``replan.blocked_radius_m`` of its road, as the replan takes them out). With ``area_lonlat``
+    (the area of operations the rover's routes keep to) the way keeps to it as well: a stretch
+    past it has no picture to judge it by, and no route would use it.
     """
     import shapely
 
@@ -199,6 +202,12 @@ def deciding_stretches(
     if len(blocked_lonlat):
         blocked_xy = project_geometry(network, shapely.MultiPoint([tuple(p) for p in blocked_lonlat]))
         net = net.without_edges(blocked_edge_mask(net, blocked_xy, replan.blocked_radius_m))
+    if area_lonlat is not None and len(area_lonlat) >= 3:
+        ring = np.asarray(area_lonlat, float).reshape(-1, 2)
+        area = shapely.Polygon(network.to_xy(ring[:, 0], ring[:, 1]).reshape(-1, 2))
+        ends = net.xy_m[net.edges.reshape(-1)]
+        inside = np.asarray(shapely.contains_xy(area, ends[:, 0], ends[:, 1]), bool).reshape(-1, 2).all(1)
+        net = net.without_edges(~inside)
     cparams = dataclasses.replace(SurveyParams().corridor, require_path=False, main_network_fallback=False)
     corridor = build_corridor(net, network.to_xy(*current_lonlat), network.to_xy(*goal_lonlat), params=cparams)
     if not corridor.connected or len(corridor.path_xy_m) < 2:

@@ -176,3 +176,6 @@ def test_a_rover_cut_off_is_told_which_doubtful_stretch_would_open_its_way(tmp_p
     assert "runs over 1 stretch still unknown after every look: stretch 156 at" in note
     assert "POST /stretches/156?state=passable" in note and f"({found.length_m:.0f} m on the prior network)" in note
     assert "even over those still unknown" in _deciding_note((type(found)(), ()))
+    many = type(found)(tuple((149.16 + k * 1e-4, -35.36) for k in range(8)), 700.0)
+    assert "runs over 8 stretches" in _deciding_note((many, tuple(range(8)))) and "and 3 more (replans.json)" in \
+        _deciding_note((many, tuple(range(8))))

@@ -167,3 +167,15 @@ def test_the_deciding_stretches_are_the_doubtful_ones_on_the_way_round_the_block
     # nothing doubtful on the way: nothing to decide
     assert deciding_stretches(ladder, current_lonlat=start, goal_lonlat=goal, blocked_lonlat=blocked,
                               doubt_lonlat=[off_way], replan=ReplanParams(blocked_radius_m=3.0)) == Deciding()
+    # the area of operations leaves the west rung out: a stretch past it has no picture to judge it by
+    # and no route would take it, so there is nothing to decide there
+    area = [(LON0 + 0.0005, LAT0 - 0.001), (LON0 + 0.013, LAT0 - 0.001), (LON0 + 0.013, LAT0 + 0.005),
+            (LON0 + 0.0005, LAT0 + 0.005)]
+    assert deciding_stretches(ladder, current_lonlat=start, goal_lonlat=goal, blocked_lonlat=blocked,
+                              doubt_lonlat=[on_way], area_lonlat=area,
+                              replan=ReplanParams(blocked_radius_m=3.0)) == Deciding()
+    wide = [(LON0 - 0.001, LAT0 - 0.001), (LON0 + 0.013, LAT0 - 0.001), (LON0 + 0.013, LAT0 + 0.005),
+            (LON0 - 0.001, LAT0 + 0.005)]
+    assert deciding_stretches(ladder, current_lonlat=start, goal_lonlat=goal, blocked_lonlat=blocked,
+                              doubt_lonlat=[on_way], area_lonlat=wide,
+                              replan=ReplanParams(blocked_radius_m=3.0)).lonlat == (on_way,)
