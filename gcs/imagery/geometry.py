@@ -65,16 +65,7 @@ def local_similarity(H: Mat, x: float, y: float) -> tuple[float, float]:
 
 def shape_dev(H: Mat, w: int, h: int) -> float:
     """Corner misfit of ``H`` against its best similarity, relative to the mapped diagonal."""
-    src = np.array([[0, 0], [w, 0], [w, h], [0, h], [w / 2, h / 2]], np.float32)
-    dst = apply_h(H, src).astype(np.float32)
-    if not np.all(np.isfinite(dst)):
-        return float("inf")
-    m, _ = cv2.estimateAffinePartial2D(src, dst, method=cv2.LMEDS)
-    if m is None:
-        return float("inf")
-    fit = src @ m[:, :2].T + m[:, 2]
-    diag = float(np.hypot(*(dst.max(0) - dst.min(0)))) or 1.0
-    return float(np.max(np.linalg.norm(fit - dst, axis=1)) / diag)
+    return shape_dev_on(H, np.array([[0, 0], [w, 0], [w, h], [0, h]], float))
 
 
 @dataclasses.dataclass(frozen=True)
