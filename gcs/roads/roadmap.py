@@ -149,6 +149,7 @@ class RoadMapper:
         self._seen: dict[tuple[int, int], npt.NDArray[np.uint16]] = {}
         self._frames: list[FrameRoads] = []
         self._prior_px: list[tuple[npt.NDArray[np.float64], float]] = []
+        self._prior_box = np.zeros((0, 4))  # each prior line's global bounding box, widened by its width
         self._prior_gsd_m = 1.0
 
     @property
@@ -169,8 +170,11 @@ class RoadMapper:
 
     def set_prior_px(self, lines_px: Sequence[tuple[npt.ArrayLike, float]], gsd_m: float) -> None:
         """Prior road centrelines in global pixels with their widths (m); used as prior masks per frame."""
-        self._prior_px = [(np.asarray(xy, float), float(wm)) for xy, wm in lines_px]
+        self._prior_px = [(np.asarray(xy, float).reshape(-1, 2), float(wm)) for xy, wm in lines_px]
         self._prior_gsd_m = float(gsd_m)
+        pad = [wm / self._prior_gsd_m + 2.0 for _, wm in self._prior_px]
+        self._prior_box = np.array([[*(xy.min(0) - d), *(xy.max(0) + d)] if len(xy) else [np.inf, np.inf, -np.inf, -np.inf]
+                                    for (xy, _), d in zip(self._prior_px, pad)], float).reshape(-1, 4)
         self.passability = PassabilityMap(self._prior_px, self._prior_gsd_m, self._pass_params,
                                           model=self._pass_model) if self._prior_px else None
 
@@ -261,13 +265,22 @@ class RoadMapper:
             u, v = u[idx], v[idx]
         return list(zip(u.tolist(), v.tolist()))
 
-    def _prior_mask(self, h_g2i: npt.NDArray[np.float64], w: int, h: int) -> npt.NDArray[np.bool_] | None:
+    def _prior_mask(self, h_g2i: npt.NDArray[np.float64], w: int, h: int,
+                    bbox: tuple[int, int, int, int] | None = None) -> npt.NDArray[np.bool_] | None:
+        """The prior roads drawn in the frame at their widths. ``bbox``: the frame's footprint in global
+        px (its corners in front of the camera); only the lines whose widened box meets it are drawn,
+        the others cannot reach into the frame."""
         if not self._prior_px:
             return None
         m = np.zeros((h, w), np.uint8)
         scale = abs(np.linalg.det(h_g2i[:2, :2])) ** 0.5
         lim = 4.0 * max(w, h)
-        for xy, width_m in self._prior_px:
+        lines: Sequence[tuple[npt.NDArray[np.float64], float]] = self._prior_px
+        if bbox is not None:
+            b = self._prior_box
+            near = (b[:, 0] <= bbox[2]) & (b[:, 2] >= bbox[0]) & (b[:, 1] <= bbox[3]) & (b[:, 3] >= bbox[1])
+            lines = [self._prior_px[i] for i in np.flatnonzero(near)]
+        for xy, width_m in lines:
             q = h_g2i @ np.vstack([xy.T, np.ones(len(xy))])
             with np.errstate(divide="ignore", invalid="ignore"):
                 uv = np.stack([q[0] / q[2], q[1] / q[2]], -1)
@@ -326,7 +339,9 @@ class RoadMapper:
         bbox = (int(np.floor(cx.min())), int(np.floor(cy.min())), int(np.ceil(cx.max())) + 1, int(np.ceil(cy.max())) + 1)
         given = [(float(x), float(y)) for x, y in seeds_px if 0 <= x < w and 0 <= y < h]
         from_map = self._map_seeds(h_g2i, bbox, w, h) if h * w else []
-        res = self._detect(img, given + from_map, self._prior_mask(h_g2i, w, h) if h * w else None)
+        in_front = bool(np.all(c[2] > 0))  # the footprint is the corners' box (else draw every line)
+        prior = self._prior_mask(h_g2i, w, h, bbox if in_front else None) if h * w else None
+        res = self._detect(img, given + from_map, prior)
         if res.status in (RoadStatus.OK, RoadStatus.NO_ROAD_AT_SEED) and h * w:
             self._fuse(res.mask, res.prob, hmat, bbox)
         if self.passability is not None and res.prob is not None and h * w:

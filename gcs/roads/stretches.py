@@ -269,33 +269,34 @@ def _best_shift(prob: npt.NDArray[np.float32], h_g2i: npt.NDArray[np.float64], g
                            _project(h_g2i, c + (0.0, 1.0)) - _project(h_g2i, c)])  # image px per global px
     hh, ww = prob.shape
 
-    def mean_p(uv: npt.NDArray[np.float64]) -> float:
-        u = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, ww - 1)
-        v = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, hh - 1)
-        return float(prob[v, u].mean())
+    def mean_p(uv: npt.NDArray[np.float64], off: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        # the mean road probability under the points ``uv`` moved by each offset (K, 2): (K,)
+        u = np.clip(np.round(uv[None, :, 0] + off[:, None, 0]).astype(np.int64), 0, ww - 1)
+        v = np.clip(np.round(uv[None, :, 1] + off[:, None, 1]).astype(np.int64), 0, hh - 1)
+        return prob[v, u].mean(axis=1).astype(np.float64)
 
-    def score(d: npt.NDArray[np.float64]) -> float:
+    def scores(d: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         # road under the centrelines and not under the verges: a wide road's plateau of road
-        # probability peaks where the prior is centred on it, not anywhere inside it
-        off = jac @ d
-        return mean_p(uv0 + off) - SHIFT_VERGE_WEIGHT * mean_p(uvv + off) - 0.002 * float(np.hypot(*(d - c0)) / step_px)
+        # probability peaks where the prior is centred on it, not anywhere inside it. Every
+        # candidate shift (K, 2) at once.
+        off = np.column_stack([jac[0, 0] * d[:, 0] + jac[0, 1] * d[:, 1], jac[1, 0] * d[:, 0] + jac[1, 1] * d[:, 1]])
+        return (mean_p(uv0, off) - SHIFT_VERGE_WEIGHT * mean_p(uvv, off)
+                - 0.002 * np.hypot(d[:, 0] - c0[0], d[:, 1] - c0[1]) / step_px)
 
-    zero = score(c0)
-    best, best_score = c0.copy(), zero
+    def first_best(d: npt.NDArray[np.float64], best: npt.NDArray[np.float64], best_score: float):
+        # the first candidate that beats ``best_score`` by the most (as a scan keeping strict gains)
+        sc = scores(d)
+        k = int(np.argmax(sc))
+        return (d[k].copy(), float(sc[k])) if sc[k] > best_score else (best, best_score)
+
+    zero = float(scores(c0[None, :])[0])
     coarse = np.arange(-max_shift_px, max_shift_px + 1e-9, 2 * step_px)
-    for dx in coarse:
-        for dy in coarse:
-            d = c0 + (dx, dy)
-            sc = score(d)
-            if sc > best_score:
-                best, best_score = d, sc
+    cand = np.array([c0 + (dx, dy) for dx in coarse for dy in coarse], float).reshape(-1, 2)
+    best, best_score = first_best(cand, c0.copy(), zero)
     centre_best = best.copy()
-    for dx in (-step_px, 0.0, step_px):
-        for dy in (-step_px, 0.0, step_px):
-            d = c0 + np.clip(centre_best - c0 + (dx, dy), -max_shift_px, max_shift_px)
-            sc = score(d)
-            if sc > best_score:
-                best, best_score = d, sc
+    fine = np.array([c0 + np.clip(centre_best - c0 + (dx, dy), -max_shift_px, max_shift_px)
+                     for dx in (-step_px, 0.0, step_px) for dy in (-step_px, 0.0, step_px)], float)
+    best, best_score = first_best(fine, best, best_score)
     if best_score < zero + 0.02:  # not clearly better: keep the registration
         return (float(c0[0]), float(c0[1]))
     return (float(best[0]), float(best[1]))

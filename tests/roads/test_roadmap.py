@@ -109,3 +109,34 @@ def test_write_outputs_georeferenced_with_coverage(tmp_path) -> None:
     assert stats["passable_km"] == pytest.approx(expect_km, rel=0.05)
     assert stats["blocked_km"] == pytest.approx(0.0, abs=0.01)
     assert stats["centreline_km"] > 0.3
+
+
+def test_prior_mask_draws_only_the_lines_that_reach_the_frame_and_all_of_them() -> None:
+    """The per-frame prior mask keeps to the prior lines whose widened box meets the frame's footprint:
+    a line crossing the frame with both ends outside it, and one whose centreline runs just outside
+    the frame but whose width reaches in, are drawn exactly as when every line is drawn; a line far
+    away is left out."""
+    rm = RoadMapper(KMEANS, rng=0)
+    gsd = 0.5
+    a = np.deg2rad(2.0)  # frame -> global: rotated, scaled x1.25, offset
+    H = np.array([[1.25 * np.cos(a), -1.25 * np.sin(a), 260.0], [1.25 * np.sin(a), 1.25 * np.cos(a), 80.0], [0, 0, 1]])
+    w, h = 320, 240
+    c = H @ np.array([[0, 0, 1], [w, 0, 1], [w, h, 1], [0, h, 1]], float).T
+    bbox = (int(np.floor(c[0].min())), int(np.floor(c[1].min())), int(np.ceil(c[0].max())) + 1, int(np.ceil(c[1].max())) + 1)
+    crossing = np.array([[-400.0, -300.0], [1400.0, 900.0]])  # through the frame, both ends far out
+    y = bbox[3] + 9.0  # centreline 9 px below the frame's box, 12 m (24 px) wide: its verge reaches in
+    verge = np.array([[bbox[0] - 50.0, y], [bbox[2] + 50.0, y]])
+    far = np.array([[5000.0, 5000.0], [5200.0, 5100.0]])
+    rm.set_prior_px([(crossing, 7.0), (verge, 12.0), (far, 7.0)], gsd)
+    g2i = np.linalg.inv(H)
+    culled = rm._prior_mask(g2i, w, h, bbox)
+    every = rm._prior_mask(g2i, w, h, None)
+    assert culled is not None and every is not None
+    assert np.array_equal(culled, every)
+    only_verge = RoadMapper(KMEANS, rng=0)
+    only_verge.set_prior_px([(verge, 12.0)], gsd)
+    edge = only_verge._prior_mask(g2i, w, h, bbox)
+    assert edge is not None and edge.sum() > 50  # the wide line's edge is in the frame
+    only_far = RoadMapper(KMEANS, rng=0)
+    only_far.set_prior_px([(far, 7.0)], gsd)
+    assert only_far._prior_mask(g2i, w, h, bbox) is None
