@@ -100,6 +100,39 @@ def test_obstacle_map_finds_a_building_where_the_world_has_it(tmp_path):
     assert world.kind_at(*local(62.5, 19.8)) is None and world.kind_at(*local(62.5, 20.2)) == "building"
 
 
+def test_a_footprint_meets_exactly_the_obstacles_its_25_samples_land_on(tmp_path):
+    """ObstacleMap.hit answers in one lookup far from any obstacle; near one (and everywhere) it names
+    what the footprint's samples (centre, 12 at half radius, 12 on the rim) land on, worked out here
+    from the grid and the affine alone, on a generated world under a rotated, scaled local frame."""
+    meta = generate_world(tmp_path, seed=4, size_m=(150.0, 120.0), gsd_m=0.25, blockages=1)
+    grid = cv2.imread(str(tmp_path / meta["files"]["obstacles"]), cv2.IMREAD_UNCHANGED)
+    names = {int(k): v for k, v in meta["obstacle_classes"].items()}
+    th = math.radians(17.0)
+    a = np.array([[3.9 * math.cos(th), -3.9 * math.sin(th), 250.0], [3.9 * math.sin(th), 3.9 * math.cos(th), 230.0]])
+    world = ObstacleMap(grid, a, names)
+    order = ("building", "water", "debris", "fallen_trees", "trees")
+    ring = [(math.cos(t), math.sin(t)) for t in np.linspace(0, 2 * math.pi, 12, endpoint=False)]
+    rng = np.random.default_rng(5)
+    rows, cols = np.nonzero(grid)
+    pick = rng.integers(0, len(rows), 3000)  # points 0.3-0.7 m from obstacle cells: the footprint's rim
+    inv = np.linalg.inv(np.vstack([a, [0, 0, 1]]))
+    near = (inv @ np.vstack([cols[pick] + 0.5, rows[pick] + 0.5, np.ones(len(pick))]))[:2].T
+    ang = rng.uniform(0, 2 * math.pi, len(pick))
+    near += rng.uniform(0.3, 0.7, len(pick))[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    hits = 0
+    for n, e in np.vstack([rng.uniform(-80.0, 80.0, size=(2000, 2)), near]):
+        found = set()
+        for dn, de in [(0.0, 0.0)] + [(0.25 * c, 0.25 * s) for c, s in ring] + [(0.5 * c, 0.5 * s) for c, s in ring]:
+            col = math.floor(a[0, 0] * (n + dn) + a[0, 1] * (e + de) + a[0, 2])
+            row = math.floor(a[1, 0] * (n + dn) + a[1, 1] * (e + de) + a[1, 2])
+            if 0 <= col < grid.shape[1] and 0 <= row < grid.shape[0] and grid[row, col]:
+                found.add(names.get(int(grid[row, col]), "obstacle"))
+        want = min(found, key=lambda k: (order.index(k) if k in order else len(order), k)) if found else None
+        assert world.hit(n, e) == want, (n, e)
+        hits += want is not None
+    assert 200 < hits < 4800  # both kinds of point were asked about
+
+
 def test_generated_world_has_an_obstacle_layer_clear_of_passable_roads(tmp_path):
     meta = generate_world(tmp_path, seed=4, size_m=(150.0, 120.0), gsd_m=0.25, blockages=1)
     grid = cv2.imread(str(tmp_path / meta["files"]["obstacles"]), cv2.IMREAD_UNCHANGED)

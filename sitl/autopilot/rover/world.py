@@ -50,6 +50,11 @@ class ObstacleMap:
         self.grid = grid
         self.a = np.asarray(local_to_cell, float)
         self.classes = classes
+        self._a = tuple(float(v) for v in self.a.ravel())  # the affine as Python floats (no array per query)
+        # cells within the footprint's reach of an obstacle: elsewhere a footprint meets none (one lookup)
+        reach = int(math.ceil(FOOTPRINT_RADIUS_M * float(np.abs(self.a[:, :2]).sum(1).max()))) + 2
+        disk = np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)
+        self._near = cv2.dilate((np.asarray(grid) != 0).astype(np.uint8), disk) if np.size(grid) else np.zeros((0, 0), np.uint8)
 
     @classmethod
     def load(cls, world_dir: str | pathlib.Path, origin_lat: float, origin_lon: float) -> ObstacleMap:
@@ -92,8 +97,9 @@ class ObstacleMap:
 
     def cell_of(self, north_m: float, east_m: float) -> tuple[int, int]:
         """Cell ``(col, row)`` holding a local point."""
-        col, row = self.a @ np.array([north_m, east_m, 1.0])
-        return int(math.floor(col)), int(math.floor(row))
+        a = self._a
+        return (int(math.floor(a[0] * north_m + a[1] * east_m + a[2])),
+                int(math.floor(a[3] * north_m + a[4] * east_m + a[5])))
 
     def kind_at(self, north_m: float, east_m: float) -> str | None:
         """Obstacle class name at a local point, or None (free, or off the world)."""
@@ -110,6 +116,11 @@ class ObstacleMap:
         When the footprint touches several classes (a tree beside a wall) the most solid one is
         named: building, water, debris, fallen trees, then trees.
         """
+        if radius_m <= FOOTPRINT_RADIUS_M:
+            col, row = self.cell_of(north_m, east_m)
+            h, w = self._near.shape
+            if 0 <= col < w and 0 <= row < h and not self._near[row, col]:
+                return None  # no obstacle within the footprint's reach of this cell
         found = set()
         for k in (0.0, 0.5, 1.0):
             ring = [(0.0, 0.0)] if k == 0.0 else _RING
