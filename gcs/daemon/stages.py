@@ -307,7 +307,8 @@ class DefaultStages:
         from gcs.imagery.outputs import write_mosaic_outputs
 
         with self._lock:
-            return self._write_outputs_locked(out_dir, write_mosaic_outputs, max_px)
+            files, road_km, parts = self._write_outputs_locked(out_dir, write_mosaic_outputs, max_px)
+        return files, road_km, None if parts is None else self._snapshot_from(parts)
 
     def write_live_outputs(self, out_dir):
         """:meth:`write_outputs` while the mission goes on: the mosaic within ``LIVE_OUTPUT_PX``
@@ -326,8 +327,7 @@ class DefaultStages:
                  if (out_dir / name).is_file()}
         roads = summary.get("roads") or {}
         road_km = float(roads.get("centreline_km") or 0.0)
-        snapshot = self._snapshot_locked() if "roads" in summary else None
-        return files, road_km, snapshot
+        return files, road_km, self._snapshot_parts() if "roads" in summary else None
 
     def set_stretch_state(self, stretch_id: int, state: str | None) -> None:
         """An operator's verdict on a prior road stretch (``None``: back to the evidence).
@@ -378,11 +378,15 @@ class DefaultStages:
         return tuple(int(ids[j]) if d[i, j] <= tol_m else None for i, j in enumerate(k))
 
     def road_snapshot(self) -> RoadSnapshot | None:
-        """The road map for routing now, without writing any file (cheap next to :meth:`write_outputs`)."""
+        """The road map for routing now, without writing any file (cheap next to :meth:`write_outputs`).
+        The map's state is copied under the frames' lock; the routing layers are drawn outside it
+        (seconds on a big map, during which frames go on being placed)."""
         with self._lock:
-            return self._snapshot_locked()
+            parts = self._snapshot_parts()
+        return None if parts is None else self._snapshot_from(parts)
 
-    def _snapshot_locked(self) -> RoadSnapshot | None:
+    def _snapshot_parts(self) -> tuple | None:
+        """Everything a snapshot is made of, as the map is now (the caller holds the frames' lock)."""
         pipe = self._pipeline()
         if pipe.road_mapper is None or not pipe.placed:
             return None
@@ -390,16 +394,24 @@ class DefaultStages:
         g2m = pipe.global_to_mosaic()
         _, (w, h) = pipe.extent_px()
         canvas = (-g2m[0, 2], -g2m[1, 2], w, h)
-        road, known = (np.asarray(a, bool) for a in pipe.road_mapper.routable(canvas))
+        inputs = pipe.road_mapper.routable_inputs(canvas)
         lon, lat = georef.pixel_to_lonlat(np.array([0, w - 1, w - 1, 0]), np.array([0, 0, h - 1, h - 1]))
         outline = tuple((float(a), float(b)) for a, b in zip(np.atleast_1d(lon), np.atleast_1d(lat)))
         pm = getattr(pipe.road_mapper, "passability", None)
         counted = pm is not None and pm.model is not None
-        return RoadSnapshot(road, georef, len(pipe.placed), outline, known,
-                            stretches=pm.counts() if counted else {}, stretch_km=pm.km() if counted else {},
-                            unknown_lonlat=_stretch_centres(pipe, georef, 0),
-                            blocked_lonlat=_stretch_centres(pipe, georef, -1),
-                            network=self._road_graph(pm, canvas) if counted else None)
+        fields = dict(stretches=pm.counts() if counted else {}, stretch_km=pm.km() if counted else {},
+                      unknown_lonlat=_stretch_centres(pipe, georef, 0),
+                      blocked_lonlat=_stretch_centres(pipe, georef, -1),
+                      network=self._road_graph(pm, canvas) if counted else None)
+        return inputs, georef, len(pipe.placed), outline, fields
+
+    @staticmethod
+    def _snapshot_from(parts: tuple) -> RoadSnapshot:
+        from gcs.roads.roadmap import routable_layers
+
+        inputs, georef, frames, outline, fields = parts
+        road, known = (np.asarray(a, bool) for a in routable_layers(inputs))
+        return RoadSnapshot(road, georef, frames, outline, known, **fields)
 
     def _road_graph(self, pm, canvas):
         """The prior network as a routing graph (:class:`gcs.routing.network.RoadGraph`) in the

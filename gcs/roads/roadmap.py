@@ -39,7 +39,27 @@ from gcs.roads.passability import ModelEnsemble, PassabilityMap, PassabilityPara
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FrameRoads", "RoadMapParams", "RoadMapper", "canvas_box"]
+__all__ = ["FrameRoads", "RoadMapParams", "RoadMapper", "RoutableInputs", "canvas_box", "routable_layers"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RoutableInputs:
+    """The road map's state for routing at one moment (:meth:`RoadMapper.routable_inputs`)."""
+
+    detected: npt.NDArray[np.bool_]  # the detector's fused road raster over the canvas
+    seen: npt.NDArray[np.uint16]  # how many frames saw each canvas pixel
+    box: tuple[int, int, int, int]  # the canvas in global px
+    states: Any  # gcs.roads.routable.StretchStates, or None without a prior network / stretch model
+
+
+def routable_layers(inp: RoutableInputs) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """``(road, known)`` from :class:`RoutableInputs` (see :meth:`RoadMapper.routable`)."""
+    known = inp.seen > 0
+    if inp.states is None:
+        return inp.detected, known
+    from gcs.roads.routable import routing_layers
+
+    return routing_layers(inp.states, inp.box, inp.detected, known, seen=inp.seen)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -239,13 +259,17 @@ class RoadMapper:
         """``(road, known)`` for the rover over ``canvas``: the prior stretches by their passability
         (:func:`gcs.roads.routable.routing_layers`) plus detected roads off the prior network; without
         a prior network (or stretch model) the detector's raster and the seen pixels."""
-        seen = self.seen(canvas)
-        road, known = self.raster(canvas), seen > 0
-        if self.passability is None or self.passability.model is None:
-            return road, known
-        from gcs.roads.routable import routing_layers
+        return routable_layers(self.routable_inputs(canvas))
 
-        return routing_layers(self.passability, canvas_box(canvas), road, known, seen=seen)
+    def routable_inputs(self, canvas: Any) -> RoutableInputs:
+        """What :meth:`routable` draws from, copied: the map as it is now. Cheap (array copies);
+        :func:`routable_layers` then does the drawing, which may run while frames are added."""
+        from gcs.roads.routable import StretchStates
+
+        seen = self.seen(canvas)
+        pm = self.passability
+        states = StretchStates.of(pm) if pm is not None and pm.model is not None else None
+        return RoutableInputs(self.raster(canvas), seen, canvas_box(canvas), states)
 
     # -- frames ---------------------------------------------------------------------------
     def _map_seeds(self, h_g2i: npt.NDArray[np.float64], bbox: tuple[int, int, int, int], w: int, h: int) -> list[tuple[float, float]]:

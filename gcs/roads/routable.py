@@ -33,7 +33,7 @@ import numpy.typing as npt
 from gcs.roads.new_tracks import NewTrackParams, accept_new_tracks, join_tracks
 from gcs.roads.passability import PassabilityMap
 
-__all__ = ["RoutableParams", "routing_layers", "state_masks"]
+__all__ = ["RoutableParams", "StretchStates", "routing_layers", "state_masks"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -70,30 +70,72 @@ class RoutableParams:
     new_road_clear_m: float = 6.0
 
 
+@dataclasses.dataclass(frozen=True)
+class StretchStates:
+    """The prior stretches' verdicts at one moment: what :func:`state_masks` reads of a
+    :class:`PassabilityMap`, copied, so that the layers can be drawn while frames go on changing the
+    map (the daemon copies this under its frames' lock and draws outside it)."""
+
+    stretches: list
+    lines: list
+    res_m_px: float
+    codes: npt.NDArray[np.int8]
+    frames: npt.NDArray[np.int64]
+
+    @classmethod
+    def of(cls, pmap: PassabilityMap) -> StretchStates:
+        """The map's verdicts now (its stretches and lines are fixed when it is made)."""
+        return cls(pmap.stretches, pmap.lines, pmap.res_m_px, pmap.state_codes().copy(), pmap.frames.copy())
+
+    def state_codes(self) -> npt.NDArray[np.int8]:
+        return self.codes
+
+
 def _draw(mask: npt.NDArray[np.uint8], pts_px: npt.NDArray[np.float64], origin: tuple[int, int],
           thickness_px: float) -> None:
     q = np.round((pts_px - np.asarray(origin, float)) * 4).astype(np.int32).reshape(-1, 1, 2)  # 2 fractional bits
     cv2.polylines(mask, [q], False, 1, thickness=max(1, int(round(thickness_px))), lineType=cv2.LINE_8, shift=2)
 
 
-def _band(mask: npt.NDArray[np.uint8], line: npt.NDArray[np.float64], s0: float, s1: float, half_px: float,
-          origin: tuple[int, int]) -> None:
-    """Fill the band of half-width ``half_px`` along ``line`` between arc positions s0..s1 (px), flat ends."""
+#: The band polygons already built, in global px x 4 (2 fractional bits), of one network's lines: a
+#: stretch's band depends only on its road, its ends and its half-width, and every snapshot draws most
+#: of them again (shapely's substring and buffer were 40 % of a snapshot of a 1400x1000 m map).
+_BANDS: dict[str, object] = {"lines": None, "rings": {}}
+
+
+def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: float, s1: float,
+                half_px: float) -> list[npt.NDArray[np.int32]]:
     import shapely
 
+    if _BANDS["lines"] is not lines:
+        _BANDS["lines"], _BANDS["rings"] = lines, {}
+    rings: dict = _BANDS["rings"]  # type: ignore[assignment]
+    key = (road, s0, s1, half_px)
+    got = rings.get(key)
+    if got is None:
+        got = []
+        piece = shapely.ops.substring(shapely.LineString(line), s0, s1)
+        if not piece.is_empty and piece.length > 0:
+            poly = piece.buffer(half_px, cap_style="flat", join_style="round")
+            got = [np.round(np.asarray(g.exterior.coords) * 4).astype(np.int32).reshape(-1, 1, 2)
+                   for g in getattr(poly, "geoms", [poly])]
+        rings[key] = got
+    return got
+
+
+def _band(mask: npt.NDArray[np.uint8], lines: object, road: int, s0: float, s1: float, half_px: float,
+          origin: tuple[int, int]) -> None:
+    """Fill the band of half-width ``half_px`` along road ``road`` of ``lines`` between arc positions
+    s0..s1 (px), flat ends; ``origin`` (integer global px) is the mask's corner."""
     if s1 <= s0:
         return
-    ls = shapely.LineString(line - np.asarray(origin, float))
-    piece = shapely.ops.substring(ls, s0, s1)
-    if piece.is_empty or piece.length <= 0:
-        return
-    poly = piece.buffer(half_px, cap_style="flat", join_style="round")
-    for g in getattr(poly, "geoms", [poly]):
-        ring = np.round(np.asarray(g.exterior.coords) * 4).astype(np.int32).reshape(-1, 1, 2)
-        cv2.fillPoly(mask, [ring], 1, cv2.LINE_8, shift=2)
+    shift = np.array([4 * int(origin[0]), 4 * int(origin[1])], np.int32)
+    rings = _band_rings(lines, lines[road], road, s0, s1, half_px)  # type: ignore[index]
+    if rings:
+        cv2.fillPoly(mask, [r - shift for r in rings], 1, cv2.LINE_8, shift=2)
 
 
-def state_masks(pmap: PassabilityMap, box: tuple[int, int, int, int], params: RoutableParams = RoutableParams()
+def state_masks(pmap: PassabilityMap | StretchStates, box: tuple[int, int, int, int], params: RoutableParams = RoutableParams()
                 ) -> dict[str, npt.NDArray[np.bool_]]:
     """Masks over ``box = (x0, y0, w, h)`` (global px): ``passable`` corridors, ``blocked`` (the blocked
     stretches with their buffer and extension), ``blocked_core`` (their own width + 1 m a side),
@@ -120,6 +162,7 @@ def state_masks(pmap: PassabilityMap, box: tuple[int, int, int, int], params: Ro
             continue
         line = pmap.lines[s.road]
         total = float(np.hypot(*np.diff(line, axis=0).T).sum())
+        lines, r = pmap.lines, s.road
         a, b = s.s0_m / res, s.s1_m / res
         if c == -1:  # a blocked piece is an obstacle over all of itself, junction or not
             lo, hi = min(a, max(a - ext, clear)), max(b, min(b + ext, total - clear))
@@ -128,18 +171,18 @@ def state_masks(pmap: PassabilityMap, box: tuple[int, int, int, int], params: Ro
             lo, hi = max(a - e, clear), min(b + e, total - clear)
         if c == -1:
             half = width_px / 2 + params.block_buffer_m / res
-            _band(masks["blocked"], line, lo, hi, half, (x0, y0))
-            _band(masks["blocked_core"], line, a, b, width_px / 2 + 1.0 / res, (x0, y0))
+            _band(masks["blocked"], lines, r, lo, hi, half, (x0, y0))
+            _band(masks["blocked_core"], lines, r, a, b, width_px / 2 + 1.0 / res, (x0, y0))
         else:
             half = width_px / 2 + 1.0 / res
-            _band(masks["unknown"], line, lo, hi, half, (x0, y0))
+            _band(masks["unknown"], lines, r, lo, hi, half, (x0, y0))
             if f > 0:
-                _band(masks["unknown_seen"], line, a, b, half, (x0, y0))
-        _band(masks["doubt"], line, max(lo - ext, 0.0), hi + ext, half + params.new_road_clear_m / res, (x0, y0))
-    return {k: v.astype(bool) for k, v in masks.items()}
+                _band(masks["unknown_seen"], lines, r, a, b, half, (x0, y0))
+        _band(masks["doubt"], lines, r, max(lo - ext, 0.0), hi + ext, half + params.new_road_clear_m / res, (x0, y0))
+    return {k: v.view(bool) for k, v in masks.items()}  # 0/1 bytes: the same masks, without a copy
 
 
-def routing_layers(pmap: PassabilityMap, box: tuple[int, int, int, int], detected: npt.NDArray[np.bool_],
+def routing_layers(pmap: PassabilityMap | StretchStates, box: tuple[int, int, int, int], detected: npt.NDArray[np.bool_],
                    known: npt.NDArray[np.bool_], params: RoutableParams = RoutableParams(), *,
                    seen: npt.NDArray[np.integer] | None = None,
                    new_tracks: NewTrackParams | None = NewTrackParams(),
@@ -148,7 +191,7 @@ def routing_layers(pmap: PassabilityMap, box: tuple[int, int, int, int], detecte
 
     Parameters
     ----------
-    pmap : PassabilityMap
+    pmap : PassabilityMap or StretchStates
     box : (x0, y0, w, h)
         The canvas in global pixels (the shape of ``detected`` is ``(h, w)``).
     detected, known : ndarray (h, w) bool
