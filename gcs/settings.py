@@ -417,13 +417,18 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
     return value
 
 
-#: ``for_world``: the operating area is the world's picture less this margin (m).
-PICTURE_MARGIN_M = 2.0
+#: ``for_world``: the operating area is the world's picture grown by this margin (m). A world's road
+#: may bend out past its picture's edge for a few metres, the camera seeing its inner half: world
+#: 9400 (1400x1000 m) has the one way to a rover's goal run 0.7 m past the edge for 20 m, where the
+#: truth's shortest way drives along the road's inner half; a fence inside the picture cut it, and
+#: the rover stood at a frontier for good. Beyond this pad the fence holds as before (sweep world
+#: 8203's rover had been sent 6 m past the picture, onto road no frame could ever show).
+PICTURE_MARGIN_M = -2.0
 
 
 def _picture_outline(meta: dict[str, Any]) -> list[list[float]] | None:
-    """The outline (lon, lat) of a world's picture (``ortho_px_to_crs``, ``size_px``), ``PICTURE_MARGIN_M``
-    inside its edge; None where world.json does not say."""
+    """The outline (lon, lat) of a world's picture (``ortho_px_to_crs``, ``size_px``) moved ``PICTURE_MARGIN_M``
+    inwards (outwards when negative); None where world.json does not say."""
     import numpy as np
 
     try:

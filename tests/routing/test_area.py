@@ -56,8 +56,13 @@ def test_for_world_fences_the_demo_to_the_world_picture_and_bad_polygons_are_ref
     s = Settings.for_world(tmp_path, copter_url=None, rover_url=None)
     ring = np.asarray(s.operating_area_lonlat)
     cols, rows = g.lonlat_to_pixel(ring[:, 0], ring[:, 1])
-    # 2 m (4 px) inside the picture's edge (its pixels span -0.5 .. 399.5, -0.5 .. 199.5)
-    assert np.allclose(sorted(set(np.round(cols, 3))), [3.5, 395.5]) and np.allclose(sorted(set(np.round(rows, 3))), [3.5, 195.5])
+    # 2 m (4 px) past the picture's edge (its pixels span -0.5 .. 399.5, -0.5 .. 199.5)
+    assert np.allclose(sorted(set(np.round(cols, 3))), [-4.5, 403.5]) and np.allclose(sorted(set(np.round(rows, 3))), [-4.5, 203.5])
+    # the whole picture is in the area, and a road bending 1 m past its edge (world 9400), but not 3 m past it
+    wide = GeoReference.from_origin(epsg=32755, east_m=696000.0 - 5.0, north_m=6085000.0 + 5.0, gsd_m=0.5,
+                                    width=420, height=220)  # the picture and 5 m round it
+    inside = area_mask((220, 420), wide, s.operating_area_lonlat)
+    assert inside[10:210, 10:410].all() and inside[8, 10:410].all() and not inside[4, :].any()
     for bad in ([[149.0, -35.0], [149.1, -35.0]], [[149.0, -35.0], "x", [149.1, -35.1]], "nope"):
         with pytest.raises(SettingsError, match="operating_area_lonlat"):
             Settings.from_mapping({"operating_area_lonlat": bad})
