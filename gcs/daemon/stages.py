@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from gcs.daemon.restore import FrameRestore
-from gcs.daemon.types import FrameOutcome, RoadSnapshot, RoutePlan, SurveyJob
+from gcs.daemon.types import FrameOutcome, RoadSnapshot, SurveyJob
 from gcs.fleet import image_sources
 from gcs.settings import Settings
 
@@ -306,8 +306,7 @@ class DefaultStages:
         ``max_px`` the mosaic is rendered at the scale that keeps it within that many pixels."""
         from gcs.imagery.outputs import write_mosaic_outputs
 
-        with self._lock:
-            files, road_km, parts = self._write_outputs_locked(out_dir, write_mosaic_outputs, max_px)
+        files, road_km, parts = self._write_outputs(out_dir, write_mosaic_outputs, max_px)
         return files, road_km, None if parts is None else self._snapshot_from(parts)
 
     def write_live_outputs(self, out_dir):
@@ -316,18 +315,23 @@ class DefaultStages:
         frame back; the last write, at the stop, is at full resolution)."""
         return self.write_outputs(out_dir, max_px=LIVE_OUTPUT_PX)
 
-    def _write_outputs_locked(self, out_dir, write_mosaic_outputs, max_px=None):
+    def _write_outputs(self, out_dir, write_mosaic_outputs, max_px=None):
+        """The files, with the frames' lock held only while the pipeline is read (not for the re-render)."""
         pipe = self._pipeline()
         scale = 1.0
-        if max_px is not None and pipe.placed:
-            _, (w, h) = pipe.extent_px()
-            scale = min(1.0, math.sqrt(max_px / max(float(w) * float(h), 1.0)))
-        summary = write_mosaic_outputs(out_dir, pipe, self._load, scale=scale)
+        with self._lock:
+            if max_px is not None and pipe.placed:
+                _, (w, h) = pipe.extent_px()
+                scale = min(1.0, math.sqrt(max_px / max(float(w) * float(h), 1.0)))
+        summary = write_mosaic_outputs(out_dir, pipe, self._load, scale=scale, lock=self._lock)
         files = {name: out_dir / name for name in ("mosaic.png", "roads.png", "roads.geojson")
                  if (out_dir / name).is_file()}
         roads = summary.get("roads") or {}
         road_km = float(roads.get("centreline_km") or 0.0)
-        return files, road_km, self._snapshot_parts() if "roads" in summary else None
+        if "roads" not in summary:
+            return files, road_km, None
+        with self._lock:
+            return files, road_km, self._snapshot_parts()
 
     def set_stretch_state(self, stretch_id: int, state: str | None) -> None:
         """An operator's verdict on a prior road stretch (``None``: back to the evidence).

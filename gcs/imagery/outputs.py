@@ -20,12 +20,14 @@ writing, every frame is adjusted over every link (:meth:`MosaicPipeline.adjust`)
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import pathlib
 import re
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from typing import Any
 
 import cv2
@@ -75,6 +77,7 @@ def write_mosaic_outputs(
     *,
     scale: float = 1.0,
     roads_kwargs: dict[str, Any] | None = None,
+    lock: AbstractContextManager[Any] | None = None,
 ) -> dict[str, Any]:
     """Render the full map and write every output; return the summary dict.
 
@@ -90,38 +93,49 @@ def write_mosaic_outputs(
         Mosaic pixels per global-grid pixel.
     roads_kwargs : dict, optional
         Extra keyword arguments of the road mapper's ``write_outputs``.
+    lock : context manager, optional
+        The caller's lock over ``pipe`` (frames placed from another thread): held while the pipeline is
+        read, let go for the re-render of the mosaic and its files (seconds to minutes on a big map,
+        during which frames go on being placed; the files show the map as it was when it was taken).
 
     Raises
     ------
     ValueError
         No frame was placed.
     """
+    guard = lock if lock is not None else contextlib.nullcontext()
     out_dir.mkdir(parents=True, exist_ok=True)
-    if not pipe.placed:
-        raise ValueError("no frame could be placed (see the rejected list)")
-    pipe.adjust()  # every frame over every link, then render from the adjusted transforms
-    fit = pipe.fit_georef(scale=scale)
-    mosaic = pipe.render(load, scale=scale)
+    with guard:
+        if not pipe.placed:
+            raise ValueError("no frame could be placed (see the rejected list)")
+        pipe.adjust()  # every frame over every link, then render from the adjusted transforms
+        fit = pipe.fit_georef(scale=scale)
+        plan = pipe.render_plan(scale=scale)
+        records = [{**rec, **_adjust_fields(p.result)}
+                   for rec, p in zip(pipe.frame_records(fit.georef, scale=scale), pipe.placed)]
+        doc = {"frames": records,
+               "rejected": [{"file": r.file, "status": "rejected", "field": r.field, "reason": r.reason}
+                            for r in pipe.rejected],
+               "skipped": [{"file": k.file, "status": k.result.status, "coverage": k.coverage} for k in pipe.skipped],
+               "images": image_entries(pipe)}
+        g2m = pipe.global_to_mosaic(scale=scale)
+    mosaic = plan.render(load)
     ok, png = cv2.imencode(".png", mosaic, [cv2.IMWRITE_PNG_COMPRESSION, 1])  # level 1: a third of the time of 3
     if not ok:
         raise ValueError("mosaic.png: OpenCV could not encode the mosaic")
     atomic_write_bytes(out_dir / "mosaic.png", png.tobytes())
     write_geotiff(out_dir / "mosaic.tif", mosaic, fit.georef)
     atomic_write_text(out_dir / "georef.json", fit.georef.dumps())
-    records = [{**rec, **_adjust_fields(p.result)}
-               for rec, p in zip(pipe.frame_records(fit.georef, scale=scale), pipe.placed)]
-    summary = _summary(pipe, fit.georef, records, mosaic.shape)
-    doc = {"frames": records,
-           "rejected": [{"file": r.file, "status": "rejected", "field": r.field, "reason": r.reason}
-                        for r in pipe.rejected],
-           "skipped": [{"file": k.file, "status": k.result.status, "coverage": k.coverage} for k in pipe.skipped],
-           "images": image_entries(pipe), "summary": summary}
+    with guard:
+        summary = _summary(pipe, fit.georef, records, mosaic.shape)
+    doc["summary"] = summary
     atomic_write_text(out_dir / "frames.json", json.dumps(doc, indent=1))
     if pipe.road_mapper is not None:
-        g2m = pipe.global_to_mosaic(scale=scale)
         canvas = (-g2m[0, 2], -g2m[1, 2], mosaic.shape[1], mosaic.shape[0])
         try:
-            summary["roads"] = _roads_outputs(pipe, out_dir, canvas, fit.georef, mosaic, scale, roads_kwargs or {})
+            with guard:
+                summary["roads"] = _roads_outputs(pipe, out_dir, canvas, fit.georef, mosaic, scale, g2m,
+                                                  roads_kwargs or {})
         except Exception as exc:
             logger.exception("imagery: road outputs failed")
             summary["roads_error"] = f"{type(exc).__name__}: {exc}"
@@ -160,12 +174,12 @@ def image_entries(pipe: MosaicPipeline) -> list[dict[str, Any]]:
 
 
 def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[float, float, int, int],
-                   georef: GeoReference, mosaic: npt.NDArray[np.uint8], scale: float, kw: dict[str, Any]) -> Any:
+                   georef: GeoReference, mosaic: npt.NDArray[np.uint8], scale: float,
+                   g2m: npt.NDArray[np.float64], kw: dict[str, Any]) -> Any:
     if scale != 1.0:
         # road evidence lives in global px: write it on the global grid (the canvas from x0, y0) and let
         # the georef follow: road raster px + (x0, y0) = global px -> scaled mosaic px -> CRS. (Without
         # the shift, every road output of a live, scaled write sat (x0, y0) global px off: 100-400 m.)
-        g2m = pipe.global_to_mosaic(scale=scale)
         x0, y0 = -g2m[0, 2] / scale, -g2m[1, 2] / scale
         shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
         georef = GeoReference.from_matrix(georef.epsg, georef.matrix @ g2m @ shift,

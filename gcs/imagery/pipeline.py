@@ -30,7 +30,7 @@ from gcs.imagery.mosaic import BadFrame, Frame, FrameResult, Mosaicker, MosaicPa
 from gcs.imagery.nadir import apply_h
 from gcs.imagery.window import render_frames
 
-__all__ = ["CameraFeedback", "MosaicPipeline", "PipelineParams", "Placed", "Rejected", "Skipped", "merge_feedback"]
+__all__ = ["CameraFeedback", "MosaicPipeline", "PipelineParams", "Placed", "Rejected", "RenderPlan", "Skipped", "merge_feedback"]
 
 logger = logging.getLogger(__name__)
 
@@ -137,6 +137,27 @@ def _decode(data: bytes, name: str) -> npt.NDArray[np.uint8]:
     if img is None or img.ndim != 3 or min(img.shape[:2]) < 16:
         raise GeotagError("jpeg", "image data could not be decoded (corrupt JPEG)", name)
     return img
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderPlan:
+    """The mosaic's frames and transforms at one moment (:meth:`MosaicPipeline.render_plan`)."""
+
+    bbox: Any
+    frames: tuple[tuple[str, npt.NDArray[np.float64], float, tuple[int, int]], ...]  # file, H raw->global, scale, size
+    scale: float
+    feather_px: Any
+
+    def render(self, load: Callable[[str], npt.NDArray[np.uint8]]) -> npt.NDArray[np.uint8]:
+        """Re-render the map (``load(file) -> BGR image`` at the file's own resolution)."""
+
+        def frames() -> Iterable[tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]]:
+            for file, H, scale, size in self.frames:
+                img = load(file)
+                s = scale if (img.shape[1], img.shape[0]) != size else 1.0
+                yield img, H @ np.diag([s, s, 1.0])
+
+        return render_frames(frames(), self.bbox, scale=self.scale, feather_px=self.feather_px)
 
 
 class MosaicPipeline:
@@ -369,15 +390,13 @@ class MosaicPipeline:
         scale : float
             Mosaic raster pixels per global pixel.
         """
+        return self.render_plan(scale=scale).render(load)
+
+    def render_plan(self, *, scale: float = 1.0) -> RenderPlan:
+        """What :meth:`render` draws, as the map is now: a copy, to render while frames go on being placed."""
         bbox, _ = self.extent_px(scale=scale)
-
-        def frames() -> Iterable[tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]]:
-            for p in self.placed:
-                img = load(p.file)
-                s = p.scale if (img.shape[1], img.shape[0]) != p.size_px else 1.0
-                yield img, p.result.H_raw_to_global @ np.diag([s, s, 1.0])
-
-        return render_frames(frames(), bbox, scale=scale, feather_px=self.params.mosaic.feather_px)
+        frames = tuple((p.file, p.result.H_raw_to_global.copy(), p.scale, p.size_px) for p in self.placed)
+        return RenderPlan(bbox, frames, scale, self.params.mosaic.feather_px)
 
     def frame_records(self, georef: GeoReference, *, scale: float = 1.0) -> list[dict[str, Any]]:
         """The ``frames.json`` entries: H (file px -> mosaic px), status, centres, inliers, error."""

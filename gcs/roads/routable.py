@@ -106,6 +106,7 @@ _BANDS: dict[str, object] = {"lines": None, "rings": {}}
 def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: float, s1: float,
                 half_px: float) -> list[npt.NDArray[np.int32]]:
     import shapely
+    import shapely.ops
 
     if _BANDS["lines"] is not lines:
         _BANDS["lines"], _BANDS["rings"] = lines, {}
@@ -142,8 +143,6 @@ def state_masks(pmap: PassabilityMap | StretchStates, box: tuple[int, int, int, 
     ``unknown`` (with the extension; ``unknown_seen``: those some frame saw, without it), ``corridor``
     (every prior stretch at its width), ``doubt``
     (blocked or unknown grown by ``new_road_clear_m``: no detected new road there)."""
-    import shapely.ops  # noqa: F401  (substring)
-
     x0, y0, w, h = box
     res = pmap.res_m_px
     masks = {k: np.zeros((h, w), np.uint8)
