@@ -78,6 +78,24 @@ class RoadSnapshot:
                 raise ValueError(f"known mask {self.known.shape} differs from road raster {self.road.shape}")
             self.known.setflags(write=False)
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled with the rasters packed 8 pixels a byte: every route planned in the worker process
+        carries the snapshot, and a 1400x1000 m map's two rasters are 164 MB as bools (20 MB packed)."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        fields["road"] = np.packbits(np.asarray(self.road, bool), axis=None)
+        if self.known is not None:
+            fields["known"] = np.packbits(np.asarray(self.known, bool), axis=None)
+        return (_unpacked_snapshot, (tuple(self.road.shape), fields))
+
+
+def _unpacked_snapshot(shape: tuple[int, ...], fields: dict[str, Any]) -> RoadSnapshot:
+    """A :class:`RoadSnapshot` from its pickled form (see ``RoadSnapshot.__reduce__``)."""
+    n = int(np.prod(shape))
+    fields["road"] = np.unpackbits(fields["road"], count=n).reshape(shape).view(bool)
+    if fields.get("known") is not None:
+        fields["known"] = np.unpackbits(fields["known"], count=n).reshape(shape).view(bool)
+    return RoadSnapshot(**fields)
+
 
 @dataclasses.dataclass(frozen=True)
 class RoutePlan:

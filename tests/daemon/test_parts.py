@@ -405,3 +405,27 @@ def test_the_parts_import_no_part_above_them() -> None:
         imported = {n.module.split(".")[2] for n in ast.walk(tree)
                     if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("gcs.daemon.")}
         assert imported <= allowed, (part, imported - allowed)
+
+
+def test_a_road_snapshot_travels_to_the_planning_worker_packed_and_comes_back_the_same() -> None:
+    """RoadSnapshot pickles with its rasters 8 pixels a byte (the planning worker gets one per route):
+    the copy has the same rasters, bit for bit, shapes that are not multiples of 8 included, and the
+    other fields; the pickle is a fraction of the bool rasters' size."""
+    import pickle
+
+    from gcs.daemon.types import RoadSnapshot
+
+    rng = np.random.default_rng(3)
+    road = rng.random((997, 1301)) < 0.3
+    known = rng.random((997, 1301)) < 0.7
+    snap = RoadSnapshot(road, None, 17, ((149.0, -35.0), (149.1, -35.0)), known, stretches={"passable": 4},
+                        unknown_lonlat=((149.05, -35.05),))
+    blob = pickle.dumps(snap)
+    back = pickle.loads(blob)
+    assert back.road.dtype == bool and np.array_equal(back.road, road) and np.array_equal(back.known, known)
+    assert (back.frames, back.mapped_lonlat, back.stretches, back.unknown_lonlat) == (
+        17, snap.mapped_lonlat, {"passable": 4}, ((149.05, -35.05),))
+    assert not back.road.flags.writeable
+    assert len(blob) < (road.nbytes + known.nbytes) / 6
+    alone = pickle.loads(pickle.dumps(RoadSnapshot(road[:5, :3], None, 1)))
+    assert alone.known is None and np.array_equal(alone.road, road[:5, :3])
