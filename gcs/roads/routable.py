@@ -97,10 +97,11 @@ def _draw(mask: npt.NDArray[np.uint8], pts_px: npt.NDArray[np.float64], origin: 
     cv2.polylines(mask, [q], False, 1, thickness=max(1, int(round(thickness_px))), lineType=cv2.LINE_8, shift=2)
 
 
-#: The band polygons already built, in global px x 4 (2 fractional bits), of one network's lines: a
-#: stretch's band depends only on its road, its ends and its half-width, and every snapshot draws most
-#: of them again (shapely's substring and buffer were 40 % of a snapshot of a 1400x1000 m map).
-_BANDS: dict[str, object] = {"lines": None, "rings": {}}
+#: The band polygons already built, in global px x 4 (2 fractional bits), per network (its ``lines``
+#: list, by identity): a stretch's band depends only on its road, its ends and its half-width, and
+#: every snapshot draws most of them again (shapely's substring and buffer were 40 % of a snapshot of a
+#: 1400x1000 m map). One dict per network, so threads drawing two networks never share one.
+_BANDS: dict[int, tuple[object, dict]] = {}
 
 
 def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: float, s1: float,
@@ -108,9 +109,12 @@ def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: flo
     import shapely
     import shapely.ops
 
-    if _BANDS["lines"] is not lines:
-        _BANDS["lines"], _BANDS["rings"] = lines, {}
-    rings: dict = _BANDS["rings"]  # type: ignore[assignment]
+    entry = _BANDS.get(id(lines))
+    if entry is None or entry[0] is not lines:
+        if len(_BANDS) >= 4:
+            _BANDS.clear()
+        entry = _BANDS[id(lines)] = (lines, {})
+    rings = entry[1]
     key = (road, s0, s1, half_px)
     got = rings.get(key)
     if got is None:
