@@ -74,14 +74,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {i}/{len(frames)} frames", file=sys.stderr)
     st = pstats.Stats(prof).stats  # type: ignore[attr-defined]
     cum: dict[str, float] = {}
+    whole = 0.0  # MosaicPipeline.process, the frame's whole time as the profiler timed it
     for (path, _, fn), (_, _, _, ct, _) in st.items():
+        path = path.replace("\\", "/")
+        if fn == "process" and path.endswith("gcs/imagery/pipeline.py"):
+            whole += ct
         for (suffix, name), col in PARTS.items():
-            if fn == name and path.replace("\\", "/").endswith(suffix):
+            if fn == name and path.endswith(suffix):
                 cum[col] = cum.get(col, 0.0) + ct
     total = float(np.sum(per))
     print(f"{len(per)} frames of {args.demo}: CPU per frame (every thread) median {np.median(per):.3f} s, "
           f"p95 {np.percentile(per, 95):.3f} s, mean {total / len(per):.3f} s")
-    print("  share: " + ", ".join(f"{col} {100 * cum.get(col, 0.0) / total:.0f} %" for col in PARTS.values()))
+    print("  share of a frame's time: " + ", ".join(f"{col} {100 * cum.get(col, 0.0) / max(whole, 1e-9):.0f} %"
+                                                    for col in PARTS.values()))
     for k in range(2):
         t = time.perf_counter()
         with stages._lock:

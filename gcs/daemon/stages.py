@@ -405,17 +405,18 @@ class DefaultStages:
         counted = pm is not None and pm.model is not None
         fields = dict(stretches=pm.counts() if counted else {}, stretch_km=pm.km() if counted else {},
                       unknown_lonlat=_stretch_centres(pipe, georef, 0),
-                      blocked_lonlat=_stretch_centres(pipe, georef, -1),
-                      network=self._road_graph(pm, canvas) if counted else None)
-        return inputs, georef, len(pipe.placed), outline, fields
+                      blocked_lonlat=_stretch_centres(pipe, georef, -1))
+        return inputs, georef, len(pipe.placed), outline, fields, (pm, canvas) if counted else None
 
-    @staticmethod
-    def _snapshot_from(parts: tuple) -> RoadSnapshot:
+    def _snapshot_from(self, parts: tuple) -> RoadSnapshot:
+        """The snapshot from :meth:`_snapshot_parts` (no lock needed: the prior network's graph is built
+        from its fixed lines, once, here; a first build on a 1400x1000 m map takes seconds)."""
         from gcs.roads.roadmap import routable_layers
 
-        inputs, georef, frames, outline, fields = parts
+        inputs, georef, frames, outline, fields, graph_of = parts
         road, known = (np.asarray(a, bool) for a in routable_layers(inputs))
-        return RoadSnapshot(road, georef, frames, outline, known, **fields)
+        network = self._road_graph(*graph_of) if graph_of is not None else None
+        return RoadSnapshot(road, georef, frames, outline, known, network=network, **fields)
 
     def _road_graph(self, pm, canvas):
         """The prior network as a routing graph (:class:`gcs.routing.network.RoadGraph`) in the
