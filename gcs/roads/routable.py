@@ -104,8 +104,7 @@ def _draw(mask: npt.NDArray[np.uint8], pts_px: npt.NDArray[np.float64], origin: 
 _BANDS: dict[int, tuple[object, dict]] = {}
 
 
-def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: float, s1: float,
-                half_px: float) -> list[npt.NDArray[np.int32]]:
+def _band_rings(lines: list, road: int, s0: float, s1: float, half_px: float) -> list[npt.NDArray[np.int32]]:
     import shapely
     import shapely.ops
 
@@ -119,7 +118,7 @@ def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: flo
     got = rings.get(key)
     if got is None:
         got = []
-        piece = shapely.ops.substring(shapely.LineString(line), s0, s1)
+        piece = shapely.ops.substring(shapely.LineString(lines[road]), s0, s1)
         if not piece.is_empty and piece.length > 0:
             poly = piece.buffer(half_px, cap_style="flat", join_style="round")
             got = [np.round(np.asarray(g.exterior.coords) * 4).astype(np.int32).reshape(-1, 1, 2)
@@ -128,14 +127,14 @@ def _band_rings(lines: object, line: npt.NDArray[np.float64], road: int, s0: flo
     return got
 
 
-def _band(mask: npt.NDArray[np.uint8], lines: object, road: int, s0: float, s1: float, half_px: float,
+def _band(mask: npt.NDArray[np.uint8], lines: list, road: int, s0: float, s1: float, half_px: float,
           origin: tuple[int, int]) -> None:
     """Fill the band of half-width ``half_px`` along road ``road`` of ``lines`` between arc positions
     s0..s1 (px), flat ends; ``origin`` (integer global px) is the mask's corner."""
     if s1 <= s0:
         return
     shift = np.array([4 * int(origin[0]), 4 * int(origin[1])], np.int32)
-    rings = _band_rings(lines, lines[road], road, s0, s1, half_px)  # type: ignore[index]
+    rings = _band_rings(lines, road, s0, s1, half_px)
     if rings:
         cv2.fillPoly(mask, [r - shift for r in rings], 1, cv2.LINE_8, shift=2)
 
