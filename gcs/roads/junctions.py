@@ -36,26 +36,45 @@ def junction_samples(stretches: Sequence[Any], core_px: npt.NDArray[np.float64],
     import shapely
 
     out: Junctions = [()] * len(stretches)
-    roads: dict[int, list[Any]] = {}
-    for s in stretches:
+    roads: dict[int, list[int]] = {}
+    for i, s in enumerate(stretches):
         if s.layer == 0:
-            roads.setdefault(int(s.road), []).append(s)
+            roads.setdefault(int(s.road), []).append(i)
     if len(roads) < 2:
         return out
-    ids = sorted(roads)
-    geoms = [shapely.MultiLineString([s.pts_px for s in roads[r]]) for r in ids]
-    reach_px = np.array([(max(s.width_m for s in roads[r]) / 2 + margin_m) / res_m_px for r in ids])
-    tree = shapely.STRtree(geoms)
-    lines = [shapely.LineString(s.pts_px) for s in stretches]
-    for i, s in enumerate(stretches):
-        cand = [k for k in tree.query(lines[i], predicate="dwithin", distance=float(reach_px.max()))
-                if ids[k] != int(s.road)]
-        pts = shapely.points(core_px[i].reshape(-1, 2)) if cand else None
+    lines = np.array([shapely.LineString(s.pts_px) for s in stretches], dtype=object)
+    width = {r: max(stretches[i].width_m for i in idx) for r, idx in roads.items()}
+    reach_px = {r: (w / 2 + margin_m) / res_m_px for r, w in width.items()}
+    reach_max = max(reach_px.values())
+    # a road's corridor is the union of its first-layer pieces: the distance to it is the least over
+    # them, and only pieces within reach of a core sample can bring that under the reach
+    layer0 = np.array([i for idx in roads.values() for i in idx], np.int64)
+    road_of = np.array([int(stretches[i].road) for i in layer0], np.int64)
+    own = np.array([int(s.road) for s in stretches], np.int64)
+    tree = shapely.STRtree(lines[layer0])
+    # the roads to test: those near the centreline (as before); their pieces that can matter: near
+    # a core sample, which lies at most 0.8 of the half width off the centreline
+    near_i, near_k = tree.query(lines, predicate="dwithin", distance=reach_max)
+    spread = np.array([0.8 * s.width_m / 2 / res_m_px for s in stretches])
+    pieces_i, pieces_k = tree.query(lines, predicate="dwithin", distance=reach_max + spread + 1.0)
+    other = road_of[near_k] != own[near_i]
+    near_roads: dict[int, set[int]] = {}
+    for i, r in zip(near_i[other].tolist(), road_of[near_k[other]].tolist()):
+        near_roads.setdefault(i, set()).add(r)
+    order = np.argsort(pieces_i, kind="stable")
+    pieces_i, pieces_k = pieces_i[order], pieces_k[order]
+    bounds = np.searchsorted(pieces_i, np.arange(len(stretches) + 1))
+    flat = core_px.reshape(len(stretches), -1, 2)
+    for i, near_line in sorted(near_roads.items()):
+        pts = shapely.points(flat[i])
+        pieces = pieces_k[bounds[i]:bounds[i + 1]]
         found = []
-        for k in cand:
-            near = (shapely.distance(geoms[k], pts) <= reach_px[k]).reshape(core_px.shape[1:3])
+        for r in sorted(near_line):
+            mine = layer0[pieces[road_of[pieces] == r]]
+            d = shapely.distance(lines[mine][:, None], pts[None, :]).min(axis=0)
+            near = (d <= reach_px[r]).reshape(core_px.shape[1:3])
             if near.any():
-                found.append((ids[k], near))
+                found.append((r, near))
         out[i] = tuple(found)
     return out
 

@@ -160,6 +160,41 @@ def cut_stretches(lines_px: Sequence[tuple[npt.ArrayLike, float]], res_m_px: flo
     return out
 
 
+def _grids(stretches: Sequence[Stretch], res_m_px: float) -> npt.NDArray[np.float64]:
+    """Every stretch's sampling grid (n, ALONG, ACROSS, 2): ALONG points evenly along its centreline,
+    each with ACROSS samples on its normal (the core within 0.8 of the half width, and two verge
+    samples 1 and 2 m past each edge). One interpolation over all centrelines laid end to end."""
+    n = len(stretches)
+    arcs = [_arclen(s.pts_px) for s in stretches]
+    length = np.array([a[-1] for a in arcs])
+    # each centreline's arc length shifted past the one before (a gap keeps them apart): a query
+    # clipped to its own [0, length] reads only its own points, as np.interp on it alone would
+    start = np.concatenate([[0.0], np.cumsum(length + 1.0)[:-1]])
+    xp = np.concatenate([a + o for a, o in zip(arcs, start)])
+    px = np.concatenate([s.pts_px[:, 0] for s in stretches])
+    py = np.concatenate([s.pts_px[:, 1] for s in stretches])
+
+    def at(t: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        q = np.clip(t, 0.0, length[:, None]) + start[:, None]
+        return np.interp(q, xp, px), np.interp(q, xp, py)
+
+    t = (np.arange(ALONG) + 0.5)[None, :] / ALONG * length[:, None]
+    cx, cy = at(t)
+    # tangent by finite differences on the resampled centreline (robust at vertices)
+    eps = np.maximum(length / ALONG, 1e-6)[:, None]
+    (ax, ay), (bx, by) = at(t + eps), at(t - eps)
+    tx, ty = ax - bx, ay - by
+    norm = np.maximum(np.hypot(tx, ty), 1e-9)
+    nx, ny = -ty / norm, tx / norm
+    half = np.array([s.width_m for s in stretches]) / 2 / res_m_px
+    core = np.linspace(-0.8, 0.8, CORE_ACROSS)[None, :] * half[:, None]
+    verge = np.array([1.0, 2.0]) / res_m_px
+    offs = np.concatenate([-(half[:, None] + verge[None, ::-1]), core, half[:, None] + verge[None, :]], axis=1)
+    gx = cx[:, :, None] + nx[:, :, None] * offs[:, None, :]
+    gy = cy[:, :, None] + ny[:, :, None] * offs[:, None, :]
+    return np.stack([gx, gy], -1).reshape(n, ALONG, ACROSS, 2)
+
+
 class StretchGrid:
     """Sampling grids (global px) of every stretch: ``grid[i]`` is (ALONG, ACROSS, 2).
 
@@ -179,28 +214,12 @@ class StretchGrid:
         self.radius_px = np.zeros(n, np.float64)
         self.road = np.array([s.road for s in self.stretches], np.int64)
         self.width_m = np.array([s.width_m for s in self.stretches], np.float64)
-        for i, s in enumerate(self.stretches):
-            self.grid[i] = self._grid(s)
-            self.centre[i] = self.grid[i, ALONG // 2, ACROSS // 2]
-            self.radius_px[i] = float(np.hypot(*(self.grid[i].reshape(-1, 2) - self.centre[i]).T).max())
+        if n:
+            self.grid[:] = _grids(self.stretches, self.res_m_px)
+            self.centre[:] = self.grid[:, ALONG // 2, ACROSS // 2]
+            self.radius_px[:] = np.hypot(*(self.grid.reshape(n, -1, 2) - self.centre[:, None]).transpose(2, 0, 1)).max(1)
         #: per stretch, the other roads whose corridor covers some of its core samples (and which)
         self.junctions = junction_samples(self.stretches, self.grid[:, :, _CORE], self.res_m_px)
-
-    def _grid(self, s: Stretch) -> npt.NDArray[np.float64]:
-        pts, arc = s.pts_px, _arclen(s.pts_px)
-        t = (np.arange(ALONG) + 0.5) / ALONG * arc[-1]
-        cx, cy = np.interp(t, arc, pts[:, 0]), np.interp(t, arc, pts[:, 1])
-        # tangent by finite differences on the resampled centreline (robust at vertices)
-        eps = max(arc[-1] / ALONG, 1e-6)
-        tx = np.interp(t + eps, arc, pts[:, 0]) - np.interp(t - eps, arc, pts[:, 0])
-        ty = np.interp(t + eps, arc, pts[:, 1]) - np.interp(t - eps, arc, pts[:, 1])
-        norm = np.maximum(np.hypot(tx, ty), 1e-9)
-        nx, ny = -ty / norm, tx / norm
-        half_px = s.width_m / 2 / self.res_m_px
-        core = np.linspace(-0.8, 0.8, CORE_ACROSS) * half_px
-        verge_px = np.array([1.0, 2.0]) / self.res_m_px
-        offs = np.concatenate([-(half_px + verge_px[::-1]), core, half_px + verge_px])
-        return np.stack([cx[:, None] + nx[:, None] * offs[None, :], cy[:, None] + ny[:, None] * offs[None, :]], -1)
 
     def __len__(self) -> int:
         return len(self.stretches)

@@ -36,6 +36,40 @@ def test_cut_stretches_pieces_cover_the_line() -> None:
     assert cut_stretches([(np.array([[0.0, 0.0]]), 5.0)], RES) == []
 
 
+def test_stretch_grids_sample_each_centreline_on_its_own() -> None:
+    """Every stretch's grid: ALONG points evenly along its own centreline, each with the core
+    (within 0.8 of its half width) and the verges 1 and 2 m past its edges on the normal. Two
+    roads of other lengths, widths and directions, the second bent, so that one stretch's samples
+    cannot be taken from its neighbour's line."""
+    import shapely
+
+    from gcs.roads.stretches import ACROSS, ALONG, CORE_ACROSS
+
+    lines = [(np.array([[0.0, 0.0], [300.0, 0.0]]), 6.0), (np.array([[500.0, 0.0], [500.0, 50.0], [550.0, 50.0]]), 4.0)]
+    st = cut_stretches(lines, RES, length_m=10.0)
+    grid = StretchGrid(st, RES)
+    assert grid.grid.shape == (len(st), ALONG, ACROSS, 2)
+    for i, s in enumerate(st):
+        g = grid.grid[i]
+        half = s.width_m / 2 / RES
+        offs = np.concatenate([[-half - 20.0, -half - 10.0], np.linspace(-0.8, 0.8, CORE_ACROSS) * half,
+                               [half + 10.0, half + 20.0]])
+        centre = g[:, ACROSS // 2]
+        # the centre samples lie on the stretch's own centreline, evenly spaced along it
+        line = shapely.LineString(s.pts_px)
+        assert max(line.distance(shapely.Point(p)) for p in centre) < 1e-6
+        # ... at (k + 0.5) / ALONG of its length
+        assert np.allclose([line.project(shapely.Point(p)) for p in centre],
+                           (np.arange(ALONG) + 0.5) / ALONG * line.length, atol=1e-6)
+        # across: the offsets on the normal, both sides (normal to the piece the sample lies on)
+        across = np.hypot(*(g - centre[:, None]).transpose(2, 0, 1))
+        if len(s.pts_px) == 2:  # a straight piece (the bent one's normals turn at its vertex)
+            assert np.allclose(across, np.abs(offs)[None, :], atol=1e-6)
+            normal = np.array([-(s.pts_px[1, 1] - s.pts_px[0, 1]), s.pts_px[1, 0] - s.pts_px[0, 0]])
+            assert np.allclose((g - centre[:, None]) @ normal / np.hypot(*normal), offs[None, :], atol=1e-6)
+    assert np.allclose(grid.centre, grid.grid[:, ALONG // 2, ACROSS // 2])
+
+
 def _scene(block: bool) -> tuple[np.ndarray, np.ndarray]:
     """A grey asphalt road (6 m) across green grass; optionally a fallen tree across it (x 200-260 px)."""
     img = np.zeros((200, 500, 3), np.uint8)
