@@ -146,7 +146,8 @@ class Daemon:
             by_name = {r.name: r for r in self.routers}
             self.traffic = FleetTraffic(ctx, [(r.name, r.rover_lonlat) for r in self.routers],
                                         snapshot=lambda: self.router.snapshot,
-                                        replan=lambda name: by_name[name].replan_now())
+                                        replan=lambda name: by_name[name].replan_now(),
+                                        make_way=lambda name, avoid, other: by_name[name].make_way(avoid, other))
             for r in self.routers:
                 r.traffic = self.traffic
 

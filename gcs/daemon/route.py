@@ -15,11 +15,13 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from autopilot_bridge.missionfile import MissionFile
 from autopilot_bridge.types import MissionItem
 from gcs.daemon.context import Context
+from gcs.daemon.make_way import MAKE_WAY_GAP_M, WayAside
+from gcs.daemon.router_parts import Replanner, Rover, Traffic
 from gcs.daemon.types import (
     MIN_ROUTE_M,
     VEHICLE_TYPE_ROVER,
@@ -45,37 +47,6 @@ PLAN_BUDGET = 3.0
 #: After HOLD, wait up to this long for the rover to stop before its new mission is uploaded.
 HOLD_SETTLE_S = 5.0
 STOPPED_M_S = 0.3
-
-
-class Rover(Protocol):
-    """The rover as the router uses it (:class:`gcs.daemon.vehicles.VehicleAgent`)."""
-
-    @property
-    def vehicle(self) -> Any:
-        """The connected vehicle, or None."""
-
-    def status(self) -> Any:  # gcs.store.VehicleStatus or None
-        ...
-
-    async def upload_mission(self, vehicle: Any, items: Sequence[Any], *, vehicle_type: int,
-                             survey: dict | None = None) -> None: ...
-
-
-class Replanner(Protocol):
-    """Who maps further when the map does not reach the goal (the survey coordinator)."""
-
-    def finished(self) -> bool:
-        """Whether the last survey flight is over."""
-
-    def request_flight_replan(self, start: tuple[float, float], snapshot: RoadSnapshot, *,
-                              goal_lonlat: tuple[float, float] | None = None) -> None: ...
-
-
-class Traffic(Protocol):
-    """Who says how far a fleet's rover may drive now (:class:`gcs.daemon.traffic.FleetTraffic`)."""
-
-    def allow(self, name: str, position: tuple[float, float],
-              route_lonlat: Sequence[tuple[float, float]]) -> tuple[list[tuple[float, float]], str | None]: ...
 
 
 class RoverRouter:
@@ -146,6 +117,8 @@ class RoverRouter:
         self._closed_snapshot: tuple[Any, int, Any] | None = None
         self._plan_s = 0.0  # how long the last plan took
         self._last_route_at = -math.inf
+        #: Set by the traffic when the rover, standing at the end of its route, is on another's way.
+        self.aside = WayAside(clear_m=MAKE_WAY_GAP_M + ctx.settings.rover_width_m)
 
     @property
     def _route_name(self) -> str:
@@ -163,6 +136,16 @@ class RoverRouter:
         """Plan the route again at once (not after ``replan_min_interval_s``)."""
         self._last_route_at = -math.inf
         self._request.set()
+
+    def make_way(self, avoid_lonlat: Sequence[tuple[float, float]] | None,
+                 other_lonlat: tuple[float, float] | None = None) -> None:
+        """Drive aside, off ``avoid_lonlat`` (another rover's remaining route, that rover at
+        ``other_lonlat``), and wait there; ``None``: back to the goal."""
+        if avoid_lonlat is None:
+            self.aside.release()
+        else:
+            self.aside.request(avoid_lonlat, other_lonlat)
+        self.replan_now()
 
     def restore(self, uploaded_route: tuple[MissionItem, ...] | None, last_status: str | None) -> None:
         """The route the rover held and the last status, as the journal kept them (on resume)."""
@@ -260,7 +243,11 @@ class RoverRouter:
             return
         self.publish(route_status="planning", route_reason=None)
         t0 = time.monotonic()
-        plan = await asyncio.to_thread(self.stages.plan_route, snapshot, start, self.goal_lonlat)
+        aside = await asyncio.to_thread(self.aside.target, snapshot, start) if self.aside.active else None
+        if self.aside.active and aside is None:
+            store.note(f"{self.name} cannot make way: no place on the map off the other rover's way")
+            self.aside.release()
+        plan = await asyncio.to_thread(self.stages.plan_route, snapshot, start, aside or self.goal_lonlat)
         self._plan_s = time.monotonic() - t0
         if self.publish.primary:
             store.update_pipeline(route_frames=snapshot.frames)
@@ -275,7 +262,7 @@ class RoverRouter:
             self.publish(route_status="unreachable", route_reason=reason, route_length_m=None)
             store.note(f"{self._route_name}unreachable: {reason}")
             # while the survey flies, or pictures wait to be processed, the map is still growing
-            if self.replanner.finished() and not pending:
+            if self.replanner.finished() and not pending and aside is None:
                 self.replanner.request_flight_replan(start, snapshot, goal_lonlat=self.goal_lonlat)
             return
         if plan.refused:
@@ -283,11 +270,11 @@ class RoverRouter:
             return
         self.last_status = plan.status
         self.publish(route_status=plan.status, route_length_m=plan.length_m, route_reason=plan.reason)
-        if plan.status == "approximate" and self.replanner.finished() and not pending:
+        if plan.status == "approximate" and self.replanner.finished() and not pending and aside is None:
             # the map ends before the goal: map further
             self.replanner.request_flight_replan(start, snapshot, goal_lonlat=self.goal_lonlat)
-        if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal or intermediate goal)
-            self.publish(route_status="arrived" if plan.status == "exact" else plan.status)
+        if (plan.length_m or 0.0) < MIN_ROUTE_M:  # already there (goal, intermediate goal, aside)
+            self.publish(route_status="making way" if aside else "arrived" if plan.status == "exact" else plan.status)
             return
         waypoints = list(plan.waypoints_lonlat)
         self.planned_lonlat = waypoints

@@ -38,6 +38,11 @@ LonLat = tuple[float, float]
 MOVED_ON_M = 8.0
 #: ... or back by more than this (a new conflict nearer the rover).
 MOVED_BACK_M = 2.0
+#: A rover with less than this left of its route stands at its end (its goal, or a frontier).
+PARKED_M = 3.0
+
+#: ``make_way(name, avoid lonlat or None, other lonlat or None)``: see :class:`FleetTraffic`.
+MakeWay = Callable[[str, "Sequence[LonLat] | None", "LonLat | None"], None]
 
 
 def remaining_route(route_xy: np.ndarray, pos_xy: Sequence[float]) -> np.ndarray:
@@ -80,11 +85,15 @@ class FleetTraffic:
         ``snapshot()`` -> the latest :class:`RoadSnapshot` (its road raster: the free half-widths).
     replan : callable
         ``replan(name)``: plan and push that rover's route again now.
+    make_way : callable, optional
+        ``make_way(name, avoid, other_at)``: rover ``name``, standing at the end of its route on
+        another's way, drives aside off ``avoid`` (that rover's remaining route, (lon, lat)s; it
+        stands at ``other_at``) and waits; ``make_way(name, None, None)``: it may drive back.
     """
 
     def __init__(self, ctx: Context, rovers: Sequence[tuple[str, Callable[[], LonLat | None]]], *,
                  snapshot: Callable[[], RoadSnapshot | None], replan: Callable[[str], None],
-                 check_s: float = 2.0):
+                 check_s: float = 2.0, make_way: MakeWay | None = None):
         from gcs.routing.traffic import TrafficController, TrafficParams
 
         self.ctx = ctx
@@ -99,6 +108,11 @@ class FleetTraffic:
         self._half: tuple[int, Any] | None = None  # (snapshot frames, half_width_at)
         #: Also tell which zones are one-lane (a distance transform of the map per snapshot).
         self.with_widths = False
+        self.make_way = make_way
+        self._parked_checks: dict[tuple[str, str], int] = {}  # (waiter, parked) -> checks in a row
+        #: Rovers making way: name -> (the rover it makes way for, where it stood (local m)).
+        self.making_way: dict[str, tuple[str, tuple[float, float]]] = {}
+        self._asides: list[tuple[str, Any, Any]] = []  # the make-way calls of the last check
 
     # -- geometry ----------------------------------------------------------------------------------
     def _xy(self, lonlat: Sequence[LonLat]) -> np.ndarray:
@@ -184,10 +198,17 @@ class FleetTraffic:
             for name, why in changed:
                 self.ctx.store.note(f"traffic: {name} {why}")
                 self.replan(name)
+            asides, self._asides = self._asides, []
+            for name, avoid, other in asides:
+                if self.make_way is not None:
+                    self.make_way(name, avoid, other)
 
     def check(self) -> list[tuple[str, str]]:
-        """The rovers whose allowance changed since their last push, and how (blocking)."""
+        """The rovers whose allowance changed since their last push, and how (blocking). Also
+        decides who makes way (called from :meth:`run`)."""
         plan = self.controller.step(self._plans({}), self._half_width())
+        if self.make_way is not None:
+            self._asides.extend(self._make_way_calls(plan))
         out = []
         for name, a in plan.allowances.items():
             gate = self.gates.get(name, TrafficGate())
@@ -209,3 +230,61 @@ class FleetTraffic:
                 elif moved > MOVED_BACK_M and ahead_new < ahead_old:
                     out.append((name, "must stop sooner"))
         return out
+
+    # -- making way --------------------------------------------------------------------------------
+    def _remaining(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Rover ``name``'s position and remaining route (local metres), or None."""
+        pos = self.positions[name]() if name in self.positions else None
+        route = self.routes.get(name)
+        if pos is None or route is None:
+            return None
+        here = self._xy([pos])[0]
+        return here, remaining_route(route, here)
+
+    def _make_way_calls(self, plan: Any) -> list[tuple[str, Any, Any]]:
+        """Who is to drive aside now (a rover that waits, on two checks in a row, for one standing at
+        the end of its route on its way) and who may drive back (the rover it made way for has left
+        the place it stood clear). ``(name, avoid lonlat or None, other lonlat or None)`` each."""
+        clear = self.controller.params.gap_m + self.ctx.settings.rover_width_m + self.controller.params.margin_m
+        calls: list[tuple[str, Any, Any]] = []
+        for name, (other, spot) in list(self.making_way.items()):
+            got = self._remaining(other)
+            if got is None or _polyline_m(got[1]) < PARKED_M or \
+                    float(np.min(np.hypot(*(sample_polyline(got[1]) - np.asarray(spot)).T))) > clear + 1.0:
+                del self.making_way[name]
+                calls.append((name, None, None))
+        seen: dict[tuple[str, str], int] = {}
+        for waiter, a in plan.allowances.items():
+            if a.status.value == "go":
+                continue
+            for parked in a.yields_to:
+                if parked in self.making_way or waiter in self.making_way:
+                    continue
+                got = self._remaining(parked)
+                if got is None or _polyline_m(got[1]) >= PARKED_M:
+                    continue
+                key = (waiter, parked)
+                seen[key] = self._parked_checks.get(key, 0) + 1
+                mine = self._remaining(waiter)
+                if seen[key] >= 2 and mine is not None:
+                    self.making_way[parked] = (waiter, (float(got[0][0]), float(got[0][1])))
+                    self.ctx.store.note(f"traffic: {parked} makes way for {waiter} (it stands at the end of its "
+                                        f"route, on {waiter}'s way)")
+                    calls.append((parked, self._lonlat(mine[1]), self._lonlat(mine[0][None, :])[0]))
+        self._parked_checks = seen
+        return calls
+
+
+def _polyline_m(xy: np.ndarray) -> float:
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+
+
+def sample_polyline(xy: np.ndarray, step_m: float = 0.5) -> np.ndarray:
+    """Points along ``xy`` at most ``step_m`` apart (its vertices included)."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    out = [xy[:1]]
+    for a, b in zip(xy[:-1], xy[1:]):
+        n = max(1, int(np.ceil(np.hypot(*(b - a)) / step_m)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out)

@@ -398,8 +398,9 @@ def test_the_parts_import_no_part_above_them() -> None:
 
     folder = pathlib.Path(gcs.daemon.__file__).parent
     may_import = {"context": set(), "types": set(), "resume": {"context"}, "imagery": {"context", "types"},
-                  "survey": {"context", "types"}, "route": {"context", "types", "route_plan"},
-                  "vehicles": {"context", "types", "resume"}}
+                  "survey": {"context", "types"},
+                  "route": {"context", "types", "route_plan", "make_way", "router_parts"},
+                  "make_way": set(), "router_parts": {"types"}, "vehicles": {"context", "types", "resume"}}
     for part, allowed in may_import.items():
         tree = ast.parse((folder / f"{part}.py").read_text())
         imported = {n.module.split(".")[2] for n in ast.walk(tree)
