@@ -188,6 +188,10 @@ class PipelineStatus:
     skipped_redundant : int
         Images not placed because placed frames already covered their footprint (the imagery
         stage shed load while behind); not counted in ``images_ingested``.
+    roads_skipped_redundant : int
+        Images placed in the mosaic without road detection, the road map having their ground
+        often enough already and no stretch under them wanting views (shed while behind); counted
+        in ``images_ingested``.
     image_latency_p50_s, image_latency_p95_s : float or None
         From a file's arrival in an images folder to its frame in the road map (or its rejection),
         over every image so far: median and 95th percentile.
@@ -209,6 +213,7 @@ class PipelineStatus:
     stretch_km: Mapping[str, float] = dataclasses.field(default_factory=dict)
     images_pending: int = 0
     skipped_redundant: int = 0
+    roads_skipped_redundant: int = 0
     map_frames: int = 0
     route_frames: int = 0
     image_latency_p50_s: float | None = None

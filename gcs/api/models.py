@@ -95,6 +95,8 @@ class PipelineModel(BaseModel):
     stretch_km: dict[str, float] = Field(default_factory=dict, description="km of prior road per state")
     images_pending: int = Field(0, description="images the camera wrote that are not processed yet")
     skipped_redundant: int = Field(0, description="images not placed: placed frames already covered them (load shed)")
+    roads_skipped_redundant: int = Field(0, description="images placed without road detection: the road map had "
+                                         "their ground often enough and no stretch under them wanted views (load shed)")
     map_frames: int = Field(0, description="frames in the latest road map")
     route_frames: int = Field(0, description="frames in the road map the current route was planned on")
     image_latency_p50_s: float | None = Field(None, description="file arrival to its frame in the road map, median")
@@ -213,6 +215,7 @@ def pipeline_model(p: PipelineStatus) -> PipelineModel:
         stretch_km=dict(p.stretch_km),
         images_pending=p.images_pending,
         skipped_redundant=p.skipped_redundant,
+        roads_skipped_redundant=p.roads_skipped_redundant,
         map_frames=p.map_frames,
         route_frames=p.route_frames,
         image_latency_p50_s=p.image_latency_p50_s,

@@ -260,6 +260,8 @@ class ImageryPipeline:
             store.update_pipeline(skipped_redundant=p.skipped_redundant + 1)
             return
         changes = {"images_ingested": p.images_ingested + 1}
+        if outcome.roads_skipped:
+            changes["roads_skipped_redundant"] = p.roads_skipped_redundant + 1
         if outcome.status == "registered":
             changes["frames_registered"] = p.frames_registered + 1
         else:

@@ -270,7 +270,8 @@ class DefaultStages:
                 yield FrameOutcome(outcome.file, "rejected", f"{outcome.field}: {outcome.reason}")
             else:
                 yield FrameOutcome(outcome.file, outcome.result.status, outcome.result.error,
-                                   record=self.frame_record(outcome))
+                                   record=self.frame_record(outcome),
+                                   roads_skipped=getattr(outcome, "roads_skipped", False))
 
     def restore_frames(self, rows, folder):
         """Put the journal's frames back (:meth:`FrameRestore.restore_frames`), from ``folder`` (one

@@ -128,6 +128,8 @@ class FrameOutcome:
     reason: str | None = None
     #: What the journal keeps of a placed frame (see :mod:`gcs.daemon.restore`); None otherwise.
     record: dict[str, Any] | None = dataclasses.field(default=None, compare=False, repr=False)
+    #: Placed without road detection: the road map had its ground often enough (load shedding).
+    roads_skipped: bool = False
 
 
 class Stages(Protocol):

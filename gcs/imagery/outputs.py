@@ -111,7 +111,7 @@ def write_mosaic_outputs(
         pipe.adjust()  # every frame over every link, then render from the adjusted transforms
         fit = pipe.fit_georef(scale=scale)
         plan = pipe.render_plan(scale=scale)
-        records = [{**rec, **_adjust_fields(p.result)}
+        records = [{**rec, **_adjust_fields(p.result), "roads_skipped": p.roads_skipped}
                    for rec, p in zip(pipe.frame_records(fit.georef, scale=scale), pipe.placed)]
         doc = {"frames": records,
                "rejected": [{"file": r.file, "status": "rejected", "field": r.field, "reason": r.reason}
@@ -229,6 +229,7 @@ def _summary(pipe: MosaicPipeline, georef: GeoReference, records: list[dict[str,
         "geotag_placed": len(pipe.placed) - n_reg,
         "rejected": len(pipe.rejected),
         "skipped_redundant": pipe.skipped_redundant,
+        "roads_skipped_redundant": pipe.roads_skipped,
         "adjustment": _adjust_summary(pipe),
         "mosaic_size_px": [int(shape[1]), int(shape[0])],
         "epsg": georef.epsg,

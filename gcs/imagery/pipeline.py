@@ -45,6 +45,11 @@ class PipelineParams:
     max_side_px: int | None = 1024
     limits: GeotagLimits = dataclasses.field(default_factory=GeotagLimits)
     redundant_coverage: float = 0.95
+    #: Behind (``may_skip``), a frame is placed in the mosaic but not road-detected when this share
+    #: of its footprint has been road-detected ``roads_redundant_views`` times already and no prior
+    #: stretch under it still wants views (its passability unknown, seen by few frames).
+    roads_redundant_share: float = 0.9
+    roads_redundant_views: int = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,6 +108,9 @@ class Placed:
     scale: float
     size_px: tuple[int, int]
     result: FrameResult
+    #: Placed in the mosaic, road detection left out: the map had its ground often enough already
+    #: (the pipeline was behind; see ``PipelineParams.roads_redundant_share``).
+    roads_skipped: bool = False
 
 
 def merge_feedback(tag: GeoTag, fb: CameraFeedback | None) -> GeoTag:
@@ -194,6 +202,11 @@ class MosaicPipeline:
         self.mosaicker.listeners.append(self._after_adjust)
 
     @property
+    def roads_skipped(self) -> int:
+        """Frames placed without road detection (the map had their ground already; load shedding)."""
+        return sum(p.roads_skipped for p in self.placed)
+
+    @property
     def skipped_redundant(self) -> int:
         """Frames skipped because already-placed frames covered them (load shedding)."""
         return len(self.skipped)
@@ -229,10 +242,11 @@ class MosaicPipeline:
         except Exception as exc:  # a defect; the mosaic keeps the frame when it can (see Mosaicker.add)
             logger.exception("imagery: internal error on %s", name)
             return self._reject(Rejected(name, "internal", f"{type(exc).__name__}: {exc}"))
-        placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res)
+        skip_roads = self.road_mapper is not None and may_skip and self._roads_redundant(img, res)
+        placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res, roads_skipped=skip_roads)
         self.placed.append(placed)
         self._sync()
-        if self.road_mapper is not None:
+        if self.road_mapper is not None and not skip_roads:
             self._roads(img, res)
         return placed
 
@@ -269,6 +283,24 @@ class MosaicPipeline:
         self.skipped.append(skip)
         logger.info("imagery: skipped %s: %s", name, skip.result.error)
         return skip
+
+    def _roads_redundant(self, img: npt.NDArray[np.uint8], res: FrameResult) -> bool:
+        """Whether the road map has this frame's ground often enough, and no stretch under it
+        wants another view (see ``PipelineParams.roads_redundant_share``)."""
+        share = getattr(self.road_mapper, "seen_share", None)
+        if share is None or not self._prior_set:
+            return False
+        h, w = img.shape[:2]
+        hmat = res.H_raw_to_global
+        if share(hmat, w, h, self.params.roads_redundant_views) < self.params.roads_redundant_share:
+            return False
+        wants = getattr(self.road_mapper, "wants_views", None)
+        if wants is None:
+            return True
+        c = hmat @ np.array([[0, w, w, 0, w / 2], [0, 0, h, h, h / 2], [1, 1, 1, 1, 1]], float)
+        x, y = c[0] / c[2], c[1] / c[2]
+        half = 0.5 * min(math.hypot(x[1] - x[0], y[1] - y[0]), math.hypot(x[3] - x[0], y[3] - y[0]))
+        return not wants(float(x[4]), float(y[4]), half)
 
     def _after_adjust(self, changed: list[int]) -> None:
         """An adjustment moved frames: take their new results (and re-project the road prior after a re-scale)."""

@@ -188,6 +188,25 @@ class RoadMapper:
         shed such a frame as redundant)."""
         return self.passability is not None and self.passability.wants_views(cx_px, cy_px, half_px)
 
+    def seen_share(self, H_img_to_global: npt.ArrayLike, w: int, h: int, min_views: int, *, n: int = 8) -> float:
+        """Share of a ``w`` x ``h`` frame's footprint (``H_img_to_global``) that at least ``min_views``
+        frames with road detection have seen: an ``n`` x ``n`` grid of points over the frame, each
+        looked up in the map's view counts."""
+        if not self._seen or w <= 0 or h <= 0:
+            return 0.0
+        u, v = np.meshgrid((np.arange(n) + 0.5) * w / n, (np.arange(n) + 0.5) * h / n)
+        q = np.asarray(H_img_to_global, float) @ np.vstack([u.ravel(), v.ravel(), np.ones(u.size)])
+        if np.any(q[2] <= 0):
+            return 0.0
+        gx, gy = np.floor(q[0] / q[2]).astype(np.int64), np.floor(q[1] / q[2]).astype(np.int64)
+        t = self.params.tile_px
+        views = np.zeros(gx.size, np.int64)
+        for k, (x, y) in enumerate(zip(gx.tolist(), gy.tolist())):
+            tile = self._seen.get((x // t, y // t))
+            if tile is not None:
+                views[k] = tile[y - (y // t) * t, x - (x // t) * t]
+        return float(np.mean(views >= min_views))
+
     def set_prior_px(self, lines_px: Sequence[tuple[npt.ArrayLike, float]], gsd_m: float) -> None:
         """Prior road centrelines in global pixels with their widths (m); used as prior masks per frame."""
         self._prior_px = [(np.asarray(xy, float).reshape(-1, 2), float(wm)) for xy, wm in lines_px]

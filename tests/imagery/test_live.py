@@ -71,5 +71,50 @@ def test_the_daemon_counts_skipped_frames_apart_from_ingested_ones() -> None:
     t = ImageryPipeline(Context(Settings(), StateStore()), stages=None)
     t.count_frame(FrameOutcome("a.jpg", "registered"))
     t.count_frame(FrameOutcome("b.jpg", "skipped_redundant", "footprint 97% covered by placed frames"))
+    t.count_frame(FrameOutcome("c.jpg", "registered", roads_skipped=True))  # placed, not road-detected
     p = t.ctx.store.snapshot.pipeline
-    assert (p.images_ingested, p.frames_registered, p.skipped_redundant) == (1, 1, 1)
+    assert (p.images_ingested, p.frames_registered, p.skipped_redundant, p.roads_skipped_redundant) == (2, 2, 1, 1)
+
+
+def _road_pipe(sequence, *, prior: bool) -> MosaicPipeline:
+    """A pipeline with a k-means road mapper seeded at frame 3's position (and, with ``prior``, a prior
+    road through the frames' ground), shedding whole frames never (only road detection)."""
+    from gcs.imagery.exif import parse_geotag
+    from gcs.imagery.pipeline import PipelineParams
+    from gcs.roads.detect import DetectParams
+    from gcs.roads.roadmap import RoadMapParams, RoadMapper
+
+    tags = [parse_geotag(s.path.read_bytes(), source=s.path.name) for s in sequence[:9]]
+    seed = (tags[3].lon_deg, tags[3].lat_deg)
+    line = [[(t.lon_deg, t.lat_deg) for t in (tags[0], tags[8])], 6.0] if prior else None
+    return MosaicPipeline(PipelineParams(redundant_coverage=1.01),
+                          road_mapper=RoadMapper(RoadMapParams(detect=DetectParams(mode="kmeans"))),
+                          seeds_lonlat=[seed], prior_lines_lonlat=[line] if prior else [])
+
+
+@pytest.mark.slow
+def test_behind_a_frame_over_ground_the_road_map_has_twice_is_placed_without_road_detection(sequence) -> None:
+    """Doing less where frames are redundant: behind (``may_skip``), a frame whose ground the road
+    map has from two frames already is placed in the mosaic but not road-detected (counted); not
+    behind, or over new ground, it is; nor when a prior stretch under it still wants views."""
+    pipe = _road_pipe(sequence, prior=False)
+    for s in sequence[:8]:
+        pipe.process(s.path.name, s.path.read_bytes())
+    detected = len(pipe.road_mapper.frames)
+    assert detected == 8
+    dup = sequence[3].path.read_bytes()
+    assert pipe.road_mapper.seen_share(pipe.placed[3].result.H_raw_to_global, *pipe.placed[3].size_px, 2) >= 0.9
+    kept = pipe.process("IMG_00100.jpg", dup)  # not behind: every frame is road-detected
+    assert isinstance(kept, Placed) and not kept.roads_skipped and len(pipe.road_mapper.frames) == detected + 1
+    shed = pipe.process("IMG_00101.jpg", dup, may_skip=True)
+    assert isinstance(shed, Placed) and shed.roads_skipped and shed.result.status == "registered"
+    assert len(pipe.road_mapper.frames) == detected + 1 and pipe.roads_skipped == 1
+    new = pipe.process(sequence[8].path.name, sequence[8].path.read_bytes(), may_skip=True)  # new ground
+    assert isinstance(new, Placed) and not new.roads_skipped and len(pipe.road_mapper.frames) == detected + 2
+    # a prior road under the frames whose stretches few frames have seen: the frame is worth a look
+    pipe = _road_pipe(sequence, prior=True)
+    for s in sequence[:8]:
+        pipe.process(s.path.name, s.path.read_bytes())
+    assert pipe.road_mapper.passability is not None
+    out = pipe.process("IMG_00101.jpg", dup, may_skip=True)
+    assert isinstance(out, Placed) and not out.roads_skipped
