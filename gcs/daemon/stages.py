@@ -268,9 +268,9 @@ class DefaultStages:
                 yield FrameOutcome(outcome.file, "duplicate", outcome.reason)
             elif isinstance(outcome, Rejected):
                 yield FrameOutcome(outcome.file, "rejected", f"{outcome.field}: {outcome.reason}")
-            else:
-                yield FrameOutcome(outcome.file, outcome.result.status, outcome.result.error,
-                                   record=self.frame_record(outcome),
+            else:  # the record reads the pipeline under the frames' lock: never on the event loop
+                record = await asyncio.to_thread(self.frame_record, outcome)
+                yield FrameOutcome(outcome.file, outcome.result.status, outcome.result.error, record=record,
                                    roads_skipped=getattr(outcome, "roads_skipped", False))
 
     def restore_frames(self, rows, folder):

@@ -125,3 +125,55 @@ def test_image_entries_give_each_file_once_by_its_last_word_in_capture_order():
         {"file": "IMG_2.jpg", "status": "skipped_redundant", "reason": "footprint 99% covered by placed frames"},
         {"file": "IMG_10.jpg", "status": "rejected", "reason": "jpeg: truncated again"},
         {"file": "b.png", "status": "rejected", "reason": "file: unsupported"}]
+
+
+@pytest.mark.slow
+async def test_the_event_loop_never_waits_for_the_frames_lock(tmp_path, monkeypatch):
+    """A placed frame's journal record reads the pipeline under the frames' lock, which the outputs
+    and snapshots hold for seconds on a big map: it is taken in a worker thread, and the event loop
+    (every vehicle's MAVLink) runs on meanwhile. Here a thread takes the lock for a second right
+    after each frame is placed."""
+    import threading
+
+    from gcs.daemon import DefaultStages
+    from gcs.daemon import stages as stages_mod
+
+    images, _ = _folder(tmp_path)
+    settings = Settings(out_dir=tmp_path / "out", images_dir=images, copter_url=None, rover_url=None, api_port=0)
+    st = DefaultStages(settings)
+    held = threading.Event()
+    placed = stages_mod._LockedPipe.process
+
+    def process_then_hold(self, *args, **kwargs):
+        out = placed(self, *args, **kwargs)
+        ready = threading.Event()
+
+        def hold():
+            with self._lock:
+                ready.set()
+                held.set()
+                threading.Event().wait(1.0)
+
+        threading.Thread(target=hold, daemon=True).start()
+        ready.wait()
+        return out
+
+    monkeypatch.setattr(stages_mod._LockedPipe, "process", process_then_hold)
+    stop, ticks, outcomes = asyncio.Event(), [], []
+
+    async def beat():
+        while not stop.is_set():
+            ticks.append(asyncio.get_running_loop().time())
+            await asyncio.sleep(0.01)
+
+    async def watch():
+        async for o in st.watch_images(images, stop):
+            outcomes.append(o)
+            if sum(x.record is not None for x in outcomes) >= 3:
+                stop.set()
+
+    async with asyncio.timeout(120):
+        await asyncio.gather(beat(), watch())
+    assert held.is_set() and sum(o.record is not None for o in outcomes) >= 3
+    # the loop went on while the lock was held after every frame: no gap near the 1 s holds
+    assert max(b - a for a, b in zip(ticks, ticks[1:])) < 0.5
