@@ -133,9 +133,8 @@ def write_mosaic_outputs(
     if pipe.road_mapper is not None:
         canvas = (-g2m[0, 2], -g2m[1, 2], mosaic.shape[1], mosaic.shape[0])
         try:
-            with guard:
-                summary["roads"] = _roads_outputs(pipe, out_dir, canvas, fit.georef, mosaic, scale, g2m,
-                                                  roads_kwargs or {})
+            summary["roads"] = _roads_outputs(pipe.road_mapper, out_dir, canvas, fit.georef, mosaic, scale, g2m,
+                                              roads_kwargs or {}, guard)
         except Exception as exc:
             logger.exception("imagery: road outputs failed")
             summary["roads_error"] = f"{type(exc).__name__}: {exc}"
@@ -173,9 +172,11 @@ def image_entries(pipe: MosaicPipeline) -> list[dict[str, Any]]:
     return [seen[name] for name in sorted(seen, key=_capture_order)]
 
 
-def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[float, float, int, int],
+def _roads_outputs(mapper: Any, out_dir: pathlib.Path, canvas: tuple[float, float, int, int],
                    georef: GeoReference, mosaic: npt.NDArray[np.uint8], scale: float,
-                   g2m: npt.NDArray[np.float64], kw: dict[str, Any]) -> Any:
+                   g2m: npt.NDArray[np.float64], kw: dict[str, Any], guard: AbstractContextManager[Any]) -> Any:
+    """The road files: the map copied under ``guard`` (:meth:`RoadMapper.frozen`, when it has it),
+    drawn and written outside it."""
     if scale != 1.0:
         # road evidence lives in global px: write it on the global grid (the canvas from x0, y0) and let
         # the georef follow: road raster px + (x0, y0) = global px -> scaled mosaic px -> CRS. (Without
@@ -188,7 +189,12 @@ def _roads_outputs(pipe: MosaicPipeline, out_dir: pathlib.Path, canvas: tuple[fl
         w, h = round(mosaic.shape[1] / scale), round(mosaic.shape[0] / scale)
         mosaic = cv2.resize(mosaic, (w, h), interpolation=cv2.INTER_LINEAR)
         canvas = (x0, y0, w, h)
-    return pipe.road_mapper.write_outputs(out_dir, canvas, georef, mosaic, **kw)  # type: ignore[union-attr]
+    if not hasattr(mapper, "frozen"):
+        with guard:
+            return mapper.write_outputs(out_dir, canvas, georef, mosaic, **kw)
+    with guard:
+        frozen = mapper.frozen(canvas)
+    return frozen.write_outputs(out_dir, canvas, georef, mosaic, **kw)
 
 
 def _adjust_fields(r: FrameResult) -> dict[str, Any]:

@@ -6,6 +6,7 @@ The road map calls in here (``RoadMapper.write_outputs``), so this module never 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import pathlib
@@ -22,10 +23,11 @@ from gcs.roads import vectorize
 from gcs.roads.canvas import canvas_box
 from gcs.roads.detect import RoadResult
 from gcs.roads.passability import PassabilityMap
+from gcs.roads.routable import RoutableInputs, routable_layers
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MappedRoads", "overlay", "write_geotiff", "write_road_outputs"]
+__all__ = ["FrozenRoads", "MappedRoads", "overlay", "write_geotiff", "write_road_outputs"]
 
 
 class _Frame(Protocol):
@@ -192,3 +194,36 @@ def write_road_outputs(
     atomic_write_text(files["roads.geojson"], json.dumps(fc))
     stats["files"] = {k: str(v) for k, v in files.items()}
     return stats
+
+
+@dataclasses.dataclass(frozen=True)
+class FrozenRoads:
+    """The road map over one canvas at one moment (:meth:`gcs.roads.roadmap.RoadMapper.frozen`): what
+    :func:`gcs.roads.outputs.write_road_outputs` reads of it (:class:`gcs.roads.outputs.MappedRoads`),
+    copied, so that the files are drawn while frames go on changing the map."""
+
+    frames: tuple
+    passability: PassabilityMap | None  # a copy
+    box: tuple[int, int, int, int]  # the canvas in global px
+    inputs: RoutableInputs
+
+    def _check(self, canvas: object) -> None:
+        if canvas_box(canvas) != self.box:
+            raise ValueError(f"frozen road map over {self.box}, asked for {canvas_box(canvas)}")
+
+    def raster(self, canvas: object) -> npt.NDArray[np.bool_]:
+        self._check(canvas)
+        return self.inputs.detected
+
+    def seen(self, canvas: object) -> npt.NDArray[np.uint16]:
+        self._check(canvas)
+        return self.inputs.seen
+
+    def routable(self, canvas: object) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        self._check(canvas)
+        return routable_layers(self.inputs)
+
+    def write_outputs(self, out_dir: Any, canvas: object, georef: GeoReference, mosaic_bgr: Any = None,
+                      **kw: Any) -> dict[str, Any]:
+        """As :meth:`gcs.roads.roadmap.RoadMapper.write_outputs`, from this copy."""
+        return write_road_outputs(self, out_dir, canvas, georef, mosaic_bgr, **kw)

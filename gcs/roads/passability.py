@@ -259,6 +259,18 @@ class PassabilityMap:
     def __len__(self) -> int:
         return len(self.stretches)
 
+    def copy(self) -> PassabilityMap:
+        """The map's evidence and verdicts now, in a copy that later frames do not change (its
+        stretches, lines and model are shared: they are fixed)."""
+        import copy
+
+        out = copy.copy(self)
+        for name, value in vars(self).items():
+            if isinstance(value, np.ndarray):
+                setattr(out, name, value.copy())
+        out.overrides = dict(self.overrides)
+        return out
+
     #: An unknown stretch seen by this many frames is not worth keeping a redundant frame for.
     WANTS_VIEWS_BELOW = 8
 

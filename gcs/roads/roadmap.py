@@ -36,30 +36,12 @@ from gcs.roads.canvas import canvas_box
 from gcs.roads.classifier import RoadModel
 from gcs.roads.detect import DetectParams, RoadDetector, RoadResult, RoadStatus, as_bgr
 from gcs.roads.passability import ModelEnsemble, PassabilityMap, PassabilityParams
+from gcs.roads.outputs import FrozenRoads
+from gcs.roads.routable import RoutableInputs, routable_layers
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FrameRoads", "RoadMapParams", "RoadMapper", "RoutableInputs", "canvas_box", "routable_layers"]
-
-
-@dataclasses.dataclass(frozen=True)
-class RoutableInputs:
-    """The road map's state for routing at one moment (:meth:`RoadMapper.routable_inputs`)."""
-
-    detected: npt.NDArray[np.bool_]  # the detector's fused road raster over the canvas
-    seen: npt.NDArray[np.uint16]  # how many frames saw each canvas pixel
-    box: tuple[int, int, int, int]  # the canvas in global px
-    states: Any  # gcs.roads.routable.StretchStates, or None without a prior network / stretch model
-
-
-def routable_layers(inp: RoutableInputs) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
-    """``(road, known)`` from :class:`RoutableInputs` (see :meth:`RoadMapper.routable`)."""
-    known = inp.seen > 0
-    if inp.states is None:
-        return inp.detected, known
-    from gcs.roads.routable import routing_layers
-
-    return routing_layers(inp.states, inp.box, inp.detected, known, seen=inp.seen)
+__all__ = ["FrameRoads", "FrozenRoads", "RoadMapParams", "RoadMapper", "RoutableInputs", "canvas_box", "routable_layers"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -289,6 +271,13 @@ class RoadMapper:
         pm = self.passability
         states = StretchStates.of(pm) if pm is not None and pm.model is not None else None
         return RoutableInputs(self.raster(canvas), seen, canvas_box(canvas), states)
+
+    def frozen(self, canvas: Any) -> FrozenRoads:
+        """The map over ``canvas`` as it is now, copied, for :func:`gcs.roads.outputs.write_road_outputs`
+        to draw while frames go on being added (the caller holds its lock only for this)."""
+        inputs = self.routable_inputs(canvas)
+        pm = self.passability
+        return FrozenRoads(tuple(self._frames), None if pm is None else pm.copy(), canvas_box(canvas), inputs)
 
     # -- frames ---------------------------------------------------------------------------
     def _map_seeds(self, h_g2i: npt.NDArray[np.float64], bbox: tuple[int, int, int, int], w: int, h: int) -> list[tuple[float, float]]:

@@ -25,6 +25,7 @@ Pure numpy/OpenCV; global pixels are shifted by the canvas origin.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import cv2
 import numpy as np
@@ -33,7 +34,26 @@ import numpy.typing as npt
 from gcs.roads.new_tracks import NewTrackParams, accept_new_tracks, join_tracks
 from gcs.roads.passability import PassabilityMap
 
-__all__ = ["RoutableParams", "StretchStates", "routing_layers", "state_masks"]
+__all__ = ["RoutableInputs", "RoutableParams", "StretchStates", "routable_layers", "routing_layers",
+           "state_masks"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RoutableInputs:
+    """The road map's state for routing at one moment (:meth:`RoadMapper.routable_inputs`)."""
+
+    detected: npt.NDArray[np.bool_]  # the detector's fused road raster over the canvas
+    seen: npt.NDArray[np.uint16]  # how many frames saw each canvas pixel
+    box: tuple[int, int, int, int]  # the canvas in global px
+    states: Any  # gcs.roads.routable.StretchStates, or None without a prior network / stretch model
+
+
+def routable_layers(inp: RoutableInputs) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """``(road, known)`` from :class:`RoutableInputs` (see :meth:`RoadMapper.routable`)."""
+    known = inp.seen > 0
+    if inp.states is None:
+        return inp.detected, known
+    return routing_layers(inp.states, inp.box, inp.detected, known, seen=inp.seen)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -140,3 +140,28 @@ def test_prior_mask_draws_only_the_lines_that_reach_the_frame_and_all_of_them() 
     only_far = RoadMapper(KMEANS, rng=0)
     only_far.set_prior_px([(far, 7.0)], gsd)
     assert only_far._prior_mask(g2i, w, h, bbox) is None
+
+
+def test_a_frozen_copy_writes_the_map_as_it_was_when_copied(tmp_path) -> None:
+    """``RoadMapper.frozen``: the outputs' copy of the map (taken under the daemon's lock, drawn
+    outside it) writes the same files as the map itself, and frames added after the copy leave it
+    as it was: its stretch verdicts and counts included."""
+    img, truth = road_scene(320, 240, seed=13)
+    seed = seed_from_mask(truth)
+    rm = RoadMapper(RoadMapParams(), rng=0)
+    rm.set_prior_px([(np.array([[0.0, 125.0], [319.0, 125.0]]), 8.0)], 0.5)
+    rm.add_frame(img, np.eye(3), seeds_px=[seed])
+    georef = GeoReference.from_origin(epsg=32755, east_m=693000.0, north_m=6084000.0, gsd_m=0.5, width=320, height=240)
+    canvas = (0, 0, 320, 240)
+    live, frozen = tmp_path / "live", tmp_path / "frozen"
+    copy = rm.frozen(canvas)
+    stats = rm.write_outputs(live, canvas, georef, img)
+    for _ in range(3):  # more frames, over a wider canvas too
+        rm.add_frame(img, _shift(40.0, 0.0), seeds_px=[seed])
+    assert rm.passability.frames.sum() > copy.passability.frames.sum() > 0
+    stats2 = copy.write_outputs(frozen, canvas, georef, img)
+    for name in ("roads.png", "roads.tif", "roads_overlay.png", "roads.geojson"):
+        assert (live / name).read_bytes() == (frozen / name).read_bytes(), name
+    assert stats2["frames"] == stats["frames"] == 1 and stats2["stretches"] == stats["stretches"]
+    with pytest.raises(ValueError, match="frozen road map"):
+        copy.raster((0, 0, 100, 100))
