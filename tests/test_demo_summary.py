@@ -55,9 +55,9 @@ def test_the_demo_prints_a_short_summary_and_writes_the_full_record(tmp_path, ca
     assert record["track_lonlat"] == summary["track_lonlat"] and record["track_t_s"] == summary["track_t_s"]
     assert record.pop("wall_s") == summary.pop("wall_s")
     # the pipeline as the daemon now publishes it: the fields the real run had, and those added since
-    # (the image-to-map latency), unknown in that run
+    # (the image-to-map latency, frames placed without road detection), unknown in that run
     added = {k: record["pipeline"].pop(k) for k in set(record["pipeline"]) - set(summary["pipeline"])}
-    assert added == {"image_latency_p50_s": None, "image_latency_p95_s": None}
+    assert added == {"image_latency_p50_s": None, "image_latency_p95_s": None, "roads_skipped_redundant": 0}
     assert record == summary
 
 
