@@ -8,15 +8,12 @@ its road snapshot) instead of its goal, until the traffic releases it.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 __all__ = ["MAKE_WAY_GAP_M", "WayAside"]
-
-logger = logging.getLogger(__name__)
 
 LonLat = tuple[float, float]
 
