@@ -245,12 +245,14 @@ class FleetTraffic:
         """Who is to drive aside now (a rover that waits, on two checks in a row, for one standing at
         the end of its route on its way) and who may drive back (the rover it made way for has left
         the place it stood clear). ``(name, avoid lonlat or None, other lonlat or None)`` each."""
+        from gcs.routing.traffic_geom import sample_route
+
         clear = self.controller.params.gap_m + self.ctx.settings.rover_width_m + self.controller.params.margin_m
         calls: list[tuple[str, Any, Any]] = []
         for name, (other, spot) in list(self.making_way.items()):
             got = self._remaining(other)
-            if got is None or _polyline_m(got[1]) < PARKED_M or \
-                    float(np.min(np.hypot(*(sample_polyline(got[1]) - np.asarray(spot)).T))) > clear + 1.0:
+            ahead = None if got is None else sample_route(got[0], got[1], 0.5)
+            if ahead is None or ahead.length_m < PARKED_M or float(ahead.tree.query(spot)[0]) > clear + 1.0:
                 del self.making_way[name]
                 calls.append((name, None, None))
         seen: dict[tuple[str, str], int] = {}
@@ -261,7 +263,7 @@ class FleetTraffic:
                 if parked in self.making_way or waiter in self.making_way:
                     continue
                 got = self._remaining(parked)
-                if got is None or _polyline_m(got[1]) >= PARKED_M:
+                if got is None or sample_route(got[0], got[1], 0.5).length_m >= PARKED_M:
                     continue
                 key = (waiter, parked)
                 seen[key] = self._parked_checks.get(key, 0) + 1
@@ -273,18 +275,3 @@ class FleetTraffic:
                     calls.append((parked, self._lonlat(mine[1]), self._lonlat(mine[0][None, :])[0]))
         self._parked_checks = seen
         return calls
-
-
-def _polyline_m(xy: np.ndarray) -> float:
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-
-
-def sample_polyline(xy: np.ndarray, step_m: float = 0.5) -> np.ndarray:
-    """Points along ``xy`` at most ``step_m`` apart (its vertices included)."""
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    out = [xy[:1]]
-    for a, b in zip(xy[:-1], xy[1:]):
-        n = max(1, int(np.ceil(np.hypot(*(b - a)) / step_m)))
-        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
-    return np.vstack(out)

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+import shapely
 from scipy.sparse.csgraph import dijkstra
 
 from gcs.routing.network import RoadGraph, _matrix, near_points
@@ -23,18 +24,6 @@ from gcs.routing.network import RoadGraph, _matrix, near_points
 __all__ = ["make_way_target"]
 
 FloatArr = npt.NDArray[np.float64]
-
-
-def _polyline_distance(pts: FloatArr, line: FloatArr) -> FloatArr:
-    """Distance of each point ``pts`` (N, 2) to the polyline ``line`` (K, 2)."""
-    line = np.asarray(line, float).reshape(-1, 2)
-    if len(line) == 1:
-        return np.hypot(*(pts - line[0]).T)
-    a, b = line[:-1], line[1:]
-    ab = b - a
-    t = ((pts[:, None, :] - a[None]) * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12)[None]
-    q = a[None] + ab[None] * np.clip(t, 0.0, 1.0)[..., None]
-    return np.hypot(*(q - pts[:, None, :]).transpose(2, 0, 1)).min(1)
 
 
 def make_way_target(graph: RoadGraph, ok: npt.NDArray[np.bool_], start: tuple[float, float],
@@ -83,7 +72,9 @@ def make_way_target(graph: RoadGraph, ok: npt.NDArray[np.bool_], start: tuple[fl
     reach = np.flatnonzero(np.isfinite(cost))
     if len(reach) == 0:
         return None
-    far = _polyline_distance(graph.xy[reach], np.asarray(avoid, float)) >= clear_px
+    line = np.asarray(avoid, float).reshape(-1, 2)
+    geom = shapely.LineString(line) if len(line) > 1 else shapely.Point(line[0])
+    far = shapely.distance(geom, shapely.points(graph.xy[reach])) >= clear_px
     if not far.any():
         return None
     best = reach[far][np.argmin(cost[reach[far]])]
