@@ -147,6 +147,7 @@ class Daemon:
             self.traffic = FleetTraffic(ctx, [(r.name, r.rover_lonlat) for r in self.routers],
                                         snapshot=lambda: self.router.snapshot,
                                         replan=lambda name: by_name[name].replan_now(),
+                                        hold=lambda name, why: by_name[name].hold_now(why),
                                         make_way=lambda name, avoid, other: by_name[name].make_way(avoid, other))
             for r in self.routers:
                 r.traffic = self.traffic

@@ -119,6 +119,7 @@ class RoverRouter:
         self._last_route_at = -math.inf
         #: Set by the traffic when the rover, standing at the end of its route, is on another's way.
         self.aside = WayAside(clear_m=MAKE_WAY_GAP_M + ctx.settings.rover_width_m)
+        self._holds: set[asyncio.Task[None]] = set()
 
     @property
     def _route_name(self) -> str:
@@ -136,6 +137,13 @@ class RoverRouter:
         """Plan the route again at once (not after ``replan_min_interval_s``)."""
         self._last_route_at = -math.inf
         self._request.set()
+
+    def hold_now(self, why: str) -> None:
+        """The traffic found a new conflict ahead: stop where it stands at once (the plan that then
+        pushes the part it may drive can take many seconds on a big map)."""
+        task = asyncio.get_running_loop().create_task(self._hold_for_traffic(why))
+        self._holds.add(task)
+        task.add_done_callback(self._holds.discard)
 
     def make_way(self, avoid_lonlat: Sequence[tuple[float, float]] | None,
                  other_lonlat: tuple[float, float] | None = None) -> None:
@@ -278,8 +286,9 @@ class RoverRouter:
             return
         waypoints = list(plan.waypoints_lonlat)
         self.planned_lonlat = waypoints
-        if self.traffic is not None:
-            waypoints, held = await asyncio.to_thread(self.traffic.allow, self.name, start, waypoints)
+        if self.traffic is not None:  # from where it stands now (it may have driven on while this was planned)
+            here = self.rover_lonlat() or start
+            waypoints, held = await asyncio.to_thread(self.traffic.allow, self.name, here, waypoints)
             if held is not None:
                 self.publish(route_reason=f"traffic: {held}")
                 if _polyline_m(waypoints) < MIN_ROUTE_M:  # its hold point is where it stands

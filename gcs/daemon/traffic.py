@@ -9,7 +9,8 @@ position and remaining route, and asks a rover's router to plan and push again w
 changed: released, its hold point moved on (a leader went ahead) or back (a new conflict).
 
 Routes and positions are in one local metric frame (:class:`gcs.geo.crs.LocalFrame`); a rover's
-remaining route is its last pushed full route from the point nearest where it stands. Every zone is
+remaining route is its last pushed full route from the point nearest where it stands. A rover that has
+no route yet (planning its first, or none found) stands where it is: the others keep clear of it. Every zone is
 reserved whatever the road's width there (the controller shortens routes, it never moves them aside),
 so the road's free half-width, which only names a zone "narrow", is not computed (a distance transform
 of the whole map per snapshot, in the daemon's own process).
@@ -89,11 +90,17 @@ class FleetTraffic:
         ``make_way(name, avoid, other_at)``: rover ``name``, standing at the end of its route on
         another's way, drives aside off ``avoid`` (that rover's remaining route, (lon, lat)s; it
         stands at ``other_at``) and waits; ``make_way(name, None, None)``: it may drive back.
+    hold : callable, optional
+        ``hold(name, why)``: stop rover ``name`` where it stands, now. Called when a check finds that
+        a rover must stop sooner than the route it drives (a new conflict), before ``replan``: a
+        plan on a big map may take many seconds, and the rover would drive on into the conflict
+        meanwhile (in a demo one drove 1.4 m past another during such a plan).
     """
 
     def __init__(self, ctx: Context, rovers: Sequence[tuple[str, Callable[[], LonLat | None]]], *,
                  snapshot: Callable[[], RoadSnapshot | None], replan: Callable[[str], None],
-                 check_s: float = 2.0, make_way: MakeWay | None = None):
+                 check_s: float = 2.0, make_way: MakeWay | None = None,
+                 hold: Callable[[str, str], None] | None = None):
         from gcs.routing.traffic import TrafficController, TrafficParams
 
         self.ctx = ctx
@@ -109,6 +116,8 @@ class FleetTraffic:
         #: Also tell which zones are one-lane (a distance transform of the map per snapshot).
         self.with_widths = False
         self.make_way = make_way
+        self.hold = hold
+        self._stops: dict[str, tuple[float, float]] = {}  # rovers the last check stops: their hold points
         self._parked_checks: dict[tuple[str, str], int] = {}  # (waiter, parked) -> checks in a row
         #: Rovers making way: name -> (the rover it makes way for, where it stood (local m)).
         self.making_way: dict[str, tuple[str, tuple[float, float]]] = {}
@@ -155,21 +164,27 @@ class FleetTraffic:
         plans = []
         for name, position in self.positions.items():
             pos = position()
-            route = fresh.get(name, self.routes.get(name))
-            if pos is None or route is None:
+            if pos is None:
                 continue
             xy = self._xy([pos])[0]
-            ahead = route if name in fresh else remaining_route(route, xy)
+            route = fresh.get(name, self.routes.get(name))
+            if route is None:  # no route yet (its first plan, or none found): it stands where it is, on the road
+                ahead = np.array([xy, xy])
+            else:
+                ahead = route if name in fresh else remaining_route(route, xy)
             plans.append(RoverPlan(rover_id=name, xy_m=(float(xy[0]), float(xy[1])), route_m=ahead,
                                    half_width_m=s.rover_width_m / 2, speed_m_s=s.rover_speed_m_s))
         return plans
 
     # -- what the routers ask ----------------------------------------------------------------------
     def allow(self, name: str, position: LonLat, route_lonlat: Sequence[LonLat]) -> tuple[list[LonLat], str | None]:
-        """How much of ``route_lonlat`` (from ``position``) rover ``name`` may drive now: the prefix (the
-        route itself when it may drive all of it) and why it stops short (None: it does not). The route
-        is kept as the rover's route for the other rovers. Blocking (a worker thread)."""
-        route = self._xy([position, *route_lonlat[1:]]) if len(route_lonlat) > 1 else self._xy(route_lonlat)
+        """How much of ``route_lonlat`` rover ``name``, at ``position``, may drive now: the prefix from
+        ``position`` (the route itself when it may drive all of it) and why it stops short (None: it
+        does not). The route, from ``position`` on, is kept as the rover's route for the other rovers.
+        Blocking (a worker thread)."""
+        route = self._xy(route_lonlat)
+        if len(route) > 1:  # from where it stands (planned from where it stood: it may have driven on since)
+            route = remaining_route(route, self._xy([position])[0])
         self.routes[name] = route
         plan = self.controller.step(self._plans({name: route}), self._half_width())
         a = plan.allowances.get(name)
@@ -187,7 +202,7 @@ class FleetTraffic:
     async def run(self) -> None:
         """Every ``check_s``: ask a router to push again when what its rover may drive changed."""
         while not await self.ctx.sleep(self.check_s):
-            if len(self.routes) < 2:
+            if not self.routes or len(self.positions) < 2:  # a rover without a route still stands in the way
                 continue
             try:
                 changed = await asyncio.to_thread(self.check)
@@ -195,8 +210,12 @@ class FleetTraffic:
                 logger.exception("traffic check failed")
                 self.ctx.error(f"traffic: {type(exc).__name__}: {exc}")
                 continue
+            stops, self._stops = self._stops, {}
             for name, why in changed:
                 self.ctx.store.note(f"traffic: {name} {why}")
+                if name in stops and self.hold is not None:  # stopped now, then pushed as far as it may go
+                    self.gates[name] = TrafficGate(full=False, hold_xy=stops[name])
+                    self.hold(name, why)
                 self.replan(name)
             asides, self._asides = self._asides, []
             for name, avoid, other in asides:
@@ -215,6 +234,7 @@ class FleetTraffic:
             go = a.status.value == "go"
             if gate.full and not go:
                 out.append((name, f"must wait: {'; '.join(w.reason for w in a.waits[:1])}"))
+                self._stops[name] = a.hold_xy_m
             elif not gate.full and go:
                 out.append((name, "may go on"))
             elif not gate.full and gate.hold_xy is not None:
@@ -229,17 +249,18 @@ class FleetTraffic:
                     out.append((name, "may drive on to a farther hold point"))
                 elif moved > MOVED_BACK_M and ahead_new < ahead_old:
                     out.append((name, "must stop sooner"))
+                    self._stops[name] = a.hold_xy_m
         return out
 
     # -- making way --------------------------------------------------------------------------------
     def _remaining(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
         """Rover ``name``'s position and remaining route (local metres), or None."""
         pos = self.positions[name]() if name in self.positions else None
-        route = self.routes.get(name)
-        if pos is None or route is None:
+        if pos is None:
             return None
         here = self._xy([pos])[0]
-        return here, remaining_route(route, here)
+        route = self.routes.get(name)
+        return here, (np.array([here, here]) if route is None else remaining_route(route, here))
 
     def _make_way_calls(self, plan: Any) -> list[tuple[str, Any, Any]]:
         """Who is to drive aside now (a rover that waits, on two checks in a row, for one standing at
