@@ -135,6 +135,10 @@ class Settings:
     plan_workers : int
         Worker processes rover routes are planned in (0: in the daemon's own threads, where the
         whole-raster planning holds frame processing and the event loop back).
+    road_workers : int
+        1: each placed frame's roads are detected in a worker process and fused in a thread of their
+        own, in order, while the next frames are registered (:mod:`gcs.imagery.road_stage`); 0: in
+        the frame's own turn, as ``gcs mosaic`` does.
     copters, rovers : tuple of CopterSpec / RoverSpec
         The fleet (:mod:`gcs.fleet`): several copters sharing the survey, several rovers each to its own
         goal. Given as JSON lists of ``{"link", ...}`` objects. The first of each is also ``copter_url``
@@ -185,6 +189,7 @@ class Settings:
     revisit_max_cut_off: int = 4
     seed: int = 0
     plan_workers: int = 1
+    road_workers: int = 1
     copters: tuple[CopterSpec, ...] = ()
     rovers: tuple[RoverSpec, ...] = ()
 
@@ -257,6 +262,8 @@ class Settings:
             raise SettingsError("flight_replans_max", f"must be >= 0 or null, got {self.flight_replans_max}")
         if self.plan_workers < 0:
             raise SettingsError("plan_workers", f"must be >= 0, got {self.plan_workers}")
+        if self.road_workers not in (0, 1):
+            raise SettingsError("road_workers", f"must be 0 or 1, got {self.road_workers}")
         if self.outputs_every_frames < 1:
             raise SettingsError("outputs_every_frames", f"must be >= 1, got {self.outputs_every_frames}")
         if not 0 <= self.api_port <= 65535:

@@ -245,6 +245,10 @@ class DefaultStages:
                                                                                 ground_msl_m=self.ground_msl_m))
             self._pipe = MosaicPipeline(params, road_mapper=mapper,
                                         seeds_lonlat=seeds, prior_lines_lonlat=prior)
+            if mapper is not None and s.road_workers > 0:  # roads detected while the next frame registers
+                from gcs.imagery.road_stage import RoadStage
+
+                self._pipe.road_stage = RoadStage(mapper, self._lock, workers=s.road_workers)
         return self._pipe
 
     async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event, source: str = ""):
@@ -317,8 +321,10 @@ class DefaultStages:
         return self.write_outputs(out_dir, max_px=LIVE_OUTPUT_PX)
 
     def _write_outputs(self, out_dir, write_mosaic_outputs, max_px=None):
-        """The files, with the frames' lock held only while the pipeline is read (not for the re-render)."""
+        """The files, with the frames' lock held only while the pipeline is read (not for the re-render);
+        the frames placed so far are in the road map first."""
         pipe = self._pipeline()
+        pipe.drain_roads()
         scale = 1.0
         with self._lock:
             if max_px is not None and pipe.placed:
@@ -457,7 +463,7 @@ class DefaultStages:
                 logger.warning("planning worker died (%s): %s", exc, "replaced" if self._pool_failures == 0
                                else "planning in the daemon from now on")
                 self._pool_failures += 1
-                self.close()
+                self._close_plan_pool()
         return fn(*args)
 
     def _plan_pool(self):
@@ -471,7 +477,13 @@ class DefaultStages:
             return self._pool
 
     def close(self) -> None:
-        """Stop the planning worker (the daemon does at its end)."""
+        """Stop the planning worker and the road stage (the daemon does at its end)."""
+        self._close_plan_pool()
+        stage = getattr(self._pipe, "road_stage", None)
+        if stage is not None:
+            stage.close()
+
+    def _close_plan_pool(self) -> None:
         with self._pool_lock:
             pool, self._pool = self._pool, None
         if pool is not None:

@@ -267,9 +267,12 @@ class Mosaicker:
         g = np.linspace(-half, half, samples)
         pts = np.array([(cx + a, cy + b) for a in g for b in g])
         covered = np.zeros(len(pts), bool)
-        for f in self.frames:
-            x0, y0, x1, y1 = f.bbox
-            near = ~covered & (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+        boxes = np.array([f.bbox for f in self.frames], float)  # the frames whose box holds a sample point
+        inside = ((pts[None, :, 0] >= boxes[:, None, 0]) & (pts[None, :, 0] <= boxes[:, None, 2])
+                  & (pts[None, :, 1] >= boxes[:, None, 1]) & (pts[None, :, 1] <= boxes[:, None, 3]))
+        for k in np.flatnonzero(inside.any(1)):
+            f = self.frames[k]
+            near = ~covered & inside[k]
             if not near.any():
                 continue
             u = apply_h(np.linalg.inv(f.result.H_raw_to_global), pts[near])
