@@ -139,6 +139,9 @@ class Settings:
         1: each placed frame's roads are detected in a worker process and fused in a thread of their
         own, in order, while the next frames are registered (:mod:`gcs.imagery.road_stage`); 0: in
         the frame's own turn, as ``gcs mosaic`` does.
+    adjust_workers : int
+        1: the mosaic's global adjustment solves in a worker process (0: in a thread of the daemon,
+        where it competes with the frames for the interpreter lock).
     copters, rovers : tuple of CopterSpec / RoverSpec
         The fleet (:mod:`gcs.fleet`): several copters sharing the survey, several rovers each to its own
         goal. Given as JSON lists of ``{"link", ...}`` objects. The first of each is also ``copter_url``
@@ -190,6 +193,7 @@ class Settings:
     seed: int = 0
     plan_workers: int = 1
     road_workers: int = 1
+    adjust_workers: int = 1
     copters: tuple[CopterSpec, ...] = ()
     rovers: tuple[RoverSpec, ...] = ()
 
@@ -262,8 +266,9 @@ class Settings:
             raise SettingsError("flight_replans_max", f"must be >= 0 or null, got {self.flight_replans_max}")
         if self.plan_workers < 0:
             raise SettingsError("plan_workers", f"must be >= 0, got {self.plan_workers}")
-        if self.road_workers not in (0, 1):
-            raise SettingsError("road_workers", f"must be 0 or 1, got {self.road_workers}")
+        for name in ("road_workers", "adjust_workers"):
+            if getattr(self, name) not in (0, 1):
+                raise SettingsError(name, f"must be 0 or 1, got {getattr(self, name)}")
         if self.outputs_every_frames < 1:
             raise SettingsError("outputs_every_frames", f"must be >= 1, got {self.outputs_every_frames}")
         if not 0 <= self.api_port <= 65535:

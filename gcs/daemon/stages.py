@@ -243,6 +243,9 @@ class DefaultStages:
             if self.ground_msl_m is not None:  # height above ground for cameras that only give AMSL
                 params = dataclasses.replace(params, mosaic=dataclasses.replace(params.mosaic,
                                                                                 ground_msl_m=self.ground_msl_m))
+            if s.adjust_workers > 0:  # the global adjustment's solves in a worker process
+                adjust = dataclasses.replace(params.mosaic.adjust, background_process=True)
+                params = dataclasses.replace(params, mosaic=dataclasses.replace(params.mosaic, adjust=adjust))
             self._pipe = MosaicPipeline(params, road_mapper=mapper,
                                         seeds_lonlat=seeds, prior_lines_lonlat=prior)
             if mapper is not None and s.road_workers > 0:  # roads detected while the next frame registers
@@ -322,7 +325,8 @@ class DefaultStages:
 
     def _write_outputs(self, out_dir, write_mosaic_outputs, max_px=None):
         """The files, with the frames' lock held only while the pipeline is read (not for the re-render);
-        the frames placed so far are in the road map first."""
+        the frames placed before the call are in the road map first (a few at most: the road stage's
+        queue is short)."""
         pipe = self._pipeline()
         pipe.drain_roads()
         scale = 1.0
@@ -391,7 +395,9 @@ class DefaultStages:
     def road_snapshot(self) -> RoadSnapshot | None:
         """The road map for routing now, without writing any file (cheap next to :meth:`write_outputs`).
         The map's state is copied under the frames' lock; the routing layers are drawn outside it
-        (seconds on a big map, during which frames go on being placed)."""
+        (seconds on a big map, during which frames go on being placed). The frames placed before the
+        call are in the road map first."""
+        self._pipeline().drain_roads()
         with self._lock:
             parts = self._snapshot_parts()
         return None if parts is None else self._snapshot_from(parts)

@@ -2,7 +2,7 @@
 
 :class:`LiveAdjuster` snapshots the mosaic's frames and links into an
 adjustment problem, solves it (in the caller's thread while the mosaic is
-small, later in a worker thread) and applies the result: every frame of the
+small, later in a worker thread or process) and applies the result: every frame of the
 snapshot gets its adjusted transform and residuals; frames placed while the
 worker ran move with the frame they were registered to. A job started after
 frame ``n`` is applied when frame ``n + max(lag_frames, n // 16)`` is added
@@ -61,6 +61,19 @@ class AdjustJob:
     result: AdjustResult | None = None
 
 
+def _solve_in_worker(frames: list[AdjustFrame], links: list[AdjustLink], params: AdjustParams, res_m_px: float,
+                     sigmas: tuple[float, float] | None, gps_lag_s: float) -> tuple[AdjustResult | None, float, str]:
+    """:func:`solve` in a worker process: ``(result or None, CPU s, the error if it failed)``."""
+    import traceback
+
+    c0 = time.process_time()
+    try:
+        res = solve(frames, links, params, res_m_px=res_m_px, sigmas=sigmas, gps_lag_s=gps_lag_s)
+        return res, time.process_time() - c0, ""
+    except Exception:
+        return None, time.process_time() - c0, traceback.format_exc()
+
+
 def _spread(u: Mat, k: int) -> npt.NDArray[np.intp]:
     """Indices of at most ``k`` points spread over their bounding box (one per grid cell, first come first)."""
     if len(u) <= k:
@@ -93,7 +106,7 @@ class LiveAdjuster:
         self.failures = 0
         self.last: AdjustResult | None = None
         self.cpu_s = 0.0
-        self._pool: concurrent.futures.ThreadPoolExecutor | None = None
+        self._pool: concurrent.futures.Executor | None = None
         self._picks: dict[tuple[int, int], tuple[Mat, Mat]] = {}  # (frame, link) -> spread correspondences
 
     # -- problem ----------------------------------------------------------------------
@@ -163,9 +176,45 @@ class LiveAdjuster:
                 self.job = job
                 self._finish(apply)
             else:
-                self._pool = self._pool or concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mosaic-adjust")
-                job.future = self._pool.submit(self._timed, job, grid.res_m_px)
+                job.future = self._submit(job, grid.res_m_px)
                 self.job = job
+
+    def _submit(self, job: AdjustJob, res_m_px: float) -> concurrent.futures.Future:
+        """Start the job's solve in the background: a worker process (``background_process``), else a thread."""
+        if self.params.background_process and self.failures < 2:
+            if self._pool is None:
+                import multiprocessing
+
+                self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            last = self.last
+            return self._pool.submit(_solve_in_worker, job.frames, job.links, self.params, res_m_px,
+                                     last.sigmas if last is not None else None,
+                                     last.gps_lag_s if last is not None else 0.0)
+        if not isinstance(self._pool, concurrent.futures.ThreadPoolExecutor):
+            self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mosaic-adjust")
+        return self._pool.submit(self._timed, job, res_m_px)
+
+    def _joined(self, job: AdjustJob) -> AdjustResult | None:
+        """The background solve's result (waiting for it); a failed solve (or a dead worker) is logged
+        and gives None (the mosaic keeps its transforms)."""
+        assert job.future is not None
+        try:
+            out = job.future.result()
+        except Exception:  # the worker process died (BrokenProcessPool) or could not take the job
+            logger.exception("adjust: the background adjustment failed; transforms kept")
+            self.failures += 1
+            if isinstance(self._pool, concurrent.futures.ProcessPoolExecutor):
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+            return None
+        if not isinstance(out, tuple):
+            return out
+        res, cpu_s, error = out
+        self.cpu_s += cpu_s
+        if res is None:
+            logger.error("adjust: the global adjustment failed; transforms kept\n%s", error)
+            self.failures += 1
+        return res
 
     def _timed(self, job: AdjustJob, res_m_px: float) -> AdjustResult | None:
         """Solve; a solver failure is logged and gives ``None`` (the mosaic keeps its transforms)."""
@@ -184,7 +233,7 @@ class LiveAdjuster:
         if job is None:
             return
         if job.result is None and job.future is not None:
-            job.result = job.future.result()
+            job.result = self._joined(job)
         if job.result is None:  # the solve failed (logged): keep the transforms as they are
             return
         self.runs += 1
@@ -209,7 +258,7 @@ class LiveAdjuster:
         return job.result
 
     def close(self) -> None:
-        """Stop the worker thread (a running job is finished first)."""
+        """Stop the worker (thread or process; a running job is finished first)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None

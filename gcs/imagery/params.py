@@ -46,6 +46,9 @@ class AdjustParams:
     lag_frames: int = 4
     max_nfev: int = 30
     background: bool = True
+    #: The background solves run in a worker process instead of a thread (the daemon: its own threads
+    #: share one interpreter lock with registration, road detection and MAVLink).
+    background_process: bool = False
     estimate_sigmas: bool = True
     gps_lag: bool = True
     max_gps_lag_s: float = 8.0

@@ -91,6 +91,8 @@ class RoadStage:
         self._q: queue.Queue[RoadItem | None] = queue.Queue()
         self._idle = threading.Condition()
         self._pending = 0
+        self._handed = 0  # frames handed in, and done, since the start
+        self._done = 0
         self._thread: threading.Thread | None = None
         self._pool: concurrent.futures.ProcessPoolExecutor | None = None
         self._pool_deaths = 0
@@ -109,16 +111,19 @@ class RoadStage:
             raise RuntimeError("road stage closed")
         with self._idle:
             self._pending += 1
+            self._handed += 1
         if self._thread is None:
             self._thread = threading.Thread(target=self._run, name="road-stage", daemon=True)
             self._thread.start()
         self._q.put(item)
 
     def drain(self, timeout: float | None = None, below: int = 0) -> bool:
-        """Wait until every frame handed in is in the map, or at most ``below`` wait (False on
-        timeout). Not with the lock held."""
+        """Wait until the frames handed in so far are in the map, but for the last ``below`` of them
+        (False on timeout); frames handed in meanwhile are not waited for (while cameras write, the
+        queue is never empty). Not with the lock held."""
         with self._idle:
-            return self._idle.wait_for(lambda: self._pending <= below, timeout)
+            target = self._handed - below
+            return self._idle.wait_for(lambda: self._done >= target, timeout)
 
     def close(self) -> None:
         """Finish the queued frames, then stop the thread and the worker."""
@@ -143,6 +148,7 @@ class RoadStage:
                 error = f"{item.name}: {type(exc).__name__}: {exc}"
             with self._idle:
                 self._pending -= 1
+                self._done += 1
                 self._idle.notify_all()
             with contextlib.suppress(Exception):
                 item.done(error)

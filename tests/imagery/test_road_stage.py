@@ -105,3 +105,32 @@ async def test_an_image_counts_as_mapped_when_its_roads_are_in(sequence, tmp_pat
         pipe.road_stage.close()
     assert sorted(name for name, _ in watcher.latencies_s) == [s.path.name for s in sequence[:5]]
     assert len(pipe.road_mapper.frames) == 5
+
+
+@pytest.mark.slow
+def test_the_adjustment_in_a_worker_process_moves_the_frames_as_in_a_thread(sequence) -> None:
+    """The daemon's global adjustment solves in a worker process (``background_process``): the live
+    mosaic is the one the thread gives, transform for transform (a job is joined at a fixed frame,
+    whatever its timing), and its CPU time is counted."""
+    import dataclasses
+
+    from gcs.imagery.pipeline import PipelineParams
+
+    def run(process: bool):
+        base = PipelineParams()
+        adjust = dataclasses.replace(base.mosaic.adjust, every_frames=4, background_process=process)
+        pipe = MosaicPipeline(dataclasses.replace(base, mosaic=dataclasses.replace(base.mosaic, adjust=adjust)))
+        try:
+            for s in sequence:
+                pipe.process(s.path.name, s.path.read_bytes())
+            a = pipe.mosaicker.adjuster
+            return [p.result.H_raw_to_global for p in pipe.placed], a, type(a._pool).__name__
+        finally:
+            pipe.mosaicker.close()
+
+    h_thread, a_thread, pool_thread = run(False)
+    h_proc, a_proc, pool_proc = run(True)
+    assert (pool_thread, pool_proc) == ("ThreadPoolExecutor", "ProcessPoolExecutor")
+    assert a_proc.runs == a_thread.runs >= 3 and a_proc.failures == 0 and a_proc.cpu_s > 0
+    for a, b in zip(h_thread, h_proc):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
