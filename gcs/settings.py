@@ -135,10 +135,6 @@ class Settings:
     plan_workers : int
         Worker processes rover routes are planned in (0: in the daemon's own threads, where the
         whole-raster planning holds frame processing and the event loop back).
-    road_workers : int
-        1: each placed frame's roads are detected in a worker process and fused in a thread of their
-        own, in order, while the next frames are registered (:mod:`gcs.imagery.road_stage`); 0: in
-        the frame's own turn, as ``gcs mosaic`` does.
     adjust_workers : int
         1: the mosaic's global adjustment solves in a worker process (0: in a thread of the daemon,
         where it competes with the frames for the interpreter lock).
@@ -192,7 +188,6 @@ class Settings:
     revisit_max_cut_off: int = 4
     seed: int = 0
     plan_workers: int = 1
-    road_workers: int = 1
     adjust_workers: int = 1
     copters: tuple[CopterSpec, ...] = ()
     rovers: tuple[RoverSpec, ...] = ()
@@ -266,9 +261,8 @@ class Settings:
             raise SettingsError("flight_replans_max", f"must be >= 0 or null, got {self.flight_replans_max}")
         if self.plan_workers < 0:
             raise SettingsError("plan_workers", f"must be >= 0, got {self.plan_workers}")
-        for name in ("road_workers", "adjust_workers"):
-            if getattr(self, name) not in (0, 1):
-                raise SettingsError(name, f"must be 0 or 1, got {getattr(self, name)}")
+        if self.adjust_workers not in (0, 1):
+            raise SettingsError("adjust_workers", f"must be 0 or 1, got {self.adjust_workers}")
         if self.outputs_every_frames < 1:
             raise SettingsError("outputs_every_frames", f"must be >= 1, got {self.outputs_every_frames}")
         if not 0 <= self.api_port <= 65535:

@@ -248,10 +248,6 @@ class DefaultStages:
                 params = dataclasses.replace(params, mosaic=dataclasses.replace(params.mosaic, adjust=adjust))
             self._pipe = MosaicPipeline(params, road_mapper=mapper,
                                         seeds_lonlat=seeds, prior_lines_lonlat=prior)
-            if mapper is not None and s.road_workers > 0:  # roads detected while the next frame registers
-                from gcs.imagery.road_stage import RoadStage
-
-                self._pipe.road_stage = RoadStage(mapper, self._lock, workers=s.road_workers)
         return self._pipe
 
     async def watch_images(self, folder: pathlib.Path, stop: asyncio.Event, source: str = ""):
@@ -324,11 +320,8 @@ class DefaultStages:
         return self.write_outputs(out_dir, max_px=LIVE_OUTPUT_PX)
 
     def _write_outputs(self, out_dir, write_mosaic_outputs, max_px=None):
-        """The files, with the frames' lock held only while the pipeline is read (not for the re-render);
-        the frames placed before the call are in the road map first (a few at most: the road stage's
-        queue is short)."""
+        """The files, with the frames' lock held only while the pipeline is read (not for the re-render)."""
         pipe = self._pipeline()
-        pipe.drain_roads()
         scale = 1.0
         with self._lock:
             if max_px is not None and pipe.placed:
@@ -395,9 +388,7 @@ class DefaultStages:
     def road_snapshot(self) -> RoadSnapshot | None:
         """The road map for routing now, without writing any file (cheap next to :meth:`write_outputs`).
         The map's state is copied under the frames' lock; the routing layers are drawn outside it
-        (seconds on a big map, during which frames go on being placed). The frames placed before the
-        call are in the road map first."""
-        self._pipeline().drain_roads()
+        (seconds on a big map, during which frames go on being placed)."""
         with self._lock:
             parts = self._snapshot_parts()
         return None if parts is None else self._snapshot_from(parts)
@@ -483,11 +474,10 @@ class DefaultStages:
             return self._pool
 
     def close(self) -> None:
-        """Stop the planning worker and the road stage (the daemon does at its end)."""
+        """Stop the planning worker and the adjustment's worker (the daemon does at its end)."""
         self._close_plan_pool()
-        stage = getattr(self._pipe, "road_stage", None)
-        if stage is not None:
-            stage.close()
+        if self._pipe is not None:
+            self._pipe.mosaicker.close()
 
     def _close_plan_pool(self) -> None:
         with self._pool_lock:

@@ -160,6 +160,8 @@ class LiveAdjuster:
         if not self.params.enabled:
             return
         n = len(grid.frames)
+        if self.params.background_process and self.params.background and self._pool is None and self.failures < 2:
+            self._process_pool()  # spawned now (seconds of imports), ready for the first background job
         # the lag grows with the map (so does the solve): the frame that joins the job should find it done
         if self.job is not None and n >= self.job.n_at_start + max(self.params.lag_frames, self.job.n_at_start // 16):
             self._finish(apply)
@@ -182,17 +184,21 @@ class LiveAdjuster:
     def _submit(self, job: AdjustJob, res_m_px: float) -> concurrent.futures.Future:
         """Start the job's solve in the background: a worker process (``background_process``), else a thread."""
         if self.params.background_process and self.failures < 2:
-            if self._pool is None:
-                import multiprocessing
-
-                self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
             last = self.last
-            return self._pool.submit(_solve_in_worker, job.frames, job.links, self.params, res_m_px,
+            return self._process_pool().submit(_solve_in_worker, job.frames, job.links, self.params, res_m_px,
                                      last.sigmas if last is not None else None,
                                      last.gps_lag_s if last is not None else 0.0)
         if not isinstance(self._pool, concurrent.futures.ThreadPoolExecutor):
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mosaic-adjust")
         return self._pool.submit(self._timed, job, res_m_px)
+
+    def _process_pool(self) -> concurrent.futures.Executor:
+        if self._pool is None:
+            import multiprocessing
+
+            self._pool = concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            self._pool.submit(int)  # the worker starts (imports) while the first frames come in
+        return self._pool
 
     def _joined(self, job: AdjustJob) -> AdjustResult | None:
         """The background solve's result (waiting for it); a failed solve (or a dead worker) is logged

@@ -191,7 +191,7 @@ class WatchParams:
     the current one, or the current one waited more than ``shed_age_s``), a file
     whose footprint placed frames already cover is skipped (counted as
     ``skipped_redundant``, listed in ``frames.json``) instead of letting a
-    backlog grow. Frames placed and waiting for the road stage count in the backlog.
+    backlog grow.
     """
 
     poll_s: float = 0.25
@@ -199,8 +199,6 @@ class WatchParams:
     shed: bool = True
     shed_backlog: int = 3
     shed_age_s: float = 1.0
-    #: With a road stage, at most this many placed frames wait for their roads; the next file waits.
-    max_roads_queue: int = 4
 
 
 class FolderWatcher:
@@ -249,16 +247,6 @@ class FolderWatcher:
         self._reported_dups: set[tuple[str, tuple[int, int]]] = set()
         #: ``(file, seconds)`` from first sight of each file to its outcome (placed and road-mapped, rejected, skipped).
         self.latencies_s: list[tuple[str, float]] = []
-        self._in_flight: dict[str, float] = {}  # frame name -> arrival, until its outcome (or its roads) is in
-        listeners = getattr(pipe, "mapped_listeners", None)
-        if listeners is not None:  # a road stage maps frames after process() returns: their latency ends there
-            listeners.append(self._on_mapped)
-
-    def _on_mapped(self, name: str) -> None:
-        """``name``'s outcome is in: placed and in the road map, rejected or skipped (any thread)."""
-        arrived = self._in_flight.pop(name, None)
-        if arrived is not None:
-            self.latencies_s.append((name[len(self.name_prefix):], time.monotonic() - arrived))
 
     @property
     def skipped_redundant(self) -> int:
@@ -339,18 +327,12 @@ class FolderWatcher:
                 busy = busy or bool(ready)
                 for i, p in enumerate(ready):
                     arrived = self._arrived.get(p.name, time.monotonic())
-                    roads = getattr(self.pipe, "road_stage", None)  # frames placed, their roads still to come
-                    if roads is not None and roads.pending >= self.params.max_roads_queue:
-                        await asyncio.to_thread(roads.drain, None, self.params.max_roads_queue - 1)
-                    queued = roads.pending if roads is not None else 0
-                    behind = self.params.shed and (len(ready) - i - 1 + queued >= self.params.shed_backlog
+                    behind = self.params.shed and (len(ready) - i - 1 >= self.params.shed_backlog
                                                    or time.monotonic() - arrived > self.params.shed_age_s)
-                    self._in_flight[self.name_prefix + p.name] = arrived
                     outcome = await asyncio.to_thread(process_file, self.pipe, p, feedback=self.feedback,
                                                       quarantine_dir=self.quarantine_dir, may_skip=behind,
                                                       name=self.name_prefix + p.name)
-                    if not getattr(outcome, "roads_pending", False):
-                        self._on_mapped(self.name_prefix + p.name)
+                    self.latencies_s.append((p.name, time.monotonic() - arrived))
                     if isinstance(outcome, (Placed, Skipped)):
                         self._placed.add(p.name)
                         self._placed_key[p.name] = self._seen[p.name]

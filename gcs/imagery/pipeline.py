@@ -111,9 +111,6 @@ class Placed:
     #: Placed in the mosaic, road detection left out: the map had its ground often enough already
     #: (the pipeline was behind; see ``PipelineParams.roads_redundant_share``).
     roads_skipped: bool = False
-    #: Handed to the road stage (:mod:`gcs.imagery.road_stage`): its roads join the map shortly
-    #: (:attr:`MosaicPipeline.mapped_listeners` are told when).
-    roads_pending: bool = False
 
 
 def merge_feedback(tag: GeoTag, fb: CameraFeedback | None) -> GeoTag:
@@ -201,12 +198,6 @@ class MosaicPipeline:
         self.rejected: list[Rejected] = []
         self.skipped: list[Skipped] = []
         self.road_errors: list[str] = []
-        #: With a :class:`gcs.imagery.road_stage.RoadStage`, placed frames' roads are detected and
-        #: fused there, in order, while the next frames are placed (None: in :meth:`process`).
-        self.road_stage: Any | None = None
-        #: ``listener(name)`` once a placed frame is in the road map (from the road stage's thread
-        #: when there is one; at once for frames without road detection).
-        self.mapped_listeners: list[Callable[[str], None]] = []
         self._synced_version = 0
         self.mosaicker.listeners.append(self._after_adjust)
 
@@ -252,16 +243,11 @@ class MosaicPipeline:
             logger.exception("imagery: internal error on %s", name)
             return self._reject(Rejected(name, "internal", f"{type(exc).__name__}: {exc}"))
         skip_roads = self.road_mapper is not None and may_skip and self._roads_redundant(img, res)
-        roads = self.road_mapper is not None and not skip_roads
-        pending = roads and self.road_stage is not None
-        placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res, roads_skipped=skip_roads,
-                        roads_pending=pending)
+        placed = Placed(name, tag, scale, (img.shape[1], img.shape[0]), res, roads_skipped=skip_roads)
         self.placed.append(placed)
         self._sync()
-        if roads:
-            self._roads(img, res, name, queue=pending)
-        if not pending:
-            self._mapped(name, None)
+        if self.road_mapper is not None and not skip_roads:
+            self._roads(img, res)
         return placed
 
     def restore(self, name: str, data: bytes, tag: GeoTag, result: FrameResult, *,
@@ -280,8 +266,7 @@ class MosaicPipeline:
         self.placed.append(placed)
         self._synced_version = self.mosaicker.version
         if self.road_mapper is not None:
-            self._roads(img, res if road_H is None else dataclasses.replace(res, H_img_to_global=road_H), name,
-                        queue=False)
+            self._roads(img, res if road_H is None else dataclasses.replace(res, H_img_to_global=road_H))
         return placed
 
     def _redundant(self, name: str, tag: GeoTag) -> Skipped | None:
@@ -358,49 +343,25 @@ class MosaicPipeline:
         e0, n0 = m.origin_en_m
         return np.column_stack([(e - e0) / m.res_m_px, (n0 - n) / m.res_m_px])
 
-    def _roads(self, img: npt.NDArray[np.uint8], res: FrameResult, name: str, *, queue: bool) -> None:
-        """The frame's roads into the map: here, or (``queue``) through the road stage, in order."""
-        lines = None
+    def _roads(self, img: npt.NDArray[np.uint8], res: FrameResult) -> None:
         if self.prior_lines_lonlat and not self._prior_set and hasattr(self.road_mapper, "set_prior_px"):
             lines = [(self._lonlat_to_global(c), wm) for c, wm in self.prior_lines_lonlat]
+            self.road_mapper.set_prior_px(lines, self.mosaicker.res_m_px)  # type: ignore[union-attr]
         self._prior_set = True
         # The file's own pixels with their homography to the map (tilt included), not a nadir warp
         # of them: warping into the frame's size fills its cropped corners with black and blurs
         # the texture, and the road evidence along the border then read as obstructions
         # (a sunlit gravel road came out blocked in a demo world).
-        h_raw = res.H_raw_to_global.copy()
+        h_raw = res.H_raw_to_global
         seeds = []
         if self.seeds_lonlat:
             gxy = self._lonlat_to_global(np.asarray(self.seeds_lonlat, float))
             seeds = [(float(x), float(y)) for x, y in apply_h(np.linalg.inv(h_raw), gxy)]
-        if queue:
-            from gcs.imagery.road_stage import RoadItem
-
-            # the prior goes with the frame: frames queued before it keep the grid they were placed on
-            self.road_stage.submit(RoadItem(name, img, h_raw, seeds, lambda err: self._mapped(name, err),  # type: ignore[union-attr]
-                                            prior_lines=lines, prior_gsd_m=self.mosaicker.res_m_px))
-            return
-        if lines is not None:
-            self.road_mapper.set_prior_px(lines, self.mosaicker.res_m_px)  # type: ignore[union-attr]
         try:
             self.road_mapper.add_frame(img, h_raw, seeds_px=seeds)  # type: ignore[union-attr]
         except Exception as exc:  # a road-detection bug must not stop the mosaic
             logger.exception("imagery: road mapper failed on %s", res.name)
             self.road_errors.append(f"{res.name}: {type(exc).__name__}: {exc}")
-
-    def _mapped(self, name: str, error: str | None) -> None:
-        """A placed frame is in the road map (or its roads failed: ``error``)."""
-        if error is not None:
-            self.road_errors.append(error)
-        for cb in list(self.mapped_listeners):
-            try:
-                cb(name)
-            except Exception:  # a listener's defect must not lose the frame
-                logger.exception("imagery: mapped listener failed on %s", name)
-
-    def drain_roads(self, timeout: float | None = None) -> bool:
-        """Wait until every placed frame's roads are in the map (not with the frames' lock held)."""
-        return True if self.road_stage is None else bool(self.road_stage.drain(timeout))
 
     # -- whole map --------------------------------------------------------------------
     def extent_px(self, *, scale: float = 1.0) -> tuple[tuple[int, int, int, int], tuple[int, int]]:

@@ -262,16 +262,6 @@ class RoadDetector:
         self._net = net if net is not None or self.params.mode != "learned" else load_roadnet()
 
     @property
-    def model(self) -> RoadModel | None:
-        """``"default"`` mode's classifier."""
-        return self._model
-
-    @property
-    def net(self) -> RoadNet | None:
-        """``"learned"`` mode's network."""
-        return self._net
-
-    @property
     def tracker(self) -> KMeansTracker:
         """The k-means tracker (its centres and refit count)."""
         return self._tracker

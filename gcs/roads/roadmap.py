@@ -41,7 +41,7 @@ from gcs.roads.routable import RoutableInputs, routable_layers
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FrameJob", "FrameRoads", "FrozenRoads", "RoadMapParams", "RoadMapper", "RoutableInputs", "canvas_box", "detect_frame", "routable_layers"]
+__all__ = ["FrameRoads", "FrozenRoads", "RoadMapParams", "RoadMapper", "RoutableInputs", "canvas_box", "routable_layers"]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -115,45 +115,6 @@ class FrameRoads:
     seeds_given: int
     seeds_from_map: int
     road_px: int
-
-
-@dataclasses.dataclass(frozen=True)
-class FrameJob:
-    """One frame ready for the detector (:meth:`RoadMapper.prepare_frame`).
-
-    ``seeds`` are the caller's (the first ``seeds_given``) then the map's, in frame pixels;
-    ``prior`` the prior roads drawn in the frame (None where none reach it)."""
-
-    image: npt.NDArray[np.uint8]
-    H_img_to_global: npt.NDArray[np.float64]
-    h_g2i: npt.NDArray[np.float64]
-    bbox: tuple[int, int, int, int]
-    seeds_given: int
-    seeds: list[tuple[float, float]]
-    prior: npt.NDArray[np.bool_] | None
-
-
-def detect_frame(detector: RoadDetector, img: npt.NDArray[np.uint8], seeds: Sequence[tuple[float, float]],
-                 prior: npt.NDArray[np.bool_] | None, unseeded_min_area_frac: float) -> RoadResult:
-    """One frame's roads (the map's per-frame detection; reads nothing of the map).
-
-    A ``"default"`` frame without any seed keeps its large confident components instead (at
-    least ``unseeded_min_area_frac`` of the frame; ``inf``: none)."""
-    res = detector.detect(img, list(seeds), prior_mask=prior)
-    p = detector.params
-    if res.status is RoadStatus.NO_SEED and p.mode == "default" and np.isfinite(unseeded_min_area_frac):
-        unseeded = dataclasses.replace(p, prior_keep_overlap=float("inf"))
-        # no seed anywhere: keep the large confident components instead
-        det = RoadDetector(unseeded, model=detector.model)
-        h, w = img.shape[:2]
-        full = det.detect(img, [(x, y) for x in range(4, w, max(4, w // 24)) for y in range(4, h, max(4, h // 18))])
-        if full.ok:
-            n, lab, stats, _ = cv2.connectedComponentsWithStats(full.mask.astype(np.uint8), connectivity=8)
-            big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= unseeded_min_area_frac * h * w)
-            mask = np.isin(lab, big[big > 0])
-            if mask.any():
-                return dataclasses.replace(full, mask=mask, status=RoadStatus.OK, message="unseeded: large components")
-    return res
 
 
 class RoadMapper:
@@ -364,13 +325,26 @@ class RoadMapper:
         return m.astype(bool) if m.any() else None
 
     def _detect(self, img: npt.NDArray[np.uint8], seeds: list[tuple[float, float]], prior: npt.NDArray[np.bool_] | None) -> RoadResult:
-        return detect_frame(self._detector, img, seeds, prior, self.params.unseeded_min_area_frac)
+        res = self._detector.detect(img, seeds, prior_mask=prior)
+        p = self.params
+        if res.status is RoadStatus.NO_SEED and p.detect.mode == "default" and np.isfinite(p.unseeded_min_area_frac):
+            unseeded = dataclasses.replace(p.detect, prior_keep_overlap=float("inf"))
+            # no seed anywhere: keep the large confident components instead
+            det = RoadDetector(unseeded, model=self._detector._model)
+            h, w = img.shape[:2]
+            full = det.detect(img, [(x, y) for x in range(4, w, max(4, w // 24)) for y in range(4, h, max(4, h // 18))])
+            if full.ok:
+                n, lab, stats, _ = cv2.connectedComponentsWithStats(full.mask.astype(np.uint8), connectivity=8)
+                big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= p.unseeded_min_area_frac * h * w)
+                mask = np.isin(lab, big[big > 0])
+                if mask.any():
+                    return dataclasses.replace(full, mask=mask, status=RoadStatus.OK, message="unseeded: large components")
+        return res
 
     def add_frame(
         self, image_bgr: npt.ArrayLike, H_img_to_global: npt.ArrayLike, *, seeds_px: Sequence[tuple[float, float]] = ()
     ) -> FrameRoads:
-        """Detect the roads of one frame and fuse them into the map (:meth:`prepare_frame`, the
-        detector on its job, :meth:`commit_frame`).
+        """Detect the roads of one frame and fuse them into the map.
 
         Parameters
         ----------
@@ -385,16 +359,6 @@ class RoadMapper:
         -------
         FrameRoads
         """
-        job = self.prepare_frame(image_bgr, H_img_to_global, seeds_px=seeds_px)
-        return self.commit_frame(job, self._detect(job.image, job.seeds, job.prior))
-
-    def prepare_frame(
-        self, image_bgr: npt.ArrayLike, H_img_to_global: npt.ArrayLike, *, seeds_px: Sequence[tuple[float, float]] = ()
-    ) -> FrameJob:
-        """What the detector needs for one frame, from the map as it is now: the seeds (the caller's
-        inside the frame and the map's confident road projected into it) and the prior roads drawn in
-        it. The detection itself (:func:`detect_frame`) reads nothing of the map, so it may run
-        elsewhere (another process) before :meth:`commit_frame` fuses it."""
         img = as_bgr(image_bgr)
         hmat = np.asarray(H_img_to_global, float)
         if hmat.shape != (3, 3) or not np.all(np.isfinite(hmat)) or abs(np.linalg.det(hmat)) < 1e-12:
@@ -409,24 +373,17 @@ class RoadMapper:
         from_map = self._map_seeds(h_g2i, bbox, w, h) if h * w else []
         in_front = bool(np.all(c[2] > 0))  # the footprint is the corners' box (else draw every line)
         prior = self._prior_mask(h_g2i, w, h, bbox if in_front else None) if h * w else None
-        return FrameJob(img, hmat, h_g2i, bbox, len(given), given + from_map, prior)
-
-    def commit_frame(self, job: FrameJob, res: RoadResult) -> FrameRoads:
-        """Fuse a prepared frame's detection (``res``, :func:`detect_frame` on ``job``) into the map and
-        the stretches' passability. Jobs are committed in the order they were prepared."""
-        img, hmat = job.image, job.H_img_to_global
-        h, w = img.shape[:2]
+        res = self._detect(img, given + from_map, prior)
         if res.status in (RoadStatus.OK, RoadStatus.NO_ROAD_AT_SEED) and h * w:
-            self._fuse(res.mask, res.prob, hmat, job.bbox)
+            self._fuse(res.mask, res.prob, hmat, bbox)
         if self.passability is not None and res.prob is not None and h * w:
             try:
-                self.passability.add_frame(img, res.prob, job.h_g2i)
+                self.passability.add_frame(img, res.prob, h_g2i)
             except Exception:  # a passability defect must not lose the frame's road evidence
                 logger.exception("passability failed on frame %d", len(self._frames))
-        n_map = len(job.seeds) - job.seeds_given
-        fr = FrameRoads(len(self._frames), res.status, res, job.bbox, job.seeds_given, n_map, int(res.mask.sum()))
+        fr = FrameRoads(len(self._frames), res.status, res, bbox, len(given), len(from_map), int(res.mask.sum()))
         self._frames.append(fr)
-        logger.debug("frame %d: %s, %d road px, seeds %d+%d", fr.index, fr.status.value, fr.road_px, job.seeds_given, n_map)
+        logger.debug("frame %d: %s, %d road px, seeds %d+%d", fr.index, fr.status.value, fr.road_px, len(given), len(from_map))
         return fr
 
     def _fuse(
