@@ -13,6 +13,7 @@ timing: a batch run and a live run of the same images give the same map.
 from __future__ import annotations
 
 import concurrent.futures
+import concurrent.futures.process
 import dataclasses
 import logging
 import math
@@ -185,9 +186,16 @@ class LiveAdjuster:
         """Start the job's solve in the background: a worker process (``background_process``), else a thread."""
         if self.params.background_process and self.failures < 2:
             last = self.last
-            return self._process_pool().submit(_solve_in_worker, job.frames, job.links, self.params, res_m_px,
-                                     last.sigmas if last is not None else None,
-                                     last.gps_lag_s if last is not None else 0.0)
+            try:
+                return self._process_pool().submit(_solve_in_worker, job.frames, job.links, self.params, res_m_px,
+                                                   last.sigmas if last is not None else None,
+                                                   last.gps_lag_s if last is not None else 0.0)
+            except concurrent.futures.process.BrokenProcessPool:  # the worker died between jobs
+                logger.warning("adjust: the adjustment's worker process died; %s",
+                               "started again" if self.failures == 0 else "solving in a thread from now on")
+                self.failures += 1
+                self._drop_pool()
+                return self._submit(job, res_m_px)
         if not isinstance(self._pool, concurrent.futures.ThreadPoolExecutor):
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mosaic-adjust")
         return self._pool.submit(self._timed, job, res_m_px)
@@ -200,6 +208,11 @@ class LiveAdjuster:
             self._pool.submit(int)  # the worker starts (imports) while the first frames come in
         return self._pool
 
+    def _drop_pool(self) -> None:
+        if isinstance(self._pool, concurrent.futures.ProcessPoolExecutor):
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
     def _joined(self, job: AdjustJob) -> AdjustResult | None:
         """The background solve's result (waiting for it); a failed solve (or a dead worker) is logged
         and gives None (the mosaic keeps its transforms)."""
@@ -209,9 +222,7 @@ class LiveAdjuster:
         except Exception:  # the worker process died (BrokenProcessPool) or could not take the job
             logger.exception("adjust: the background adjustment failed; transforms kept")
             self.failures += 1
-            if isinstance(self._pool, concurrent.futures.ProcessPoolExecutor):
-                self._pool.shutdown(wait=False, cancel_futures=True)
-                self._pool = None
+            self._drop_pool()
             return None
         if not isinstance(out, tuple):
             return out

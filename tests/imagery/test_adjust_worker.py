@@ -33,3 +33,29 @@ def test_the_adjustment_in_a_worker_process_moves_the_frames_as_in_a_thread(sequ
     assert a_proc.runs == a_thread.runs >= 3 and a_proc.failures == 0 and a_proc.cpu_s > 0
     for a, b in zip(h_thread, h_proc):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_dead_adjustment_worker_loses_no_frame(sequence) -> None:
+    """The adjustment's worker process is killed twice while the frames come in: every frame is
+    still placed, the deaths are counted, and the adjustment goes on in a thread."""
+    import os
+    import signal
+
+    base = PipelineParams()
+    adjust = dataclasses.replace(base.mosaic.adjust, every_frames=2, background_process=True)
+    pipe = MosaicPipeline(dataclasses.replace(base, mosaic=dataclasses.replace(base.mosaic, adjust=adjust)))
+    a = pipe.mosaicker.adjuster
+    try:
+        for k, s in enumerate(sequence):
+            pipe.process(s.path.name, s.path.read_bytes())
+            if k in (13, 19) and a._pool is not None and getattr(a._pool, "_processes", None):
+                for proc in list(a._pool._processes.values()):
+                    os.kill(proc.pid, signal.SIGKILL)
+                    proc.join(5)
+        pipe.adjust()
+    finally:
+        pipe.mosaicker.close()
+    assert len(pipe.placed) == len(sequence) and not pipe.rejected
+    assert a.failures >= 2 and type(a._pool).__name__ in ("ThreadPoolExecutor", "NoneType")
+    assert a.runs >= 3 and all(p.result.adjusted for p in pipe.placed[-5:])
