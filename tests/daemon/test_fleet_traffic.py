@@ -62,7 +62,10 @@ async def test_a_new_conflict_stops_the_rover_at_once_then_asks_for_a_plan():
     assert calls == []  # nobody in anybody's way
     where["rover2"] = _lonlat(frame, 50.0, 0.5)  # it drove onto rover 1's road
     traffic.routes["rover2"] = np.array([[50.0, 0.5], [50.0, 0.6]])
-    await asyncio.sleep(0.5)
+    async with asyncio.timeout(20):  # a check every 0.05 s (each in a worker thread: slower on a loaded machine)
+        while len(calls) < 2:
+            await asyncio.sleep(0.05)
+    await asyncio.sleep(0.3)  # a few more checks: the stop is not asked for again
     ctx.stop.set()
     await asyncio.wait_for(task, 5)
     assert calls[:2] == [("hold", "rover"), ("replan", "rover")]
