@@ -162,16 +162,11 @@ class FleetTraffic:
 
         s = self.ctx.settings
         plans = []
-        for name, position in self.positions.items():
-            pos = position()
-            if pos is None:
+        for name in self.positions:
+            got = (self._here(name), fresh[name]) if name in fresh else self._remaining(name)
+            if got is None or got[0] is None:
                 continue
-            xy = self._xy([pos])[0]
-            route = fresh.get(name, self.routes.get(name))
-            if route is None:  # no route yet (its first plan, or none found): it stands where it is, on the road
-                ahead = np.array([xy, xy])
-            else:
-                ahead = route if name in fresh else remaining_route(route, xy)
+            xy, ahead = got
             plans.append(RoverPlan(rover_id=name, xy_m=(float(xy[0]), float(xy[1])), route_m=ahead,
                                    half_width_m=s.rover_width_m / 2, speed_m_s=s.rover_speed_m_s))
         return plans
@@ -253,12 +248,18 @@ class FleetTraffic:
         return out
 
     # -- making way --------------------------------------------------------------------------------
-    def _remaining(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
-        """Rover ``name``'s position and remaining route (local metres), or None."""
+    def _here(self, name: str) -> np.ndarray | None:
+        """Rover ``name``'s position (local metres), or None."""
         pos = self.positions[name]() if name in self.positions else None
-        if pos is None:
+        return None if pos is None else self._xy([pos])[0]
+
+    def _remaining(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Rover ``name``'s position and remaining route (local metres), or None. A rover without a
+        route yet (its first plan, or none found) stands where it is, on the road: its route is that
+        point."""
+        here = self._here(name)
+        if here is None:
             return None
-        here = self._xy([pos])[0]
         route = self.routes.get(name)
         return here, (np.array([here, here]) if route is None else remaining_route(route, here))
 

@@ -62,17 +62,18 @@ class AdjustJob:
     result: AdjustResult | None = None
 
 
-def _solve_in_worker(frames: list[AdjustFrame], links: list[AdjustLink], params: AdjustParams, res_m_px: float,
-                     sigmas: tuple[float, float] | None, gps_lag_s: float) -> tuple[AdjustResult | None, float, str]:
-    """:func:`solve` in a worker process: ``(result or None, CPU s, the error if it failed)``."""
+def _solve_timed(frames: list[AdjustFrame], links: list[AdjustLink], params: AdjustParams, res_m_px: float,
+                 sigmas: tuple[float, float] | None, gps_lag_s: float) -> tuple[AdjustResult | None, float, str]:
+    """:func:`solve`, never raising: ``(result or None, CPU s of the calling thread, the error if it
+    failed)``. Runs in the caller's thread, the worker thread or the worker process alike."""
     import traceback
 
-    c0 = time.process_time()
+    c0 = time.thread_time()
     try:
         res = solve(frames, links, params, res_m_px=res_m_px, sigmas=sigmas, gps_lag_s=gps_lag_s)
-        return res, time.process_time() - c0, ""
+        return res, time.thread_time() - c0, ""
     except Exception:
-        return None, time.process_time() - c0, traceback.format_exc()
+        return None, time.thread_time() - c0, traceback.format_exc()
 
 
 def _spread(u: Mat, k: int) -> npt.NDArray[np.intp]:
@@ -150,10 +151,11 @@ class LiveAdjuster:
                     links.append(AdjustLink(pos[k], pos[lk.other], u_i, u_j))
         return AdjustJob(index, afs, links, len(frames), hs)
 
-    def _solve(self, job: AdjustJob, res_m_px: float) -> AdjustResult:
+    def _args(self, job: AdjustJob, res_m_px: float) -> tuple:
+        """The job's :func:`_solve_timed` arguments, warm from the last result."""
         last = self.last
-        return solve(job.frames, job.links, self.params, res_m_px=res_m_px,
-                     sigmas=last.sigmas if last is not None else None, gps_lag_s=last.gps_lag_s if last is not None else 0.0)
+        return (job.frames, job.links, self.params, res_m_px, last.sigmas if last is not None else None,
+                last.gps_lag_s if last is not None else 0.0)
 
     # -- schedule ---------------------------------------------------------------------
     def after_add(self, grid: _Grid, apply: Callable[[AdjustJob], None]) -> None:
@@ -185,11 +187,8 @@ class LiveAdjuster:
     def _submit(self, job: AdjustJob, res_m_px: float) -> concurrent.futures.Future:
         """Start the job's solve in the background: a worker process (``background_process``), else a thread."""
         if self.params.background_process and self.failures < 2:
-            last = self.last
             try:
-                return self._process_pool().submit(_solve_in_worker, job.frames, job.links, self.params, res_m_px,
-                                                   last.sigmas if last is not None else None,
-                                                   last.gps_lag_s if last is not None else 0.0)
+                return self._process_pool().submit(_solve_timed, *self._args(job, res_m_px))
             except concurrent.futures.process.BrokenProcessPool:  # the worker died between jobs
                 logger.warning("adjust: the adjustment's worker process died; %s",
                                "started again" if self.failures == 0 else "solving in a thread from now on")
@@ -198,7 +197,7 @@ class LiveAdjuster:
                 return self._submit(job, res_m_px)
         if not isinstance(self._pool, concurrent.futures.ThreadPoolExecutor):
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mosaic-adjust")
-        return self._pool.submit(self._timed, job, res_m_px)
+        return self._pool.submit(_solve_timed, *self._args(job, res_m_px))
 
     def _process_pool(self) -> concurrent.futures.Executor:
         if self._pool is None:
@@ -214,8 +213,8 @@ class LiveAdjuster:
             self._pool = None
 
     def _joined(self, job: AdjustJob) -> AdjustResult | None:
-        """The background solve's result (waiting for it); a failed solve (or a dead worker) is logged
-        and gives None (the mosaic keeps its transforms)."""
+        """The background solve's result (waiting for it); a dead worker is logged and gives None (the
+        mosaic keeps its transforms)."""
         assert job.future is not None
         try:
             out = job.future.result()
@@ -224,8 +223,10 @@ class LiveAdjuster:
             self.failures += 1
             self._drop_pool()
             return None
-        if not isinstance(out, tuple):
-            return out
+        return self._taken(out)
+
+    def _taken(self, out: tuple[AdjustResult | None, float, str]) -> AdjustResult | None:
+        """A :func:`_solve_timed` outcome: its CPU time counted, a failed solve logged (transforms kept)."""
         res, cpu_s, error = out
         self.cpu_s += cpu_s
         if res is None:
@@ -234,16 +235,8 @@ class LiveAdjuster:
         return res
 
     def _timed(self, job: AdjustJob, res_m_px: float) -> AdjustResult | None:
-        """Solve; a solver failure is logged and gives ``None`` (the mosaic keeps its transforms)."""
-        c0 = time.thread_time()
-        try:
-            return self._solve(job, res_m_px)
-        except Exception:
-            logger.exception("adjust: the global adjustment failed; transforms kept")
-            self.failures += 1
-            return None
-        finally:
-            self.cpu_s += time.thread_time() - c0
+        """Solve in the caller's thread; a solver failure is logged and gives ``None``."""
+        return self._taken(_solve_timed(*self._args(job, res_m_px)))
 
     def _finish(self, apply: Callable[[AdjustJob], None]) -> None:
         job, self.job = self.job, None
